@@ -1,0 +1,1 @@
+"""Learning from demonstration: datasets, the paper's CNN, training, evaluation, learners."""
