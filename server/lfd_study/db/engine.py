@@ -1,0 +1,122 @@
+"""Engines and sessions with the durability settings the study relies on.
+
+SQLite (the default, one file under ``./data``): every connection gets WAL,
+``synchronous=FULL`` (a commit survives power loss), ``foreign_keys=ON`` and a busy timeout,
+and every transaction begins with ``BEGIN IMMEDIATE``. The last point matters: a deferred
+transaction that reads and then writes fails at once with "database is locked" when another
+writer got there first, whatever the timeout. pysqlite's own transaction handling is
+switched off (``isolation_level = None``) and SQLAlchemy emits the BEGIN itself — the
+documented recipe, which also makes SAVEPOINTs work.
+
+PostgreSQL (``LFD_DATABASE_URL``): at start-up we refuse to run when ``fsync`` or
+``synchronous_commit`` is off, because then an acknowledged write may not be durable.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event, text
+from sqlalchemy.engine import make_url
+from sqlalchemy.orm import Session, sessionmaker
+
+DEFAULT_SQLITE_PATH = Path("data") / "lfd_study.sqlite3"
+BUSY_TIMEOUT_MS = 15_000
+
+
+class DurabilityError(RuntimeError):
+    """The database is configured so that a committed write might be lost."""
+
+
+def database_url(url: str | None = None) -> str:
+    """The URL to use: the argument, else ``LFD_DATABASE_URL``, else the default SQLite file."""
+    if url:
+        return url
+    env = os.environ.get("LFD_DATABASE_URL")
+    if env:
+        return env
+    return f"sqlite:///{DEFAULT_SQLITE_PATH}"
+
+
+def _configure_sqlite(engine: Engine) -> None:
+    @event.listens_for(engine, "connect")
+    def do_connect(dbapi_connection: Any, connection_record: Any) -> None:
+        # Disable pysqlite's own BEGIN handling entirely; we emit BEGIN ourselves below.
+        dbapi_connection.isolation_level = None
+        cursor = dbapi_connection.cursor()
+        try:
+            cursor.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+            cursor.execute("PRAGMA journal_mode = WAL")
+            cursor.execute("PRAGMA synchronous = FULL")
+            cursor.execute("PRAGMA foreign_keys = ON")
+        finally:
+            cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def do_begin(conn: Any) -> None:
+        conn.exec_driver_sql("BEGIN IMMEDIATE")
+
+
+def check_postgres_durability(engine: Engine) -> None:
+    """Raise :class:`DurabilityError` unless fsync and synchronous_commit are on."""
+    with engine.connect() as conn:
+        fsync = conn.execute(text("SHOW fsync")).scalar_one()
+        sync_commit = conn.execute(text("SHOW synchronous_commit")).scalar_one()
+    if str(fsync).lower() != "on":
+        raise DurabilityError(f"PostgreSQL has fsync={fsync}; acknowledged writes could be lost")
+    if str(sync_commit).lower() == "off":
+        raise DurabilityError(
+            "PostgreSQL has synchronous_commit=off; acknowledged writes could be lost"
+        )
+
+
+def make_engine(url: str | None = None, *, check_durability: bool = True) -> Engine:
+    """Create the engine for `url` (see :func:`database_url`) with the durability settings."""
+    resolved = make_url(database_url(url))
+    if resolved.get_backend_name() == "sqlite":
+        database = resolved.database
+        if not database or database == ":memory:":
+            raise ValueError("the study store needs a SQLite file, not an in-memory database")
+        Path(database).parent.mkdir(parents=True, exist_ok=True)
+        engine = create_engine(
+            resolved,
+            connect_args={"check_same_thread": False, "timeout": BUSY_TIMEOUT_MS / 1000},
+            pool_pre_ping=False,
+        )
+        _configure_sqlite(engine)
+        return engine
+    engine = create_engine(resolved, pool_pre_ping=True)
+    if check_durability and resolved.get_backend_name() == "postgresql":
+        check_postgres_durability(engine)
+    return engine
+
+
+def make_session_factory(engine: Engine) -> sessionmaker[Session]:
+    """Sessions that keep loaded attributes after commit (results are returned to callers)."""
+    return sessionmaker(bind=engine, expire_on_commit=False, autoflush=True)
+
+
+@contextlib.contextmanager
+def unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
+    """One transaction: commit on success, roll back on any exception.
+
+    Services never commit; this is where the caller's unit of work ends. A write is
+    acknowledged only after this block has exited without error.
+    """
+    session = factory()
+    try:
+        yield session
+        session.commit()
+    except BaseException:
+        session.rollback()
+        raise
+    finally:
+        session.close()
+
+
+def is_sqlite(engine: Engine) -> bool:
+    return engine.dialect.name == "sqlite"
