@@ -1,0 +1,219 @@
+"""Plain, database-free inputs of the analysis.
+
+The analysis reads a study through these frozen dataclasses only, so that every number in
+the report can be computed — and tested — on generated data, and the database loader is
+the single place that knows how the store lays its rows out. Controls are kept in the
+policy's normalised units ([-1, 1]², rotation then extension) and converted to physical
+units by `ControlScale` where a table reports them, exactly as the policies see them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+Condition = Literal["HC", "RC"]
+CONDITIONS: tuple[Condition, Condition] = ("HC", "RC")
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _check_condition(condition: str) -> None:
+    if condition not in CONDITIONS:
+        raise ValueError(f"condition must be one of {CONDITIONS}, got {condition!r}")
+
+
+def _check_finite(name: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+
+
+@dataclass(frozen=True)
+class ControlScale:
+    """Physical size of one normalised control unit (the paper's ±1.5°, ±1 cm per step).
+
+    Kept here rather than imported from the simulator so that the analysis of a stored study
+    uses the bounds the study *ran with* (the loader reads them from the protocol snapshot),
+    not whatever the simulator's defaults are today.
+    """
+
+    rotation_deg: float = 1.5
+    extension_cm: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("rotation_deg", "extension_cm"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+
+    @property
+    def rotation_rad(self) -> float:
+        """Radians per normalised rotation unit."""
+        return math.radians(self.rotation_deg)
+
+    @property
+    def extension_mm(self) -> float:
+        """Millimetres per normalised extension unit."""
+        return self.extension_cm * 10.0
+
+
+@dataclass(frozen=True)
+class SuccessRecord:
+    """Success rate of one participant's policy trained on `n_demos` demonstrations.
+
+    `n_trials` is the number of held-out initial states it was evaluated on (30 in the
+    paper); it is carried so the report can say what a rate is a fraction of.
+    """
+
+    participant: str
+    condition: Condition
+    n_demos: int
+    success_rate: float
+    n_trials: int = 0
+
+    def __post_init__(self) -> None:
+        _check_condition(self.condition)
+        _check_finite("success_rate", self.success_rate)
+        if not 0.0 <= self.success_rate <= 1.0:
+            raise ValueError(f"success_rate must lie in [0, 1], got {self.success_rate}")
+        if self.n_demos < 0 or self.n_trials < 0:
+            raise ValueError("n_demos and n_trials must be non-negative")
+
+
+@dataclass(frozen=True)
+class SurrogateLossRecord:
+    """Mean absolute control error of one participant's policy on held-out demonstrations.
+
+    Stored in normalised control units per degree of freedom; `ControlScale` turns them into
+    the millimetres and radians of the paper's Table I. Mean *absolute* error is used (not
+    the training loss 0.5·(ŷ−y)²) because only it has the units the table reports.
+    """
+
+    participant: str
+    condition: Condition
+    translation_norm: float
+    rotation_norm: float
+    n_demos: int = 0
+
+    def __post_init__(self) -> None:
+        _check_condition(self.condition)
+        for name in ("translation_norm", "rotation_norm"):
+            value = getattr(self, name)
+            _check_finite(name, value)
+            if value < 0:
+                raise ValueError(f"{name} must be non-negative, got {value}")
+
+
+@dataclass(frozen=True)
+class ConsistencyFrame:
+    """One frame a participant both teleoperated and later labelled retroactively.
+
+    Both controls are normalised (rotation, extension) as the participant gave them.
+    """
+
+    participant: str
+    trajectory: str
+    t: int
+    teleop_rotation: float
+    teleop_extension: float
+    retro_rotation: float
+    retro_extension: float
+
+    def __post_init__(self) -> None:
+        for name in ("teleop_rotation", "teleop_extension", "retro_rotation", "retro_extension"):
+            _check_finite(name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class GripperPath:
+    """The gripper tip's path (cm, table frame) over one trajectory.
+
+    `initial_state` names the initial state it started from, so that paths of different
+    participants and conditions on the same state can be overlaid (the paper's Fig. 1).
+    """
+
+    participant: str
+    condition: Condition
+    trajectory: str
+    initial_state: str
+    xy_cm: FloatArray = field(repr=False)
+    success: bool | None = None
+
+    def __post_init__(self) -> None:
+        _check_condition(self.condition)
+        xy = np.asarray(self.xy_cm, dtype=np.float64)
+        if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 1:
+            raise ValueError(f"xy_cm must have shape (T, 2) with T >= 1, got {xy.shape}")
+        if not np.all(np.isfinite(xy)):
+            raise ValueError("xy_cm must be finite")
+        xy.setflags(write=False)
+        object.__setattr__(self, "xy_cm", xy)
+
+
+@dataclass(frozen=True)
+class QuestionnaireAnswer:
+    """One answer to one item, given after the block of `condition`.
+
+    `instrument` groups items into one chart (e.g. "nasa_tlx", "likert"); `scale_max` is
+    the top of the item's scale, so charts of different instruments keep honest axes.
+    """
+
+    participant: str
+    condition: Condition
+    instrument: str
+    item: str
+    value: float
+    scale_min: float = 0.0
+    scale_max: float = 100.0
+
+    def __post_init__(self) -> None:
+        _check_condition(self.condition)
+        _check_finite("value", self.value)
+        if not self.scale_min <= self.value <= self.scale_max:
+            raise ValueError(
+                f"{self.instrument}/{self.item}: value {self.value} outside "
+                f"[{self.scale_min}, {self.scale_max}]"
+            )
+
+
+@dataclass(frozen=True)
+class AnalysisInput:
+    """Everything the report is computed from, for one study.
+
+    `excluded` lists participants left out (e.g. withdrawn), so the report can say so; the
+    loader has already dropped their rows from every other field.
+    """
+
+    study: str
+    participants: tuple[str, ...]
+    success: tuple[SuccessRecord, ...] = ()
+    surrogate_loss: tuple[SurrogateLossRecord, ...] = ()
+    consistency: tuple[ConsistencyFrame, ...] = ()
+    gripper_paths: tuple[GripperPath, ...] = ()
+    questionnaire: tuple[QuestionnaireAnswer, ...] = ()
+    excluded: tuple[str, ...] = ()
+    control_scale: ControlScale = ControlScale()
+
+    def __post_init__(self) -> None:
+        known = set(self.participants)
+        if len(known) != len(self.participants):
+            raise ValueError("participants must be unique")
+        if known & set(self.excluded):
+            raise ValueError("a participant cannot be both included and excluded")
+        groups: Sequence[Sequence[object]] = (
+            self.success,
+            self.surrogate_loss,
+            self.consistency,
+            self.gripper_paths,
+            self.questionnaire,
+        )
+        for group in groups:
+            for record in group:
+                code = getattr(record, "participant")  # noqa: B009 - every record has one
+                if code not in known:
+                    raise ValueError(f"{type(record).__name__} for unknown participant {code!r}")
