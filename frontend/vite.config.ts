@@ -1,0 +1,14 @@
+import { defineConfig } from "vite";
+
+// Served by FastAPI under /app/; the dev server proxies the API and the socket.
+export default defineConfig({
+  base: "/app/",
+  build: { outDir: "dist", emptyOutDir: true, sourcemap: true },
+  server: {
+    proxy: {
+      "/api": "http://127.0.0.1:8000",
+      "/p": "http://127.0.0.1:8000",
+      "/ws": { target: "ws://127.0.0.1:8000", ws: true },
+    },
+  },
+});

@@ -1,0 +1,237 @@
+"""The teleoperation WebSocket protocol, version 1 (mirrored in `frontend/src/protocol/`).
+
+Shaped like foxglove's ws-protocol: control messages are JSON objects tagged by `op`, the
+per-step data message is binary with a fixed little-endian header, and one set of golden
+fixtures (`frontend/protocol-fixtures/`) is checked by both the Python and TypeScript tests.
+The episode's shapes travel once (JSON `episode`); each step then costs a few dozen bytes.
+
+Binary frame (all little-endian)::
+
+    offset size  field
+    0      u8    kind        (1 = frame)
+    1      u8    version     (PROTOCOL_VERSION)
+    2      u16   n_bodies
+    4      u32   episode     (connection-local serial announced by `episode`)
+    8      u32   t           (step index of the state shown)
+    12     u32   flags       (bit 0 done, bit 1 success)
+    16     u32   server_us   (command received -> frame encoded, microseconds)
+    20     f32   u_rotation  (normalised control executed to reach t)
+    24     f32   u_extension
+    28     f32×4 arm: rotation (rad), extension (cm), gripper x, gripper y (cm)
+    44     f32×3 per body: x (cm), y (cm), angle (rad)
+
+Every client message is validated field by field; a violation is answered by an `error`
+message and the socket is closed with the matching 4000–4999 code.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+PROTOCOL_VERSION = 1
+SUBPROTOCOL = "lfd.teleop.v1"
+FRAME_KIND = 1
+MAX_MESSAGE_BYTES = 4096
+
+FLAG_DONE = 1
+FLAG_SUCCESS = 2
+
+_HEADER = struct.Struct("<BBHIIIIff")
+_ARM = struct.Struct("<ffff")
+_BODY = struct.Struct("<fff")
+HEADER_BYTES = _HEADER.size + _ARM.size
+
+
+class CloseCode(IntEnum):
+    """Application close codes (RFC 6455 reserves 4000–4999 for applications)."""
+
+    MALFORMED = 4000
+    INVALID = 4001
+    UNKNOWN_OP = 4002
+    OUT_OF_ORDER = 4003
+    TOO_LARGE = 4004
+    UNAUTHENTICATED = 4005
+    FORBIDDEN_ORIGIN = 4006
+    NO_TELEOP_TASK = 4007
+    WRONG_EPISODE = 4008
+    SUPERSEDED = 4009
+    STUDY_ERROR = 4010
+    VERSION = 4011
+
+
+class ProtocolError(Exception):
+    """A client message broke the protocol; sent as `error` then the socket closes."""
+
+    def __init__(self, code: CloseCode, error: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.error = error
+        self.message = message
+
+    def to_message(self) -> dict[str, Any]:
+        return {"op": "error", "code": int(self.code), "error": self.error, "message": self.message}
+
+
+# ---------------------------------------------------------------------------- client → server
+
+_Strict = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
+Small = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
+
+
+class InputMapping(BaseModel):
+    """Which physical control drives each degree of freedom (stored with the trajectory)."""
+
+    model_config = _Strict
+    rotation: str = Field(max_length=40)
+    extension: str = Field(max_length=40)
+    invert_rotation: bool = False
+    invert_extension: bool = False
+    dead_zone: float = Field(ge=0.0, le=0.9, allow_inf_nan=False)
+
+
+class InputDevice(BaseModel):
+    model_config = _Strict
+    device: Literal["gamepad", "keyboard"]
+    id: str = Field(max_length=200)
+    mapping: InputMapping
+
+
+class StartMessage(BaseModel):
+    """Start the current teleoperation task's episode, or resume the one in progress."""
+
+    model_config = _Strict
+    op: Literal["start"]
+    v: Literal[1]
+    input: InputDevice
+
+
+class CommandMessage(BaseModel):
+    """The command held during step `t` of episode `episode` (natural key: trajectory, t)."""
+
+    model_config = _Strict
+    op: Literal["command"]
+    episode: int = Field(ge=0, le=2**32 - 1)
+    trajectory_id: int = Field(ge=0, le=2**53)
+    t: int = Field(ge=0, le=100_000)
+    u: tuple[Unit, Unit]
+    raw: list[Small] = Field(default_factory=list, max_length=16)
+
+
+class PingMessage(BaseModel):
+    model_config = _Strict
+    op: Literal["ping"]
+    id: int = Field(ge=0, le=2**53)
+
+
+ClientMessage = Annotated[StartMessage | CommandMessage | PingMessage, Field(discriminator="op")]
+_client_adapter: TypeAdapter[StartMessage | CommandMessage | PingMessage] = TypeAdapter(
+    ClientMessage
+)
+_KNOWN_OPS = frozenset({"start", "command", "ping"})
+
+
+def parse_client_message(text: str | bytes) -> StartMessage | CommandMessage | PingMessage:
+    """Validate one client message, raising `ProtocolError` with the close code to use."""
+    if isinstance(text, bytes):
+        raise ProtocolError(CloseCode.MALFORMED, "binary_not_accepted", "send JSON text frames")
+    if len(text.encode("utf-8")) > MAX_MESSAGE_BYTES:
+        raise ProtocolError(
+            CloseCode.TOO_LARGE, "too_large", f"messages are limited to {MAX_MESSAGE_BYTES} bytes"
+        )
+    try:
+        # NaN/Infinity literals are not JSON; refuse them at the parser already.
+        data = json.loads(text, parse_constant=_refuse_constant)
+    except (ValueError, RecursionError) as exc:
+        raise ProtocolError(CloseCode.MALFORMED, "malformed_json", f"not JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise ProtocolError(CloseCode.MALFORMED, "not_an_object", "a message is a JSON object")
+    op = data.get("op")
+    if not isinstance(op, str) or op not in _KNOWN_OPS:
+        raise ProtocolError(CloseCode.UNKNOWN_OP, "unknown_op", f"unknown op {op!r}"[:200])
+    try:
+        return _client_adapter.validate_json(text)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"][1:]) or "message"
+        raise ProtocolError(
+            CloseCode.INVALID, "invalid_field", f"{where}: {first['msg']}"[:300]
+        ) from None
+
+
+def _refuse_constant(name: str) -> float:
+    raise ValueError(f"{name} is not allowed")
+
+
+# ---------------------------------------------------------------------------- server → client
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One step's poses: what the canvas needs, nothing more."""
+
+    episode: int
+    t: int
+    done: bool
+    success: bool
+    server_us: int
+    u: tuple[float, float]
+    arm: tuple[float, float, float, float]
+    bodies: tuple[tuple[float, float, float], ...]
+
+
+def encode_frame(frame: Frame) -> bytes:
+    flags = (FLAG_DONE if frame.done else 0) | (FLAG_SUCCESS if frame.success else 0)
+    parts = [
+        _HEADER.pack(
+            FRAME_KIND,
+            PROTOCOL_VERSION,
+            len(frame.bodies),
+            frame.episode,
+            frame.t,
+            flags,
+            min(frame.server_us, 2**32 - 1),
+            frame.u[0],
+            frame.u[1],
+        ),
+        _ARM.pack(*frame.arm),
+    ]
+    parts.extend(_BODY.pack(*b) for b in frame.bodies)
+    return b"".join(parts)
+
+
+def decode_frame(data: bytes) -> Frame:
+    """Inverse of `encode_frame` (used by the benchmark and tests)."""
+    if len(data) < HEADER_BYTES:
+        raise ValueError("frame shorter than its header")
+    kind, version, n, episode, t, flags, server_us, u0, u1 = _HEADER.unpack_from(data, 0)
+    if kind != FRAME_KIND or version != PROTOCOL_VERSION:
+        raise ValueError(f"unexpected frame kind/version {kind}/{version}")
+    if len(data) != HEADER_BYTES + n * _BODY.size:
+        raise ValueError("frame length does not match its body count")
+    arm = _ARM.unpack_from(data, _HEADER.size)
+    bodies = tuple(_BODY.unpack_from(data, HEADER_BYTES + i * _BODY.size) for i in range(n))
+    return Frame(
+        episode=episode,
+        t=t,
+        done=bool(flags & FLAG_DONE),
+        success=bool(flags & FLAG_SUCCESS),
+        server_us=server_us,
+        u=(u0, u1),
+        arm=(arm[0], arm[1], arm[2], arm[3]),
+        bodies=tuple((b[0], b[1], b[2]) for b in bodies),
+    )
+
+
+def finite(x: float) -> float:
+    """Guard the encoder: a NaN from the simulation must never reach a participant's canvas."""
+    if not math.isfinite(x):
+        raise ValueError("non-finite value in frame")
+    return x
