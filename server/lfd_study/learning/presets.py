@@ -1,0 +1,157 @@
+"""Policy configurations, one frozen dataclass per policy kind, registered by name.
+
+A preset fixes everything that decides what a trained policy *is* (architecture, input
+resolution, optimiser, stopping rule), so that a saved policy can be checked against the
+preset it claims to come from. Two CNN presets matter:
+
+- `paper`: the study's network exactly as published (vision-amt `net6`, 250×250 input,
+  SGD lr 0.003 momentum 0.9, N(0, 0.005) weights, minibatch 200). It is meant for a GPU:
+  on this project's 2-core CPU one 60-demo policy takes many minutes.
+- `fast`: the same architecture at a small input resolution, picked by measurement on the
+  2-core CPU (see `FAST_PRESET_NOTES`). Its deviations from the paper are listed there.
+
+The `linear` preset is the low-expressiveness ablation: ridge least squares on pooled
+pixels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+PolicyKind = Literal["cnn", "linear"]
+
+
+@dataclass(frozen=True)
+class CnnConfig:
+    """The paper's network and its training recipe.
+
+    `input_scale` multiplies the binary {0, 1} image before the convolution; the paper
+    feeds {0, 1}. `max_steps` caps SGD steps (the original trained for a fixed number of
+    iterations); `patience` epochs without validation improvement stop early.
+    """
+
+    name: str
+    resolution: int
+    conv_filters: int = 5
+    kernel_size: int = 11
+    hidden: int = 128
+    learning_rate: float = 0.003
+    momentum: float = 0.9
+    weight_std: float = 0.005
+    bias_std: float = 0.01
+    batch_size: int = 200
+    max_epochs: int = 50
+    max_steps: int | None = None
+    patience: int = 5
+    validation_fraction: float = 0.1
+    input_scale: float = 1.0
+    kind: PolicyKind = "cnn"
+
+    def __post_init__(self) -> None:
+        if self.resolution < 8:
+            raise ValueError(f"resolution must be ≥ 8 px, got {self.resolution}")
+        if self.kernel_size % 2 != 1:
+            raise ValueError("kernel_size must be odd for 'same' padding")
+        if not 0.0 <= self.validation_fraction < 1.0:
+            raise ValueError("validation_fraction must be in [0, 1)")
+        if self.batch_size < 1 or self.max_epochs < 1 or self.patience < 1:
+            raise ValueError("batch_size, max_epochs and patience must be ≥ 1")
+
+    def architecture(self) -> dict[str, Any]:
+        """The fields that decide the network's shape (what a state dict must match)."""
+        return {
+            "kind": self.kind,
+            "resolution": self.resolution,
+            "conv_filters": self.conv_filters,
+            "kernel_size": self.kernel_size,
+            "hidden": self.hidden,
+            "input_scale": self.input_scale,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class LinearConfig:
+    """Ridge regression from average-pooled pixels (plus a bias) to the two controls."""
+
+    name: str
+    resolution: int
+    feature_resolution: int = 16
+    ridge: float = 1e-3
+    validation_fraction: float = 0.0
+    kind: PolicyKind = "linear"
+
+    def __post_init__(self) -> None:
+        if self.resolution % self.feature_resolution != 0:
+            raise ValueError(
+                f"feature_resolution {self.feature_resolution} must divide "
+                f"resolution {self.resolution}"
+            )
+        if self.ridge < 0:
+            raise ValueError("ridge must be ≥ 0")
+
+    def architecture(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "resolution": self.resolution,
+            "feature_resolution": self.feature_resolution,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+PolicyConfig = CnnConfig | LinearConfig
+
+_REGISTRY: dict[str, PolicyConfig] = {}
+
+
+def register_preset(config: PolicyConfig) -> PolicyConfig:
+    """Make `config` reachable by its name (CLI options, saved policies, the study engine)."""
+    if config.name in _REGISTRY and _REGISTRY[config.name] != config:
+        raise ValueError(f"a different preset is already registered as {config.name!r}")
+    _REGISTRY[config.name] = config
+    return config
+
+
+def get_preset(name: str) -> PolicyConfig:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"unknown policy preset {name!r}; known: {sorted(_REGISTRY)}") from None
+
+
+def preset_names() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def config_from_dict(data: dict[str, Any]) -> PolicyConfig:
+    """Rebuild a config saved with `to_dict` (unknown fields fail loudly)."""
+    kind = data.get("kind")
+    if kind == "cnn":
+        return CnnConfig(**data)
+    if kind == "linear":
+        return LinearConfig(**data)
+    raise ValueError(f"unknown policy kind {kind!r}")
+
+
+PAPER = register_preset(CnnConfig(name="paper", resolution=250, max_epochs=50, patience=5))
+
+FAST_PRESET_NOTES = """\
+fast: the paper's net6 at 64x64 input (not 250x250). Deviations, all measured on the
+2-core CPU: (1) resolution 64 px; (2) input scaled by 4 (binary {0, 4}) so that the tiny
+N(0, 0.005) initialisation still yields useful gradients at 1/15 of the paper's pixel
+count; (3) at most 40 epochs with patience 6 on a 10 % trajectory-level validation split.
+Everything else (5 11x11 filters, FC 128, tanh, 0.5*MSE, SGD lr 0.003 momentum 0.9,
+minibatch 200, N(0, 0.005)/N(0, 0.01) init) is the paper's.
+"""
+
+FAST = register_preset(
+    CnnConfig(name="fast", resolution=64, max_epochs=40, patience=6, input_scale=4.0)
+)
+
+LINEAR = register_preset(LinearConfig(name="linear", resolution=64, feature_resolution=16))
