@@ -1,0 +1,133 @@
+"""Plane geometry shared by the world, the initial-state sampler, renderers and tests.
+
+Polygons are (n, 2) float arrays, counter-clockwise. Kept free of pymunk so that checks
+(overlap, penetration, distance) can judge the physics from outside.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.state import ObjectState, Vec2
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def forward_kinematics(config: WorldConfig, rotation: float, extension: float) -> Vec2:
+    """Gripper tip position for joint values (rotation 0 points along +y)."""
+    bx, by = config.base_position_cm
+    return (bx - extension * math.sin(rotation), by + extension * math.cos(rotation))
+
+
+def inverse_kinematics(config: WorldConfig, point: Vec2) -> tuple[float, float]:
+    """Joint values (rotation, extension) that put the tip at `point` (no limits applied)."""
+    dx = point[0] - config.base_position_cm[0]
+    dy = point[1] - config.base_position_cm[1]
+    return (math.atan2(-dx, dy), math.hypot(dx, dy))
+
+
+def world_vertices(obj: ObjectState) -> FloatArray:
+    """The object's polygon in table coordinates."""
+    local = np.asarray(obj.vertices, dtype=np.float64)
+    c, s = math.cos(obj.angle), math.sin(obj.angle)
+    rotation = np.array([[c, -s], [s, c]])
+    return np.asarray(local @ rotation.T + np.asarray(obj.position))
+
+
+def _edge_normals(polygon: FloatArray) -> FloatArray:
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)
+    return np.asarray(normals / np.linalg.norm(normals, axis=1, keepdims=True))
+
+
+def penetration_depth(a: FloatArray, b: FloatArray) -> float:
+    """Depth of overlap of two convex polygons (0 when they do not overlap).
+
+    By the separating-axis theorem the minimum overlap over all edge normals is the
+    smallest translation that separates them.
+    """
+    axes = np.concatenate([_edge_normals(a), _edge_normals(b)])
+    proj_a = a @ axes.T
+    proj_b = b @ axes.T
+    overlap = np.minimum(proj_a.max(axis=0), proj_b.max(axis=0)) - np.maximum(
+        proj_a.min(axis=0), proj_b.min(axis=0)
+    )
+    return float(max(0.0, overlap.min()))
+
+
+def _point_segment_distances(
+    points: FloatArray, starts: FloatArray, ends: FloatArray
+) -> FloatArray:
+    """Distance of every point to every segment: (n_points, n_segments)."""
+    seg = ends - starts
+    length2 = np.maximum((seg**2).sum(axis=1), 1e-18)
+    rel = points[:, None, :] - starts[None, :, :]
+    t = np.clip((rel * seg[None]).sum(axis=2) / length2[None], 0.0, 1.0)
+    closest = starts[None] + t[..., None] * seg[None]
+    return np.asarray(np.linalg.norm(points[:, None, :] - closest, axis=2))
+
+
+def polygon_distance(a: FloatArray, b: FloatArray) -> float:
+    """Gap between two convex polygons (0 when they touch or overlap)."""
+    if penetration_depth(a, b) > 0.0:
+        return 0.0
+    a_next, b_next = np.roll(a, -1, axis=0), np.roll(b, -1, axis=0)
+    return float(
+        min(
+            _point_segment_distances(a, b, b_next).min(),
+            _point_segment_distances(b, a, a_next).min(),
+        )
+    )
+
+
+def point_polygon_distance(point: FloatArray, polygon: FloatArray) -> float:
+    """Distance from a point to a convex polygon's boundary, negative inside."""
+    nxt = np.roll(polygon, -1, axis=0)
+    d = float(_point_segment_distances(point.reshape(1, 2), polygon, nxt).min())
+    normals = _edge_normals(polygon)
+    inside = bool(np.all(((point - polygon) * normals).sum(axis=1) <= 0.0))
+    return -d if inside else d
+
+
+def polygon_area_centroid(polygon: FloatArray) -> tuple[float, FloatArray]:
+    """Signed area and area centroid (shoelace formula)."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    area = 0.5 * float(cross.sum())
+    cx = float(((x + xn) * cross).sum()) / (6.0 * area)
+    cy = float(((y + yn) * cross).sum()) / (6.0 * area)
+    return area, np.array([cx, cy])
+
+
+def is_strictly_convex(polygon: FloatArray) -> bool:
+    """True when every turn is a left turn of non-trivial size."""
+    e1 = np.roll(polygon, -1, axis=0) - polygon
+    e2 = np.roll(e1, -1, axis=0)
+    cross = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    return bool(np.all(cross > 1e-3))
+
+
+def random_convex_polygon(config: WorldConfig, rng: np.random.Generator) -> FloatArray:
+    """A random convex polygon of about `2 * object_radius_cm` diameter, centred on its centroid.
+
+    Vertices sit at jittered, evenly spread angles on a circle of jittered radius, so the
+    shape varies while staying convex and roughly round (as the paper's cut-out objects).
+    """
+    low, high = config.vertex_range
+    while True:
+        n = int(rng.integers(low, high + 1))
+        spacing = 2.0 * math.pi / n
+        angles = rng.uniform(0.0, 2.0 * math.pi) + spacing * (
+            np.arange(n) + rng.uniform(-0.3, 0.3, size=n)
+        )
+        jitter = config.object_radius_jitter
+        radii = config.object_radius_cm * (1.0 + rng.uniform(-jitter, jitter, size=n))
+        polygon = np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
+        if is_strictly_convex(polygon):
+            _, centroid = polygon_area_centroid(polygon)
+            return np.asarray(polygon - centroid)

@@ -1,0 +1,215 @@
+"""Initial states of the singulation task and the fixed, versioned sets drawn from them.
+
+The distribution follows the paper (IV-C): the pile's relative layout is random, the pile
+is rotated uniformly in ±`cluster_rotation_deg` and translated by an isotropic Gaussian
+(`cluster_spread_cm` is its per-axis standard deviation; see `config.PAPER_CLUSTER_SPREAD_CM`
+for how we read the paper's "variance of 20 cm"; draws beyond `cluster_max_offset_sigmas`
+are redrawn so that the pile stays within reach).
+
+A pile is built by dropping objects one at a time: each new object is slid along a random
+ray towards a random already placed object until it first touches the pile, so the pile is
+one connected, touching cluster by construction. Piles in which some object is already
+singulated are rejected.
+
+State sets are disjoint by construction: every state has its own `SeedSequence` whose
+spawn key names its set (training / held-out / benchmark), its stream and its index,
+under an entropy derived from `STATE_SET_VERSION`. Changing the sampler means bumping the
+version, so stored studies can tell which states they saw.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+
+from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.geometry import (
+    penetration_depth,
+    point_polygon_distance,
+    random_convex_polygon,
+    world_vertices,
+)
+from lfd_study.sim.state import ObjectState, SceneState
+from lfd_study.sim.success import is_singulated
+from lfd_study.sim.world import home_robot_state
+
+FloatArray = npt.NDArray[np.float64]
+
+STATE_SET_VERSION = "singulation-states-v1"
+HELD_OUT_SIZE = 30
+BENCHMARK_SIZE = 200
+
+_TRAINING_KEY, _HELD_OUT_KEY, _BENCHMARK_KEY = 0, 1, 2
+_MARCH_STEP_CM = 0.25
+_BISECTION_STEPS = 30
+_GRIPPER_CLEARANCE_CM = 2.0
+
+
+def _rotated(polygon: FloatArray, angle: float) -> FloatArray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.asarray(polygon @ np.array([[c, -s], [s, c]]).T)
+
+
+class _Pile:
+    """Polygons placed so far, with bounding circles for a cheap first test."""
+
+    def __init__(self) -> None:
+        self.polygons: list[FloatArray] = []
+        self.centers: list[FloatArray] = []
+        self.radii: list[float] = []
+
+    def add(self, polygon: FloatArray, center: FloatArray, radius: float) -> None:
+        self.polygons.append(polygon + center)
+        self.centers.append(center)
+        self.radii.append(radius)
+
+    def overlaps(self, shape: FloatArray, center: FloatArray, radius: float) -> bool:
+        for polygon, other, other_radius in zip(
+            self.polygons, self.centers, self.radii, strict=True
+        ):
+            if float(np.hypot(*(center - other))) >= radius + other_radius:
+                continue
+            if penetration_depth(shape + center, polygon) > 0.0:
+                return True
+        return False
+
+    def first_circle_contact(
+        self, anchor: FloatArray, direction: FloatArray, radius: float
+    ) -> float:
+        """Largest offset along the ray at which the bounding circles still meet."""
+        start = 0.0
+        for other, other_radius in zip(self.centers, self.radii, strict=True):
+            rel = other - anchor
+            along = float(rel @ direction)
+            across2 = float(rel @ rel) - along * along
+            reach2 = (radius + other_radius) ** 2
+            if across2 < reach2:
+                start = max(start, along + math.sqrt(reach2 - across2))
+        return start
+
+
+def _slide_into_pile(
+    shape: FloatArray, anchor: FloatArray, direction: FloatArray, pile: _Pile
+) -> FloatArray:
+    """Where `shape`, slid from far along `direction` towards `anchor`, first touches."""
+    radius = float(np.linalg.norm(shape, axis=1).max())
+    free = pile.first_circle_contact(anchor, direction, radius) + 1e-6
+    hit = free
+    while free > 0.0:
+        hit = free - _MARCH_STEP_CM
+        if pile.overlaps(shape, anchor + hit * direction, radius):
+            break
+        free = hit
+    for _ in range(_BISECTION_STEPS):
+        middle = 0.5 * (free + hit)
+        if pile.overlaps(shape, anchor + middle * direction, radius):
+            hit = middle
+        else:
+            free = middle
+    return np.asarray(anchor + free * direction)
+
+
+def _sample_pile(
+    config: WorldConfig, rng: np.random.Generator
+) -> tuple[list[FloatArray], FloatArray, FloatArray]:
+    """Shapes (body frame), centres and angles of a touching pile centred on the origin."""
+    shapes = [random_convex_polygon(config, rng) for _ in range(config.n_objects)]
+    angles = rng.uniform(0.0, 2.0 * math.pi, size=config.n_objects)
+    pile = _Pile()
+    first = _rotated(shapes[0], float(angles[0]))
+    pile.add(first, np.zeros(2), float(np.linalg.norm(first, axis=1).max()))
+    for k in range(1, config.n_objects):
+        anchor = pile.centers[int(rng.integers(k))]
+        heading = rng.uniform(0.0, 2.0 * math.pi)
+        direction = np.array([math.cos(heading), math.sin(heading)])
+        shape = _rotated(shapes[k], float(angles[k]))
+        center = _slide_into_pile(shape, anchor, direction, pile)
+        pile.add(shape, center, float(np.linalg.norm(shape, axis=1).max()))
+    stacked = np.stack(pile.centers)
+    return shapes, stacked - stacked.mean(axis=0), angles
+
+
+def _cluster_offset(config: WorldConfig, rng: np.random.Generator) -> FloatArray:
+    limit = config.cluster_max_offset_sigmas * config.cluster_spread_cm
+    while True:
+        offset = rng.normal(0.0, config.cluster_spread_cm, size=2)
+        if float(np.hypot(*offset)) <= limit:
+            return np.asarray(offset)
+
+
+def _fits(config: WorldConfig, state: SceneState) -> bool:
+    """On the table, gripper clear, nothing singulated yet."""
+    margin = config.wall_thickness_cm
+    size = config.table_size_cm
+    gripper = np.asarray(state.robot.gripper_position)
+    for obj in state.objects:
+        polygon = world_vertices(obj)
+        if polygon.min() < margin or polygon.max() > size - margin:
+            return False
+        clearance = point_polygon_distance(gripper, polygon) - config.gripper_radius_cm
+        if clearance < _GRIPPER_CLEARANCE_CM:
+            return False
+    return not is_singulated(state, config)
+
+
+def sample_initial_state(config: WorldConfig, rng: np.random.Generator) -> SceneState:
+    """Draw one initial state: a connected, unsingulated pile and the robot at home."""
+    robot = home_robot_state(config)
+    max_rotation = math.radians(config.cluster_rotation_deg)
+    while True:
+        shapes, centers, angles = _sample_pile(config, rng)
+        turn = float(rng.uniform(-max_rotation, max_rotation))
+        offset = _cluster_offset(config, rng)
+        positions = _rotated(centers, turn) + np.asarray(config.cluster_center_cm) + offset
+        objects = tuple(
+            ObjectState(
+                vertices=tuple((float(x), float(y)) for x, y in shape),
+                position=(float(p[0]), float(p[1])),
+                angle=float(angle + turn),
+            )
+            for shape, p, angle in zip(shapes, positions, angles, strict=True)
+        )
+        state = SceneState(step=0, robot=robot, objects=objects)
+        if _fits(config, state):
+            return state
+
+
+def _version_entropy() -> int:
+    return int.from_bytes(hashlib.sha256(STATE_SET_VERSION.encode()).digest()[:16], "little")
+
+
+def state_rng(*spawn_key: int) -> np.random.Generator:
+    """The generator of one member of a state set, named by its spawn key."""
+    sequence = np.random.SeedSequence(entropy=_version_entropy(), spawn_key=spawn_key)
+    return np.random.Generator(np.random.PCG64(sequence))
+
+
+def training_state(config: WorldConfig, seed: int, index: int) -> SceneState:
+    """Member `index` of training stream `seed` (any member can be drawn on its own)."""
+    if seed < 0 or index < 0:
+        raise ValueError("seed and index must be non-negative")
+    return sample_initial_state(config, state_rng(_TRAINING_KEY, seed, index))
+
+
+def training_states(config: WorldConfig, seed: int, n: int) -> list[SceneState]:
+    """The first `n` states of training stream `seed`."""
+    return [training_state(config, seed, i) for i in range(n)]
+
+
+@lru_cache(maxsize=8)
+def _fixed_set(config: WorldConfig, key: int, size: int) -> tuple[SceneState, ...]:
+    return tuple(sample_initial_state(config, state_rng(key, i)) for i in range(size))
+
+
+def held_out_states(config: WorldConfig) -> list[SceneState]:
+    """The 30 held-out test states (the paper's evaluation set)."""
+    return list(_fixed_set(config, _HELD_OUT_KEY, HELD_OUT_SIZE))
+
+
+def benchmark_states(config: WorldConfig) -> list[SceneState]:
+    """The 200 states on which the scripted supervisor is benchmarked."""
+    return list(_fixed_set(config, _BENCHMARK_KEY, BENCHMARK_SIZE))

@@ -1,0 +1,230 @@
+"""`SingulationWorld`: the pymunk physics of the singulation task.
+
+Design notes (why it is built this way):
+
+* The gripper tip is the only part of the robot that collides: the arm passes over the
+  objects, so only the tip has a shape.
+* The tip is driven the way pymunk's `examples/tank.py` drives its tank: a kinematic
+  *control body* moves exactly along the commanded joint path, set by velocity every
+  physics sub-step, and the tip (a dynamic disc) follows it through a stiff, force-limited
+  `PivotJoint`. Pymunk therefore resolves every contact, and when the tip squeezes an
+  object against a wall or a jammed pile it stalls instead of driving an infinite-mass
+  body into static geometry (which a purely kinematic tip would do, without bound).
+  The tip moves at most ~0.15 cm per 5 ms sub-step, far less than its radius, so it
+  cannot tunnel.
+* Ground friction: every object is tied to the static body by a `PivotJoint` and a
+  `GearJoint` with `max_bias = 0` and `max_force` = Coulomb friction force / torque, so
+  objects stop within a few centimetres once nothing pushes them. Friction between bodies
+  lives on the shapes.
+* Joint readings: the arm is position controlled and reaches its targets, so a control
+  step sets the joints to the (limit-clamped) target, unless the tip fell more than
+  `gripper_block_tolerance_cm` behind (blocked); then the joints read where the tip is, as
+  encoders of a stalled arm would, and commands do not wind up.
+* Determinism: `reset_to` rebuilds the space from scratch in a fixed order, so
+  `reset_to(s)` followed by the same controls gives the same states bit for bit, every
+  time, on any machine with the same pymunk build. Between resets the space persists (a
+  rebuild per step would cost more than the physics); a state captured mid-episode and
+  restored therefore continues identically to every other restore of it, while the
+  original run may differ from it in the last bits because pymunk warm-starts its solver
+  from impulses that a `SceneState` does not hold. Replays start from the stored initial
+  state and are exact.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+import pymunk
+
+from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.geometry import forward_kinematics, inverse_kinematics
+from lfd_study.sim.state import ObjectState, RobotState, SceneState
+from lfd_study.sim.success import is_singulated_centers
+
+
+def _clip(value: float, limits: tuple[float, float]) -> float:
+    return min(max(value, limits[0]), limits[1])
+
+
+def home_robot_state(config: WorldConfig) -> RobotState:
+    """The robot at rest in its home pose."""
+    rotation, extension = config.home_rotation_rad, config.home_extension_cm
+    return RobotState(
+        rotation=rotation,
+        extension=extension,
+        gripper_position=forward_kinematics(config, rotation, extension),
+    )
+
+
+class SingulationWorld:
+    """The physical world: a 2-DOF arm's gripper tip pushing convex polygons on a table."""
+
+    def __init__(self, config: WorldConfig) -> None:
+        self.config = config
+        self._space = pymunk.Space()
+        self._objects: list[tuple[pymunk.Body, tuple[tuple[float, float], ...]]] = []
+        self._control_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        self._gripper = pymunk.Body(1.0, float("inf"))
+        self._rotation = config.home_rotation_rad
+        self._extension = config.home_extension_cm
+        self._step = 0
+        self._ready = False
+
+    # -- construction -------------------------------------------------------------------
+
+    def reset_to(self, state: SceneState) -> None:
+        """Rebuild the physics from `state` (deterministically: same state, same space)."""
+        cfg = self.config
+        space = pymunk.Space()
+        space.iterations = cfg.solver_iterations
+        space.collision_slop = cfg.collision_slop_cm
+        self._add_walls(space)
+
+        self._objects = []
+        for obj in state.objects:
+            body = self._add_object(space, obj)
+            self._objects.append((body, obj.vertices))
+
+        robot = state.robot
+        control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        control.position = forward_kinematics(cfg, robot.rotation, robot.extension)
+        gripper = pymunk.Body(cfg.gripper_mass_kg, float("inf"))
+        gripper.position = robot.gripper_position
+        gripper.velocity = robot.gripper_velocity
+        tip = pymunk.Circle(gripper, cfg.gripper_radius_cm)
+        tip.friction = cfg.contact_friction
+        drive = pymunk.PivotJoint(control, gripper, (0.0, 0.0), (0.0, 0.0))
+        drive.max_force = cfg.gripper_max_force
+        # Half of any tracking error is corrected per sub-step: stiff, without jitter.
+        drive.error_bias = 0.5 ** (1.0 / cfg.physics_dt)
+        space.add(control, gripper, tip, drive)
+
+        self._space = space
+        self._control_body = control
+        self._gripper = gripper
+        self._rotation = robot.rotation
+        self._extension = robot.extension
+        self._step = state.step
+        self._ready = True
+
+    def _add_walls(self, space: pymunk.Space) -> None:
+        size, half = self.config.table_size_cm, self.config.wall_thickness_cm / 2.0
+        corners = [(-half, -half), (size + half, -half), (size + half, size + half)]
+        corners.append((-half, size + half))
+        for i, start in enumerate(corners):
+            wall = pymunk.Segment(space.static_body, start, corners[(i + 1) % 4], half)
+            wall.friction = self.config.contact_friction
+            space.add(wall)
+
+    def _add_object(self, space: pymunk.Space, obj: ObjectState) -> pymunk.Body:
+        cfg = self.config
+        mass = cfg.object_mass_kg
+        moment = pymunk.moment_for_poly(mass, obj.vertices)
+        body = pymunk.Body(mass, moment)
+        body.position = obj.position
+        body.angle = obj.angle
+        body.velocity = obj.velocity
+        body.angular_velocity = obj.angular_velocity
+        shape = pymunk.Poly(body, obj.vertices)
+        shape.friction = cfg.contact_friction
+        friction_force = cfg.ground_friction * mass * cfg.gravity_cm_s2
+        mean_radius = float(np.mean([math.hypot(x, y) for x, y in obj.vertices]))
+        slide = pymunk.PivotJoint(space.static_body, body, (0.0, 0.0), (0.0, 0.0))
+        slide.max_bias = 0.0
+        slide.max_force = friction_force
+        # A disc pressing evenly on the table resists spinning with 2/3 mu m g r.
+        spin = pymunk.GearJoint(space.static_body, body, 0.0, 1.0)
+        spin.max_bias = 0.0
+        spin.max_force = friction_force * mean_radius * 2.0 / 3.0
+        space.add(body, shape, slide, spin)
+        return body
+
+    # -- stepping -----------------------------------------------------------------------
+
+    def _require_ready(self) -> None:
+        if not self._ready:
+            raise RuntimeError("call reset_to(state) before stepping or reading the world")
+
+    def step(self, control_normalised: npt.ArrayLike) -> None:
+        """One control step: clip and scale the control, move the arm, sub-step the physics."""
+        self._require_ready()
+        cfg = self.config
+        drot, dext = cfg.bounds.to_physical(control_normalised)
+        r0, e0 = self._rotation, self._extension
+        r1 = _clip(r0 + float(drot), cfg.rotation_limits_rad)
+        e1 = _clip(e0 + float(dext), cfg.extension_limits_cm)
+
+        control, space, dt, n = self._control_body, self._space, cfg.physics_dt, cfg.substeps
+        bx, by = cfg.base_position_cm
+        x, y = bx - e0 * math.sin(r0), by + e0 * math.cos(r0)
+        control.position = (x, y)
+        for k in range(1, n + 1):
+            frac = k / n
+            rot = r0 + (r1 - r0) * frac
+            ext = e0 + (e1 - e0) * frac
+            tx, ty = bx - ext * math.sin(rot), by + ext * math.cos(rot)
+            control.velocity = ((tx - x) / dt, (ty - y) / dt)
+            space.step(dt)
+            x, y = tx, ty
+        control.velocity = (0.0, 0.0)
+
+        gx, gy = self._gripper.position
+        if math.hypot(gx - x, gy - y) > cfg.gripper_block_tolerance_cm:
+            rot, ext = inverse_kinematics(cfg, (gx, gy))
+            r1 = _clip(rot, cfg.rotation_limits_rad)
+            e1 = _clip(ext, cfg.extension_limits_cm)
+        self._rotation, self._extension = r1, e1
+        self._step += 1
+
+    # -- reading ------------------------------------------------------------------------
+
+    def state(self) -> SceneState:
+        """The current state (a fresh, immutable snapshot)."""
+        self._require_ready()
+        objects = tuple(
+            ObjectState(
+                vertices=vertices,
+                position=tuple(body.position),  # type: ignore[arg-type]
+                angle=body.angle,
+                velocity=tuple(body.velocity),  # type: ignore[arg-type]
+                angular_velocity=body.angular_velocity,
+            )
+            for body, vertices in self._objects
+        )
+        robot = RobotState(
+            rotation=self._rotation,
+            extension=self._extension,
+            gripper_position=tuple(self._gripper.position),  # type: ignore[arg-type]
+            gripper_velocity=tuple(self._gripper.velocity),  # type: ignore[arg-type]
+        )
+        return SceneState(step=self._step, robot=robot, objects=objects)
+
+    @property
+    def step_count(self) -> int:
+        """Control steps taken since the episode started (carried in the state)."""
+        return self._step
+
+    @property
+    def joints(self) -> tuple[float, float]:
+        """(rotation rad, extension cm)."""
+        return (self._rotation, self._extension)
+
+    def gripper_position(self) -> npt.NDArray[np.float64]:
+        """Where the gripper tip is, in table centimetres."""
+        self._require_ready()
+        return np.array(self._gripper.position, dtype=np.float64)
+
+    def is_success(self) -> bool:
+        """Whether some object is singulated now."""
+        centers = [(body.position.x, body.position.y) for body, _ in self._objects]
+        return is_singulated_centers(centers, self.config.success_distance_cm)
+
+    @property
+    def space(self) -> pymunk.Space:
+        """The live pymunk space (for benchmarks and diagnostics; do not mutate)."""
+        return self._space
+
+
+__all__ = ["SingulationWorld", "home_robot_state"]
