@@ -89,24 +89,45 @@ class SuccessRecord:
 class SurrogateLossRecord:
     """Mean absolute control error of one participant's policy on held-out demonstrations.
 
-    Stored in normalised control units per degree of freedom; `ControlScale` turns them into
-    the millimetres and radians of the paper's Table I. Mean *absolute* error is used (not
-    the training loss 0.5·(ŷ−y)²) because only it has the units the table reports.
+    In the physical units of the paper's Table I: translation (arm extension) in mm,
+    rotation in rad. Mean *absolute* error is meant (not the training loss 0.5·(ŷ−y)²),
+    because only it has the units the table reports; `from_normalised` converts an error
+    measured in normalised control units.
     """
 
     participant: str
     condition: Condition
-    translation_norm: float
-    rotation_norm: float
+    translation_mm: float
+    rotation_rad: float
     n_demos: int = 0
 
     def __post_init__(self) -> None:
         _check_condition(self.condition)
-        for name in ("translation_norm", "rotation_norm"):
+        for name in ("translation_mm", "rotation_rad"):
             value = getattr(self, name)
             _check_finite(name, value)
             if value < 0:
                 raise ValueError(f"{name} must be non-negative, got {value}")
+
+    @classmethod
+    def from_normalised(
+        cls,
+        participant: str,
+        condition: Condition,
+        *,
+        extension_error: float,
+        rotation_error: float,
+        scale: ControlScale,
+        n_demos: int = 0,
+    ) -> SurrogateLossRecord:
+        """Build from mean absolute errors in normalised control units."""
+        return cls(
+            participant,
+            condition,
+            translation_mm=extension_error * scale.extension_mm,
+            rotation_rad=rotation_error * scale.rotation_rad,
+            n_demos=n_demos,
+        )
 
 
 @dataclass(frozen=True)
