@@ -253,19 +253,26 @@ def consistency(data: AnalysisInput) -> ConsistencyResult:
 
 
 def choose_overlay_state(paths: Iterable[GripperPath]) -> OverlayChoice:
-    """The initial state with the most paths of the rarer condition (ties: most paths).
+    """The initial state whose paths Fig. 1 overlays (see `choose_overlay_key`)."""
+    return choose_overlay_key((p.initial_state, p.condition) for p in paths)
+
+
+def choose_overlay_key(trajectories: Iterable[tuple[str, Condition]]) -> OverlayChoice:
+    """The initial state with the most paths of the rarer condition (ties: most paths,
+    then the smallest key, so the choice is deterministic).
 
     Fig. 1 contrasts where HC and RC take the robot from the *same* start, so a state with
-    both conditions beats a state with many paths of one.
+    both conditions beats a state with many paths of one. Takes (state, condition) pairs
+    so the loader can choose before it reads any steps.
     """
     counts: dict[str, dict[Condition, int]] = defaultdict(lambda: {"HC": 0, "RC": 0})
-    for path in paths:
-        counts[path.initial_state][path.condition] += 1
+    for state, condition in trajectories:
+        counts[state][condition] += 1
     if not counts:
         return OverlayChoice(None, 0, 0)
-    best = max(
-        sorted(counts),
-        key=lambda s: (min(counts[s].values()), sum(counts[s].values())),
+    best = min(
+        counts,
+        key=lambda s: (-min(counts[s].values()), -sum(counts[s].values()), s),
     )
     return OverlayChoice(best, counts[best]["HC"], counts[best]["RC"])
 

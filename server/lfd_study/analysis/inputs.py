@@ -10,9 +10,8 @@ units by `ControlScale` where a table reports them, exactly as the policies see 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -21,6 +20,11 @@ Condition = Literal["HC", "RC"]
 CONDITIONS: tuple[Condition, Condition] = ("HC", "RC")
 
 FloatArray = npt.NDArray[np.float64]
+
+
+_HasParticipant = Union[
+    "SuccessRecord", "SurrogateLossRecord", "GripperPath", "QuestionnaireAnswer"
+]
 
 
 def _check_condition(condition: str) -> None:
@@ -207,7 +211,9 @@ class AnalysisInput:
     """Everything the report is computed from, for one study.
 
     `excluded` lists participants left out (e.g. withdrawn), so the report can say so; the
-    loader has already dropped their rows from every other field.
+    loader has already dropped their rows from every other field. The paper ran its
+    consistency study on other sessions (5 of the participants, afterwards), so
+    consistency frames may come from `consistency_participants` as well.
     """
 
     study: str
@@ -218,6 +224,7 @@ class AnalysisInput:
     gripper_paths: tuple[GripperPath, ...] = ()
     questionnaire: tuple[QuestionnaireAnswer, ...] = ()
     excluded: tuple[str, ...] = ()
+    consistency_participants: tuple[str, ...] = ()
     control_scale: ControlScale = ControlScale()
 
     def __post_init__(self) -> None:
@@ -226,15 +233,18 @@ class AnalysisInput:
             raise ValueError("participants must be unique")
         if known & set(self.excluded):
             raise ValueError("a participant cannot be both included and excluded")
-        groups: Sequence[Sequence[object]] = (
-            self.success,
-            self.surrogate_loss,
-            self.consistency,
-            self.gripper_paths,
-            self.questionnaire,
-        )
-        for group in groups:
-            for record in group:
-                code = getattr(record, "participant")  # noqa: B009 - every record has one
-                if code not in known:
-                    raise ValueError(f"{type(record).__name__} for unknown participant {code!r}")
+        records: list[_HasParticipant] = [
+            *self.success,
+            *self.surrogate_loss,
+            *self.gripper_paths,
+            *self.questionnaire,
+        ]
+        for record in records:
+            if record.participant not in known:
+                raise ValueError(
+                    f"{type(record).__name__} for unknown participant {record.participant!r}"
+                )
+        consistency_known = known | set(self.consistency_participants)
+        for frame in self.consistency:
+            if frame.participant not in consistency_known:
+                raise ValueError(f"consistency frame for unknown participant {frame.participant!r}")
