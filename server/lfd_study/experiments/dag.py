@@ -115,7 +115,7 @@ class DagSupervisor:
     def demonstrate(
         self, count: int, rng: np.random.Generator
     ) -> list[LabelledTrajectory[Node, Action]]:
-        demos = []
+        demos: list[LabelledTrajectory[Node, Action]] = []
         for _ in range(count):
             states = roll(supervisor, self.mu, rng)
             demos.append(LabelledTrajectory(tuple(states), self._labels(states), "supervisor"))
