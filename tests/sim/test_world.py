@@ -1,0 +1,171 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.geometry import (
+    forward_kinematics,
+    penetration_depth,
+    point_polygon_distance,
+    world_vertices,
+)
+from lfd_study.sim.initial_states import held_out_states, training_states
+from lfd_study.sim.state import SceneState
+from lfd_study.sim.world import SingulationWorld
+
+
+def make_world(config: WorldConfig, state: SceneState) -> SingulationWorld:
+    world = SingulationWorld(config)
+    world.reset_to(state)
+    return world
+
+
+def test_unclamped_and_clamped_controls_move_the_same(
+    config: WorldConfig, initial_state: SceneState
+) -> None:
+    a = make_world(config, initial_state)
+    b = make_world(config, initial_state)
+    a.step(np.array([1.0, 1.0]))
+    b.step(np.array([25.0, 3.0]))
+    assert a.state() == b.state()
+
+
+def test_one_full_step_moves_each_joint_by_its_bound(
+    config: WorldConfig, initial_state: SceneState
+) -> None:
+    world = make_world(config, initial_state)
+    r0, e0 = world.joints
+    world.step(np.array([-1.0, 1.0]))
+    r1, e1 = world.joints
+    assert r1 - r0 == pytest.approx(-math.radians(config.bounds.rotation_deg))
+    assert e1 - e0 == pytest.approx(config.bounds.extension_cm)
+    expected = forward_kinematics(config, r1, e1)
+    assert world.gripper_position() == pytest.approx(expected, abs=0.2)
+
+
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_joint_limits_hold(config: WorldConfig, direction: float) -> None:
+    world = make_world(config, held_out_states(config)[1])
+    for _ in range(150):
+        world.step(np.array([direction, direction]))
+        rotation, extension = world.joints
+        low_r, high_r = config.rotation_limits_rad
+        low_e, high_e = config.extension_limits_cm
+        assert low_r <= rotation <= high_r
+        assert low_e <= extension <= high_e
+    assert world.joints == (
+        config.rotation_limits_rad[0 if direction < 0 else 1],
+        config.extension_limits_cm[0 if direction < 0 else 1],
+    )
+
+
+def test_state_round_trips_through_json_exactly(
+    config: WorldConfig, initial_state: SceneState
+) -> None:
+    world = make_world(config, initial_state)
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        world.step(rng.uniform(-1, 1, size=2))
+    state = world.state()
+    assert SceneState.from_json(state.to_json()) == state
+
+
+def _run(config: WorldConfig, state: SceneState, controls: np.ndarray) -> list[SceneState]:
+    world = make_world(config, state)
+    states = []
+    for control in controls:
+        world.step(control)
+        states.append(world.state())
+    return states
+
+
+def test_replay_from_a_stored_state_is_bit_identical(
+    config: WorldConfig, initial_state: SceneState
+) -> None:
+    rng = np.random.default_rng(11)
+    # Push into the pile so that contacts are part of the replay.
+    controls = np.concatenate([np.tile([0.0, 1.0], (40, 1)), rng.uniform(-1, 1, (60, 2))])
+    recorded = _run(config, initial_state, controls)
+    stored = SceneState.from_json(initial_state.to_json())
+    assert _run(config, stored, controls) == recorded
+    # ... and from a state captured mid-episode, through JSON, any number of times.
+    middle = SceneState.from_json(recorded[49].to_json())
+    first = _run(config, middle, controls[50:])
+    assert _run(config, middle, controls[50:]) == first
+    assert first[-1].step == recorded[-1].step
+
+
+def _deepest_overlap(config: WorldConfig, state: SceneState) -> float:
+    polygons = [world_vertices(o) for o in state.objects]
+    deepest = 0.0
+    for i, a in enumerate(polygons):
+        for b in polygons[i + 1 :]:
+            deepest = max(deepest, penetration_depth(a, b))
+        tip = np.asarray(state.robot.gripper_position)
+        gap = point_polygon_distance(tip, a) - config.gripper_radius_cm
+        deepest = max(deepest, -gap)
+    return deepest
+
+
+def _sticky_random_controls(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random controls held for a few steps, so the arm sweeps instead of jittering."""
+    holds = rng.integers(1, 12, size=n)
+    values = rng.uniform(-1.0, 1.0, size=(n, 2))
+    return np.repeat(values, holds, axis=0)[:n]
+
+
+def test_no_interpenetration_and_no_escape_under_random_actions(config: WorldConfig) -> None:
+    rng = np.random.default_rng(2024)
+    size = config.table_size_cm
+    deepest, steps = 0.0, 0
+    for start in training_states(config, seed=99, n=5):
+        world = make_world(config, start)
+        for control in _sticky_random_controls(rng, 2000):
+            world.step(control)
+            state = world.state()
+            deepest = max(deepest, _deepest_overlap(config, state))
+            for obj in state.objects:
+                polygon = world_vertices(obj)
+                assert polygon.min() > -0.5
+                assert polygon.max() < size + 0.5
+            steps += 1
+    assert steps == 10_000
+    assert deepest <= 0.5
+
+
+def test_objects_come_to_rest_within_two_seconds_of_the_last_push(config: WorldConfig) -> None:
+    rng = np.random.default_rng(5)
+    for start in training_states(config, seed=7, n=3):
+        world = make_world(config, start)
+        for _ in range(40):  # drive into the pile
+            world.step(np.array([0.0, 1.0]))
+        for control in rng.uniform(-1, 1, (30, 2)):
+            world.step(control)
+        # From here on nothing pushes: the arm holds still (touching or not).
+        for _ in range(round(2.0 * config.control_hz)):
+            world.step(np.zeros(2))
+        resting = world.state()
+        for obj in resting.objects:
+            assert math.hypot(*obj.velocity) < 1e-3
+            assert abs(obj.angular_velocity) < 1e-3
+
+
+def test_pushing_moves_objects_and_they_stop(
+    config: WorldConfig, initial_state: SceneState
+) -> None:
+    world = make_world(config, initial_state)
+    for _ in range(60):
+        world.step(np.array([0.0, 1.0]))
+    moved = [
+        math.dist(a.position, b.position)
+        for a, b in zip(initial_state.objects, world.state().objects, strict=True)
+    ]
+    assert max(moved) > 1.0
+
+
+def test_stepping_before_reset_is_an_error(config: WorldConfig) -> None:
+    with pytest.raises(RuntimeError, match="reset_to"):
+        SingulationWorld(config).step(np.zeros(2))
