@@ -19,7 +19,8 @@ def test_registered_id_makes_the_env() -> None:
     env = gym.make(lfd_study.sim.ENV_ID)
     obs, info = env.reset(seed=0)
     assert obs.shape == (64, 64)
-    assert env.spec is not None and env.spec.max_episode_steps == WorldConfig().horizon
+    assert env.spec is not None
+    assert env.spec.max_episode_steps == WorldConfig().horizon
     assert isinstance(info["state"], SceneState)
 
 
@@ -33,10 +34,13 @@ def test_seeded_resets_repeat(config: WorldConfig) -> None:
 
 def test_reset_from_a_stored_state(config: WorldConfig, initial_state: SceneState) -> None:
     env = SingulationEnv(config)
-    obs, info = env.reset(options={"state": initial_state})
-    assert info["state"] == initial_state and info["success"] is False
-    obs2, _, terminated, truncated, info2 = env.step(np.array([0.0, 1.0], dtype=np.float32))
-    assert info2["state"].step == 1 and not terminated and not truncated
+    _obs, info = env.reset(options={"state": initial_state})
+    assert info["state"] == initial_state
+    assert info["success"] is False
+    _obs2, _, terminated, truncated, info2 = env.step(np.array([0.0, 1.0], dtype=np.float32))
+    assert info2["state"].step == 1
+    assert not terminated
+    assert not truncated
     with pytest.raises(TypeError):
         env.reset(options={"state": initial_state.to_dict()})
 
@@ -52,5 +56,6 @@ def test_render_returns_rgb(initial_state: SceneState) -> None:
     env = SingulationEnv(render_mode="rgb_array", render_size=128)
     env.reset(options={"state": initial_state})
     frame = env.render()
-    assert frame is not None and frame.shape == (128, 128, 3)
+    assert frame is not None
+    assert frame.shape == (128, 128, 3)
     assert SingulationEnv().render() is None

@@ -51,7 +51,8 @@ def test_a_thousand_initial_piles_are_connected_unsingulated_and_valid(
         for i, polygon in enumerate(polygons):
             assert low <= len(polygon) <= high
             assert is_strictly_convex(polygon)
-            assert polygon.min() > 0.0 and polygon.max() < config.table_size_cm
+            assert polygon.min() > 0.0
+            assert polygon.max() < config.table_size_cm
             for other in polygons[i + 1 :]:
                 assert penetration_depth(polygon, other) == 0.0
             tip = np.asarray(state.robot.gripper_position)
@@ -82,10 +83,12 @@ def test_sampling_uses_only_the_given_generator(config: WorldConfig) -> None:
 def test_state_sets_are_fixed_sized_and_disjoint(config: WorldConfig) -> None:
     held_out, benchmark = held_out_states(config), benchmark_states(config)
     training = training_states(config, seed=0, n=100) + training_states(config, seed=1, n=100)
-    assert len(held_out) == 30 and len(benchmark) == 200
+    assert len(held_out) == 30
+    assert len(benchmark) == 200
     keys = [s.to_json() for s in held_out + benchmark + training]
     assert len(set(keys)) == len(keys)
-    assert isinstance(STATE_SET_VERSION, str) and STATE_SET_VERSION
+    assert isinstance(STATE_SET_VERSION, str)
+    assert STATE_SET_VERSION
 
 
 def test_state_sets_are_reproducible(config: WorldConfig) -> None:

@@ -12,7 +12,8 @@ def test_policy_view_is_binary_of_the_configured_size(
     config: WorldConfig, initial_state: SceneState
 ) -> None:
     image = render_policy_view(initial_state, config)
-    assert image.shape == (config.policy_resolution,) * 2 and image.dtype == np.uint8
+    assert image.shape == (config.policy_resolution,) * 2
+    assert image.dtype == np.uint8
     assert set(np.unique(image)) == {0, 255}
     assert render_policy_view(initial_state, config, resolution=96).shape == (96, 96)
 
@@ -69,7 +70,8 @@ def test_color_view_draws_red_objects_and_success_rings(config: WorldConfig) -> 
         objects=(ObjectState(square, (30.0, 60.0), 0.0), ObjectState(square, (80.0, 60.0), 0.0)),
     )
     image = render_color(apart, config, size=256)
-    assert image.shape == (256, 256, 3) and image.dtype == np.uint8
+    assert image.shape == (256, 256, 3)
+    assert image.dtype == np.uint8
     assert np.all(image == OBJECT_RGB, axis=2).sum() > 100
     assert np.all(image == SUCCESS_RGB, axis=2).sum() > 50
     plain = render_color(apart, config, size=256, show_success=False)
