@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from lfd_study.learning.network import Net6
+from lfd_study.learning.network import Float64Head, Net6
 from lfd_study.learning.presets import (
     CnnConfig,
     LinearConfig,
@@ -120,6 +120,7 @@ class CnnPolicy:
         self.net = net.eval()
         self._config = config
         self._metadata = metadata
+        self._head: Float64Head | None = None
 
     @property
     def config(self) -> CnnConfig:
@@ -137,7 +138,12 @@ class CnnPolicy:
         _check_observations(observations, self._config.resolution)
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(observations)).to(self.device)
-            y = self.net(x)
+            if self._config.batch_invariant:
+                if self._head is None:
+                    self._head = Float64Head(self.net)
+                y = self._head(x)
+            else:
+                y = self.net(x)
         out: NDArray[np.float32] = y.cpu().numpy().astype(np.float32, copy=False)
         return out
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 PolicyKind = Literal["cnn", "linear"]
 
@@ -30,6 +30,9 @@ class CnnConfig:
     `input_scale` multiplies the binary {0, 1} image before the convolution; the paper
     feeds {0, 1}. `max_steps` caps SGD steps (the original trained for a fixed number of
     iterations); `patience` epochs without validation improvement stop early.
+    `batch_invariant` runs inference's dense layers in float64 (see `Float64Head`) so that
+    batched and one-by-one rollouts agree exactly; at 250 px that head would weigh 320 MB,
+    so the paper preset infers in float32.
     """
 
     name: str
@@ -47,6 +50,7 @@ class CnnConfig:
     patience: int = 5
     validation_fraction: float = 0.1
     input_scale: float = 1.0
+    batch_invariant: bool = True
     kind: PolicyKind = "cnn"
 
     def __post_init__(self) -> None:
@@ -110,7 +114,10 @@ PolicyConfig = CnnConfig | LinearConfig
 _REGISTRY: dict[str, PolicyConfig] = {}
 
 
-def register_preset(config: PolicyConfig) -> PolicyConfig:
+ConfigT = TypeVar("ConfigT", CnnConfig, LinearConfig)
+
+
+def register_preset(config: ConfigT) -> ConfigT:
     """Make `config` reachable by its name (CLI options, saved policies, the study engine)."""
     if config.name in _REGISTRY and _REGISTRY[config.name] != config:
         raise ValueError(f"a different preset is already registered as {config.name!r}")
@@ -139,7 +146,9 @@ def config_from_dict(data: dict[str, Any]) -> PolicyConfig:
     raise ValueError(f"unknown policy kind {kind!r}")
 
 
-PAPER = register_preset(CnnConfig(name="paper", resolution=250, max_epochs=50, patience=5))
+PAPER = register_preset(
+    CnnConfig(name="paper", resolution=250, max_epochs=50, patience=5, batch_invariant=False)
+)
 
 FAST_PRESET_NOTES = """\
 fast: the paper's net6 at 64x64 input (not 250x250). Deviations, all measured on the
