@@ -10,6 +10,7 @@ from __future__ import annotations
 import typer
 
 from lfd_study.cli import (
+    admin_cmd,
     analysis_cmd,
     experiments_cmd,
     learn_cmd,
@@ -26,7 +27,15 @@ app = typer.Typer(
     pretty_exceptions_show_locals=False,
 )
 
-for _module in (sim_cmd, learn_cmd, experiments_cmd, store_cmd, serve_cmd, analysis_cmd):
+for _module in (
+    sim_cmd,
+    learn_cmd,
+    experiments_cmd,
+    store_cmd,
+    serve_cmd,
+    analysis_cmd,
+    admin_cmd,
+):
     _module.register(app)
 
 
