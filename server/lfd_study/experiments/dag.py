@@ -200,9 +200,10 @@ class DagResult:
     def ms(self) -> np.ndarray:
         return np.arange(1, self.config.max_initial_demos + 1)
 
-    def rows(self) -> list[dict[str, object]]:
+    def rows(self) -> list[dict[str, float]]:
+        """One row per m: measured rates (with binomial SE) next to the theory's values."""
         mu, k, n = self.config.mu, self.config.iterations, self.config.seeds
-        rows: list[dict[str, object]] = []
+        rows: list[dict[str, float]] = []
         for i, m in enumerate(self.ms):
             m = int(m)
             rc, hc = self.rc_final_wrong[i].mean(), self.hc_final_wrong[i].mean()
@@ -238,7 +239,7 @@ class DagResult:
             "seeds": self.config.seeds,
             "iterations": self.config.iterations,
             "tie_rule": "ties go to L",
-            "by_m": {str(row["m"]): {k: round(float(row[k]), 5) for k in keys} for row in rows},  # type: ignore[arg-type]
+            "by_m": {str(row["m"]): {k: round(row[k], 5) for k in keys} for row in rows},
             "hc_failures_total": int(self.hc_final_wrong.sum()),
         }
 
@@ -286,7 +287,7 @@ def write_outputs(result: DagResult, out: Path) -> dict[str, Path]:
     x = result.ms
 
     def column(key: str) -> np.ndarray:
-        return np.array([float(row[key]) for row in rows])  # type: ignore[arg-type]
+        return np.array([row[key] for row in rows])
 
     curves = [
         Curve(
