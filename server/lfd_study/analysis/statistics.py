@@ -81,6 +81,10 @@ def summarize(values: ArrayLike) -> Summary:
     if n == 1:
         return Summary(1, mean, math.nan, math.nan)
     sd = float(np.std(x, ddof=1))
+    if sd <= 1e-12 * abs(mean):
+        # Equal values read back through unit conversions differ in the last bit; report the
+        # spread they really have (none) rather than 1e-18.
+        sd = 0.0
     return Summary(n, mean, sd, sd / math.sqrt(n))
 
 
