@@ -1,0 +1,180 @@
+"""What training and evaluation jobs, and RC rollouts, need from a learner.
+
+The worker talks to a :class:`LearningBackend`; :mod:`lfd_study.study.torch_backend` wires
+the project's CNN (``lfd_study.learning``). :class:`FeatureRidgeBackend` is a real but tiny
+learner — ridge regression on hand-made scene features — that trains in milliseconds; the
+store's tests and quick simulations use it so that they exercise the whole pipeline without
+spending minutes in torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+import io
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lfd_study.study.protocol import Settings
+
+Control = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class DemoTrajectory:
+    """One demonstration as training data: states (SceneState JSON) and their controls."""
+
+    trajectory_id: int
+    kind: str
+    states: list[str]
+    controls: list[Control]
+
+
+@dataclass(frozen=True)
+class TrainProgress:
+    epoch: int
+    max_epochs: int
+    train_loss: float | None
+    validation_loss: float | None
+
+
+@dataclass(frozen=True)
+class TrainOutcome:
+    model: Any
+    metrics: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    success: bool
+    steps: int
+
+
+class Controller(Protocol):
+    def __call__(self, state_json: str) -> Control: ...
+
+
+class LearningBackend(Protocol):
+    """Train, save, evaluate and run policies. Implementations must be deterministic in seed."""
+
+    name: str
+    code_version: str
+
+    def train(
+        self,
+        demos: Sequence[DemoTrajectory],
+        *,
+        preset: str,
+        seed: int,
+        settings: Settings,
+        progress: Callable[[TrainProgress], None],
+    ) -> TrainOutcome: ...
+
+    def save(self, model: Any, path: Path) -> None:
+        """Write the model to `path` (the caller makes the write atomic)."""
+        ...
+
+    def evaluate(
+        self, weights: Path, *, preset: str, states: Sequence[str], settings: Settings
+    ) -> list[EpisodeResult]: ...
+
+    def controller(self, weights: Path, *, preset: str, settings: Settings) -> Controller: ...
+
+
+def scene_features(state_json: str) -> NDArray[np.float64]:
+    """Gripper pose and each object's offset from the gripper, objects sorted by distance."""
+    data = json.loads(state_json)
+    robot = data["robot"]
+    gx, gy = robot["gripper_position"]
+    centres = []
+    for obj in data["objects"]:
+        centre = np.asarray(obj["position"], dtype=np.float64)
+        centres.append(centre - (gx, gy))
+    centres.sort(key=lambda c: float(np.hypot(*c)))
+    feats = [1.0, robot["rotation"], robot["extension"] / 50.0, gx / 100.0, gy / 100.0]
+    for c in centres:
+        feats.extend([c[0] / 50.0, c[1] / 50.0])
+    mean = np.mean(centres, axis=0)
+    feats.extend([mean[0] / 50.0, mean[1] / 50.0])
+    return np.asarray(feats, dtype=np.float64)
+
+
+class FeatureRidgeBackend:
+    """Ridge regression from :func:`scene_features` to normalised controls."""
+
+    name = "feature_ridge"
+    code_version = "feature_ridge-1"
+
+    def __init__(self, alpha: float = 1e-2) -> None:
+        self.alpha = alpha
+
+    def train(
+        self,
+        demos: Sequence[DemoTrajectory],
+        *,
+        preset: str,
+        seed: int,
+        settings: Settings,
+        progress: Callable[[TrainProgress], None],
+    ) -> TrainOutcome:
+        x = np.array([scene_features(s) for d in demos for s in d.states])
+        y = np.array([c for d in demos for c in d.controls], dtype=np.float64)
+        if len(x) == 0:
+            raise ValueError("cannot train on an empty dataset")
+        progress(TrainProgress(0, 1, None, None))
+        a = x.T @ x + self.alpha * np.eye(x.shape[1])
+        w = np.linalg.solve(a, x.T @ y)
+        loss = float(np.mean((np.clip(x @ w, -1, 1) - y) ** 2))
+        progress(TrainProgress(1, 1, loss, None))
+        return TrainOutcome(w, {"train_loss": loss, "pairs": len(x), "trajectories": len(demos)})
+
+    def save(self, model: Any, path: Path) -> None:
+        buffer = io.BytesIO()
+        np.save(buffer, np.asarray(model), allow_pickle=False)
+        path.write_bytes(buffer.getvalue())
+
+    def _load(self, weights: Path) -> NDArray[np.float64]:
+        return np.load(io.BytesIO(weights.read_bytes()), allow_pickle=False)  # type: ignore[no-any-return]
+
+    def controller(self, weights: Path, *, preset: str, settings: Settings) -> Controller:
+        w = self._load(weights)
+
+        def act(state_json: str) -> Control:
+            u = np.clip(scene_features(state_json) @ w, -1.0, 1.0)
+            return float(u[0]), float(u[1])
+
+        return act
+
+    def evaluate(
+        self, weights: Path, *, preset: str, states: Sequence[str], settings: Settings
+    ) -> list[EpisodeResult]:
+        from lfd_study.study.world import rollout, world_config
+
+        act = self.controller(weights, preset=preset, settings=settings)
+        config = world_config(settings)
+        out = []
+        for state in states:
+            result = rollout(config, state, lambda s: act(s.to_json()))
+            out.append(EpisodeResult(result.success, len(result.controls)))
+        return out
+
+
+def load_backend(spec: str) -> LearningBackend:
+    """``"torch"`` (the project's CNN), ``"feature_ridge"``, or ``"module:factory"``."""
+    if spec == "feature_ridge":
+        return FeatureRidgeBackend()
+    if spec == "torch":
+        from lfd_study.study.torch_backend import TorchBackend
+
+        return TorchBackend()
+    module_name, _, attr = spec.partition(":")
+    if not attr:
+        raise ValueError(f"unknown learning backend {spec!r}")
+    factory = getattr(importlib.import_module(module_name), attr)
+    backend: LearningBackend = factory()
+    return backend

@@ -1,0 +1,233 @@
+"""Queries of the study store. Services call these; nothing here commits."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from lfd_study.db.models import (
+    Evaluation,
+    Job,
+    JobKind,
+    JobStatus,
+    Label,
+    OrderAssignment,
+    Participant,
+    ParticipantSession,
+    PhaseProgress,
+    Policy,
+    QuestionnaireAnswer,
+    Step,
+    Study,
+    Trajectory,
+    TrajectoryKind,
+    TrajectoryStatus,
+)
+
+DEMO_KINDS = (TrajectoryKind.HC_DEMO, TrajectoryKind.RC_ROLLOUT)
+
+
+def get_study(session: Session, study_id: int) -> Study | None:
+    return session.get(Study, study_id)
+
+
+def list_studies(session: Session) -> Sequence[Study]:
+    return session.scalars(select(Study).order_by(Study.id)).all()
+
+
+def get_participant(session: Session, participant_id: int) -> Participant | None:
+    return session.get(Participant, participant_id)
+
+
+def participant_by_token_hash(session: Session, token_sha256: str) -> Participant | None:
+    return session.scalars(
+        select(Participant).where(Participant.token_sha256 == token_sha256)
+    ).one_or_none()
+
+
+def participants_of(session: Session, study_id: int) -> Sequence[Participant]:
+    return session.scalars(
+        select(Participant).where(Participant.study_id == study_id).order_by(Participant.enrol_seq)
+    ).all()
+
+
+def next_enrol_seq(session: Session, study_id: int) -> int:
+    current = session.scalar(
+        select(func.max(Participant.enrol_seq)).where(Participant.study_id == study_id)
+    )
+    return 0 if current is None else current + 1
+
+
+def current_order(session: Session, participant_id: int) -> OrderAssignment | None:
+    return session.scalars(
+        select(OrderAssignment)
+        .where(OrderAssignment.participant_id == participant_id)
+        .order_by(OrderAssignment.seq.desc())
+        .limit(1)
+    ).one_or_none()
+
+
+def phase_progress(session: Session, participant_id: int, phase_index: int) -> PhaseProgress | None:
+    return session.scalars(
+        select(PhaseProgress).where(
+            PhaseProgress.participant_id == participant_id,
+            PhaseProgress.phase_index == phase_index,
+        )
+    ).one_or_none()
+
+
+def active_session(session: Session, participant_id: int) -> ParticipantSession | None:
+    return session.scalars(
+        select(ParticipantSession).where(ParticipantSession.active_participant_id == participant_id)
+    ).one_or_none()
+
+
+def get_trajectory(session: Session, trajectory_id: int) -> Trajectory | None:
+    return session.get(Trajectory, trajectory_id)
+
+
+def phase_trajectories(
+    session: Session, participant_id: int, phase_index: int
+) -> Sequence[Trajectory]:
+    return session.scalars(
+        select(Trajectory)
+        .where(Trajectory.participant_id == participant_id, Trajectory.phase_index == phase_index)
+        .order_by(Trajectory.slot, Trajectory.attempt)
+    ).all()
+
+
+def recording_trajectories(session: Session) -> Sequence[Trajectory]:
+    return session.scalars(
+        select(Trajectory).where(Trajectory.status == TrajectoryStatus.RECORDING)
+    ).all()
+
+
+def kept_demos(session: Session, participant_id: int) -> Sequence[Trajectory]:
+    """Kept demonstrations (HC demos and labelled RC rollouts) in collection order."""
+    return session.scalars(
+        select(Trajectory)
+        .where(
+            Trajectory.participant_id == participant_id,
+            Trajectory.kind.in_(DEMO_KINDS),
+            Trajectory.kept.is_(True),
+        )
+        .order_by(Trajectory.phase_index, Trajectory.slot)
+    ).all()
+
+
+def participant_trajectories(session: Session, participant_id: int) -> Sequence[Trajectory]:
+    return session.scalars(
+        select(Trajectory)
+        .where(Trajectory.participant_id == participant_id)
+        .order_by(Trajectory.id)
+    ).all()
+
+
+def max_step_t(session: Session, trajectory_id: int) -> int | None:
+    return session.scalar(select(func.max(Step.t)).where(Step.trajectory_id == trajectory_id))
+
+
+def steps_between(session: Session, trajectory_id: int, t_min: int, t_max: int) -> Sequence[Step]:
+    return session.scalars(
+        select(Step)
+        .where(Step.trajectory_id == trajectory_id, Step.t >= t_min, Step.t <= t_max)
+        .order_by(Step.t)
+    ).all()
+
+
+def trajectory_steps(session: Session, trajectory_id: int) -> Sequence[Step]:
+    return session.scalars(
+        select(Step).where(Step.trajectory_id == trajectory_id).order_by(Step.t)
+    ).all()
+
+
+def step_at(session: Session, trajectory_id: int, t: int) -> Step | None:
+    return session.scalars(
+        select(Step).where(Step.trajectory_id == trajectory_id, Step.t == t)
+    ).one_or_none()
+
+
+def step_count(session: Session, trajectory_id: int) -> int:
+    return session.scalar(select(func.count()).where(Step.trajectory_id == trajectory_id)) or 0
+
+
+def label_versions(session: Session, trajectory_id: int, t: int) -> Sequence[Label]:
+    return session.scalars(
+        select(Label)
+        .where(Label.trajectory_id == trajectory_id, Label.t == t)
+        .order_by(Label.revision)
+    ).all()
+
+
+def latest_labels(session: Session, trajectory_id: int) -> dict[int, Label]:
+    """The current (highest-revision) label for each labelled step."""
+    latest: dict[int, Label] = {}
+    for label in session.scalars(
+        select(Label).where(Label.trajectory_id == trajectory_id).order_by(Label.t, Label.revision)
+    ):
+        latest[label.t] = label
+    return latest
+
+
+def labelled_step_count(session: Session, trajectory_id: int) -> int:
+    return (
+        session.scalar(
+            select(func.count(func.distinct(Label.t))).where(Label.trajectory_id == trajectory_id)
+        )
+        or 0
+    )
+
+
+def questionnaire_answers(
+    session: Session, participant_id: int, phase_index: int
+) -> Sequence[QuestionnaireAnswer]:
+    return session.scalars(
+        select(QuestionnaireAnswer).where(
+            QuestionnaireAnswer.participant_id == participant_id,
+            QuestionnaireAnswer.phase_index == phase_index,
+        )
+    ).all()
+
+
+def policy_for(
+    session: Session, participant_id: int, condition: str, n_demos: int
+) -> Policy | None:
+    return session.scalars(
+        select(Policy).where(
+            Policy.participant_id == participant_id,
+            Policy.condition == condition,
+            Policy.n_demos == n_demos,
+        )
+    ).one_or_none()
+
+
+def participant_policies(session: Session, participant_id: int) -> Sequence[Policy]:
+    return session.scalars(
+        select(Policy).where(Policy.participant_id == participant_id).order_by(Policy.id)
+    ).all()
+
+
+def evaluation_count(session: Session, policy_id: int) -> int:
+    return session.scalar(select(func.count()).where(Evaluation.policy_id == policy_id)) or 0
+
+
+def job_by_key(session: Session, dedupe_key: str) -> Job | None:
+    return session.scalars(select(Job).where(Job.dedupe_key == dedupe_key)).one_or_none()
+
+
+def participant_jobs(session: Session, participant_id: int) -> Sequence[Job]:
+    return session.scalars(
+        select(Job).where(Job.participant_id == participant_id).order_by(Job.id)
+    ).all()
+
+
+def open_jobs(session: Session, participant_id: int, kind: JobKind | None = None) -> Sequence[Job]:
+    query = select(Job).where(
+        Job.participant_id == participant_id,
+        Job.status.in_((JobStatus.QUEUED, JobStatus.RUNNING)),
+    )
+    if kind is not None:
+        query = query.where(Job.kind == kind)
+    return session.scalars(query.order_by(Job.id)).all()

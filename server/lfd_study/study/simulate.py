@@ -1,0 +1,329 @@
+"""Synthetic participants taking part through the engine, on a real database.
+
+Each synthetic participant is the scripted supervisor seen through noise models: an
+unsteady hand when teleoperating (Gaussian), and when labelling a replay the retroactive
+model (turned, shortened, sometimes missing arrows) — the paper's explanation of why RC
+underperformed with people. They go through every phase of the protocol the way a browser
+would: the same engine calls, in the same transactions, committed before the next call.
+
+Participants are driven round-robin, one task each per turn, so that while one waits for
+its policy to train the others keep demonstrating; workers (threads here, or
+``lfd-study worker`` processes) train and evaluate meanwhile.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from lfd_study.db.engine import unit_of_work
+from lfd_study.db.models import Evaluation, Participant, Policy
+from lfd_study.sim.state import SceneState
+from lfd_study.sim.world import SingulationWorld
+from lfd_study.study import engine
+from lfd_study.study.protocol import Protocol, Settings
+from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.world import world_config
+from lfd_study.supervisors import GaussianLabelNoise, RetroactiveLabelNoise, ScriptedSupervisor
+
+log = logging.getLogger(__name__)
+
+STEP_BATCH = 3  # steps per record_steps call: ~300 ms of teleoperation at 10 Hz
+
+
+@dataclass(frozen=True)
+class NoiseProfile:
+    teleop_std: float
+    label_angle_std_rad: float
+    label_shrink: float
+    label_missing_p: float
+
+    @staticmethod
+    def draw(rng: np.random.Generator) -> NoiseProfile:
+        return NoiseProfile(
+            teleop_std=float(rng.uniform(0.05, 0.2)),
+            label_angle_std_rad=float(rng.uniform(0.3, 0.8)),
+            label_shrink=float(rng.uniform(0.6, 0.9)),
+            label_missing_p=float(rng.uniform(0.0, 0.1)),
+        )
+
+
+@dataclass
+class SyntheticParticipant:
+    participant_id: int
+    code: str
+    block_order: list[str]
+    profile: NoiseProfile
+    rng: np.random.Generator
+    done: bool = False
+    tasks: int = 0
+    waiting_since: float | None = None
+
+
+@dataclass
+class SimulationReport:
+    study_id: int
+    participants: list[dict[str, Any]]
+    success: dict[str, dict[str, dict[int, float]]]  # code -> condition -> n_demos -> rate
+    wall_s: float
+    order_counts: dict[str, int] = field(default_factory=dict)
+
+
+ProgressHook = Callable[[str, int, int], None]
+
+
+class Simulation:
+    def __init__(
+        self,
+        factory: sessionmaker[Session],
+        runtime: SimRuntime,
+        settings: Settings,
+        *,
+        progress: ProgressHook | None = None,
+    ) -> None:
+        self.factory = factory
+        self.runtime = runtime
+        self.settings = settings
+        self.config = world_config(settings)
+        self.supervisor = ScriptedSupervisor(self.config)
+        self.progress = progress
+
+    # -- one task ------------------------------------------------------------------------
+
+    def step(self, p: SyntheticParticipant) -> bool:
+        """Do the participant's current task; False when they must wait (training)."""
+        with unit_of_work(self.factory) as s:
+            task = engine.get_current_task(s, p.participant_id)
+        kind, index = task.kind, task.phase_index
+        if kind in ("done", "withdrawn"):
+            p.done = True
+            return True
+        assert index is not None
+        if kind == "wait_training":
+            return False
+        p.tasks += 1
+        if kind == "consent":
+            with unit_of_work(self.factory) as s:
+                engine.give_consent(s, p.participant_id, index, task.data["version"])
+        elif kind == "instructions":
+            with unit_of_work(self.factory) as s:
+                engine.complete_phase(s, p.participant_id, index)
+        elif kind == "watch_robot":
+            with unit_of_work(self.factory) as s:
+                if task.data["needs_rollout"]:
+                    self._robot_rollout(p, index)
+                else:
+                    engine.complete_phase(s, p.participant_id, index)
+        elif kind == "teleop":
+            self._teleoperate(p, index)
+        elif kind == "review":
+            with unit_of_work(self.factory) as s:
+                engine.decide_trajectory(s, task.data["trajectory_id"], redo=True)
+        elif kind == "label":
+            self._label(p, task)
+        elif kind == "questionnaire":
+            self._questionnaire(p, task)
+        else:  # pragma: no cover - a new task kind the simulator does not know
+            raise RuntimeError(f"synthetic participants cannot do a {kind!r} task")
+        return True
+
+    def _robot_rollout(self, p: SyntheticParticipant, index: int) -> engine.TrajectoryInfo:
+        with unit_of_work(self.factory) as s:
+            plan = engine.plan_robot_rollout(s, p.participant_id, index)
+        if plan.existing_trajectory_id is not None:
+            with unit_of_work(self.factory) as s:
+                return engine.store_robot_rollout(s, plan, engine.RolloutResult([], [], False))
+        result = engine.execute_rollout(plan, self.runtime)  # outside any transaction
+        with unit_of_work(self.factory) as s:
+            return engine.store_robot_rollout(s, plan, result)
+
+    def _teleoperate(self, p: SyntheticParticipant, index: int) -> None:
+        with unit_of_work(self.factory) as s:
+            info = engine.start_trajectory(s, p.participant_id, index)
+        world = SingulationWorld(self.config)
+        world.reset_to(SceneState.from_json(info.initial_state))
+        noise = GaussianLabelNoise(p.profile.teleop_std, p.rng)
+        batch: list[engine.StepIn] = []
+        t = 0
+        while t < self.config.horizon and not world.is_success():
+            state = world.state()
+            u = noise.apply(self.supervisor.act(state))
+            assert u is not None
+            control = (float(u[0]), float(u[1]))
+            batch.append(
+                engine.StepIn(
+                    t=t,
+                    state=state.to_json(),
+                    control=control,
+                    raw_input={"device": "synthetic", "axes": list(control)},
+                )
+            )
+            world.step(np.array(control))
+            t += 1
+            if len(batch) >= STEP_BATCH:
+                self._flush(info.trajectory_id, batch)
+        if batch:
+            self._flush(info.trajectory_id, batch)
+        with unit_of_work(self.factory) as s:
+            engine.finish_trajectory(s, info.trajectory_id, success=world.is_success())
+
+    def _flush(self, trajectory_id: int, batch: list[engine.StepIn]) -> None:
+        with unit_of_work(self.factory) as s:
+            ack = engine.record_steps(s, trajectory_id, batch)
+        assert ack.highest_t == batch[-1].t
+        batch.clear()
+
+    def _label(self, p: SyntheticParticipant, task: engine.Task) -> None:
+        index = task.phase_index
+        assert index is not None
+        info = task.data.get("trajectory")
+        if info is None:
+            if task.phase_kind == "consistency_relabel":
+                with unit_of_work(self.factory) as s:
+                    info = engine.start_relabel(s, p.participant_id, index)
+            else:
+                info = self._robot_rollout(p, index)
+        assert isinstance(info, engine.TrajectoryInfo)
+        noise = RetroactiveLabelNoise(
+            p.profile.label_angle_std_rad, p.profile.label_shrink, p.profile.label_missing_p, p.rng
+        )
+        with unit_of_work(self.factory) as s:
+            from lfd_study.study import repository as repo
+
+            steps = [(st.t, st.state) for st in repo.trajectory_steps(s, info.trajectory_id)]
+            labelled = set(repo.latest_labels(s, info.trajectory_id))
+        states = [SceneState.from_json(state) for _, state in steps]
+        wanted = self.supervisor.label_states(states)
+        pending: list[tuple[int, tuple[float, float]]] = []
+        for (t, _), u in zip(steps, wanted, strict=True):
+            if t in labelled:
+                continue
+            label = noise.apply(u)
+            if label is not None:
+                pending.append((t, (float(label[0]), float(label[1]))))
+        # Labels are saved as they are given: one small transaction per few labels.
+        for start in range(0, len(pending), 10):
+            with unit_of_work(self.factory) as s:
+                for t, (rot, ext) in pending[start : start + 10]:
+                    engine.record_label(s, info.trajectory_id, t, rot, ext)
+        try:
+            with unit_of_work(self.factory) as s:
+                engine.finish_labelling(s, info.trajectory_id)
+        except engine.Conflict:
+            pass  # the rule is not met yet: the next turn labels the frames still missing
+
+    def _questionnaire(self, p: SyntheticParticipant, task: engine.Task) -> None:
+        assert task.phase_index is not None
+        answers: dict[str, Any] = {}
+        for item in task.data["items"]:
+            if item["type"] == "text":
+                answers[item["id"]] = "" if p.rng.random() < 0.5 else "=synthetic comment"
+            else:
+                steps = round((item["max"] - item["min"]) / item["step"])
+                answers[item["id"]] = item["min"] + item["step"] * int(p.rng.integers(0, steps + 1))
+        with unit_of_work(self.factory) as s:
+            engine.answer_questionnaire(s, p.participant_id, task.phase_index, answers)
+
+    # -- the whole study -----------------------------------------------------------------
+
+    def run(
+        self,
+        participants: list[SyntheticParticipant],
+        *,
+        poll_s: float = 0.2,
+        timeout_s: float = 3600.0,
+    ) -> None:
+        started = time.monotonic()
+        while not all(p.done for p in participants):
+            progressed = False
+            for p in participants:
+                if p.done:
+                    continue
+                if self.step(p):
+                    progressed = True
+                if self.progress:
+                    self.progress(p.code, p.tasks, 0)
+            if not progressed:
+                if time.monotonic() - started > timeout_s:
+                    raise TimeoutError("synthetic participants still waiting for training")
+                time.sleep(poll_s)
+
+
+def success_table(session: Session, study_id: int) -> dict[str, dict[str, dict[int, float]]]:
+    """Success rate on the held-out set per participant code, condition and n_demos."""
+    rows = session.execute(
+        select(Participant.code, Policy.condition, Policy.n_demos, Evaluation.success)
+        .join(Policy, Policy.participant_id == Participant.id)
+        .join(Evaluation, Evaluation.policy_id == Policy.id)
+        .where(Participant.study_id == study_id)
+    ).all()
+    counts: dict[tuple[str, str, int], list[int]] = {}
+    for code, condition, n, success in rows:
+        counts.setdefault((code, condition, n), []).append(int(success))
+    table: dict[str, dict[str, dict[int, float]]] = {}
+    for (code, condition, n), values in sorted(counts.items()):
+        table.setdefault(code, {}).setdefault(condition, {})[n] = sum(values) / len(values)
+    return table
+
+
+def simulate_study(
+    factory: sessionmaker[Session],
+    protocol: Protocol,
+    source: str,
+    *,
+    n_participants: int,
+    runtime: SimRuntime,
+    seed: int = 0,
+    progress: ProgressHook | None = None,
+    timeout_s: float = 3600.0,
+) -> SimulationReport:
+    """Create a study, enrol `n_participants` and run them all to the end."""
+    started = time.perf_counter()
+    with unit_of_work(factory) as s:
+        study = engine.create_study(
+            s, protocol, source, name=f"simulated {protocol.name}", actor="simulate"
+        )
+        enrolments = engine.enrol(s, study.id, n_participants, actor="simulate")
+        study_id = study.id
+    root = np.random.SeedSequence(seed)
+    participants = []
+    for e, child in zip(enrolments, root.spawn(len(enrolments)), strict=True):
+        rng = np.random.default_rng(child)
+        participants.append(
+            SyntheticParticipant(
+                e.participant_id, e.code, e.block_order, NoiseProfile.draw(rng), rng
+            )
+        )
+    sim = Simulation(factory, runtime, protocol.settings, progress=progress)
+    sim.run(participants, timeout_s=timeout_s)
+    with unit_of_work(factory) as s:
+        table = success_table(s, study_id)
+        status = engine.study_status(s, study_id)
+    return SimulationReport(
+        study_id=study_id,
+        participants=[
+            {
+                "code": p.code,
+                "block_order": p.block_order,
+                "tasks": p.tasks,
+                "profile": p.profile.__dict__,
+            }
+            for p in participants
+        ],
+        success=table,
+        wall_s=time.perf_counter() - started,
+        order_counts=status.order_counts,
+    )
+
+
+def ensure_policy_dir(path: Path) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    return path
