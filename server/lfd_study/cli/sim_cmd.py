@@ -1,9 +1,129 @@
-"""Commands of this group are registered on the main app by `register`."""
+"""`lfd-study sim`: run the scripted supervisor on the benchmark states.
+
+Prints the success rate and the simulation speed; can write a colour video or a single
+frame of one episode (for the README and for eyeballing the supervisor).
+"""
 
 from __future__ import annotations
 
+import json
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
 import typer
+
+if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
+
+    from lfd_study.sim.config import WorldConfig
+    from lfd_study.sim.state import SceneState
+    from lfd_study.supervisors.rollout import Rollout
 
 
 def register(app: typer.Typer) -> None:
-    """Add this group's commands to `app` (filled in by the owning subpackage's work)."""
+    """Add the `sim` command to `app`."""
+    app.command("sim")(sim)
+
+
+def sim(
+    episodes: Annotated[
+        int, typer.Option("--episodes", "-n", min=1, help="Benchmark states to run (max 200).")
+    ] = 200,
+    horizon: Annotated[
+        int | None, typer.Option(help="Steps per episode (default: config).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    video: Annotated[Path | None, typer.Option(help="Write an mp4 of one episode here.")] = None,
+    png: Annotated[Path | None, typer.Option(help="Write one frame (PNG) here.")] = None,
+    episode: Annotated[int, typer.Option(help="Which episode --video/--png show.")] = 0,
+    frame: Annotated[int, typer.Option(help="Which step --png shows (-1: the last).")] = -1,
+    size: Annotated[int, typer.Option(help="Video/PNG size in pixels.")] = 512,
+) -> None:
+    """Run the scripted supervisor on the benchmark states and report its success rate."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from lfd_study.sim.config import WorldConfig
+    from lfd_study.sim.initial_states import STATE_SET_VERSION, benchmark_states
+    from lfd_study.supervisors import ScriptedSupervisor
+    from lfd_study.supervisors.rollout import rollout
+
+    config = WorldConfig() if horizon is None else WorldConfig(horizon=horizon)
+    states = benchmark_states(config)[:episodes]
+    supervisor = ScriptedSupervisor(config)
+    results = []
+    started = time.perf_counter()
+    with Progress(console=Console(stderr=True), transient=as_json) as progress:
+        task = progress.add_task("supervisor episodes", total=len(states))
+        for state in states:
+            results.append(rollout(config, state, supervisor.act))
+            progress.advance(task)
+    elapsed = time.perf_counter() - started
+
+    steps = sum(r.steps for r in results)
+    successes = sum(r.success for r in results)
+    report = {
+        "episodes": len(results),
+        "successes": successes,
+        "success_rate": successes / len(results),
+        "mean_steps": steps / len(results),
+        "horizon": config.horizon,
+        "steps_per_s": steps / elapsed if elapsed > 0 else 0.0,
+        "state_set_version": STATE_SET_VERSION,
+        "failed_episodes": [i for i, r in enumerate(results) if not r.success],
+    }
+    if not 0 <= episode < len(results):
+        raise typer.BadParameter(f"--episode must be in [0, {len(results)})")
+    shown = results[episode]
+    if video is not None:
+        _write_video(video, shown, config, size)
+        report["video"] = str(video)
+    if png is not None:
+        _write_png(png, shown.states[frame], config, size)
+        report["png"] = str(png)
+
+    if as_json:
+        typer.echo(json.dumps(report))
+    else:
+        console = Console()
+        console.print(
+            f"success {successes}/{len(results)} = [bold]{report['success_rate']:.3f}[/bold]"
+            f"  mean steps {report['mean_steps']:.1f}/{config.horizon}"
+            f"  supervisor+sim {report['steps_per_s']:.0f} steps/s"
+        )
+
+
+def _bgr(image: npt.NDArray[np.uint8]) -> npt.NDArray[np.uint8]:
+    import cv2
+    import numpy as np
+
+    return np.asarray(cv2.cvtColor(image, cv2.COLOR_RGB2BGR), dtype=np.uint8)
+
+
+def _write_video(path: Path, result: Rollout, config: WorldConfig, size: int) -> None:
+    import cv2
+
+    from lfd_study.sim.render import render_color
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fourcc = cv2.VideoWriter.fourcc(*"mp4v")
+    writer = cv2.VideoWriter(str(path), fourcc, config.control_hz, (size, size))
+    if not writer.isOpened():
+        raise typer.BadParameter(f"cannot write a video to {path}")
+    try:
+        for state in result.states:
+            writer.write(_bgr(render_color(state, config, size)))
+    finally:
+        writer.release()
+
+
+def _write_png(path: Path, state: SceneState, config: WorldConfig, size: int) -> None:
+    import cv2
+
+    from lfd_study.sim.render import render_color
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), _bgr(render_color(state, config, size))):
+        raise typer.BadParameter(f"cannot write an image to {path}")
