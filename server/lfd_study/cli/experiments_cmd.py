@@ -42,7 +42,7 @@ def register(app: typer.Typer) -> None:
 
 
 @contextmanager
-def _progress(label: str, total: int, quiet: bool) -> Iterator[Callable[[int], None]]:
+def _progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
     """A rich bar on stderr, so that `--json` output on stdout stays parseable."""
     console = Console(stderr=True)
     columns = (
@@ -51,7 +51,7 @@ def _progress(label: str, total: int, quiet: bool) -> Iterator[Callable[[int], N
         MofNCompleteColumn(),
         TimeElapsedColumn(),
     )
-    with Progress(*columns, console=console, disable=quiet, transient=False) as progress:
+    with Progress(*columns, console=console, transient=False) as progress:
         task = progress.add_task(label, total=total)
         yield lambda n: progress.advance(task, n)
 
@@ -91,7 +91,7 @@ def gridworld(
         counts = (*(c for c in config.demo_counts if c < max_demos), max_demos)
         config = replace(config, demo_counts=counts)
     start = time.perf_counter()
-    with _progress("grid world environments", config.environments, as_json) as advance:
+    with _progress("grid world environments", config.environments) as advance:
         result = gw.run_gridworld(config, np.random.default_rng(seed), advance)
     paths = gw.write_outputs(result, out)
     summary = {"seed": seed, **result.summary(), "wall_s": round(time.perf_counter() - start, 2)}
@@ -124,7 +124,7 @@ def pointmass(
         eval_rollouts=eval_rollouts or config.eval_rollouts,
     )
     start = time.perf_counter()
-    with _progress("point-mass trials", config.trials, as_json) as advance:
+    with _progress("point-mass trials", config.trials) as advance:
         result = pm.run_pointmass(config, np.random.default_rng(seed), advance)
     paths = pm.write_outputs(result, out)
     summary = {"seed": seed, **result.summary(), "wall_s": round(time.perf_counter() - start, 2)}
@@ -133,7 +133,7 @@ def pointmass(
 
 def dag(
     seed: SeedOpt = 0,
-    seeds: Annotated[int | None, typer.Option(help="Runs per m (4000).")] = None,
+    seeds: Annotated[int | None, typer.Option(help="Runs per m (2000).")] = None,
     max_m: Annotated[int | None, typer.Option(help="Largest number of initial demos (20).")] = None,
     iterations: Annotated[
         int | None, typer.Option(help="RC iterations after the m demos (20).")
@@ -157,7 +157,7 @@ def dag(
         mu=mu if mu is not None else config.mu,
     )
     start = time.perf_counter()
-    with _progress("DAG: values of m", config.max_initial_demos, as_json) as advance:
+    with _progress("DAG: values of m", config.max_initial_demos) as advance:
         result = dg.run_dag(config, np.random.default_rng(seed), advance)
     paths = dg.write_outputs(result, out)
     summary = {"seed": seed, **result.summary(), "wall_s": round(time.perf_counter() - start, 2)}

@@ -179,7 +179,7 @@ def exact_rc_failure(m: int, mu: float, iterations: int) -> float:
 class DagExperimentConfig:
     mu: float = 0.25
     max_initial_demos: int = 20
-    seeds: int = 4000
+    seeds: int = 2000
     iterations: int = 20
     """RC rollouts after the m demonstrations; HC receives m + iterations demonstrations."""
 
@@ -309,11 +309,12 @@ def write_outputs(result: DagResult, out: Path) -> dict[str, Path]:
         Curve("P(Bin(m, μ) > 3m/4)", x, column("binomial_tail"), None, "black", "--"),
         Curve("Slud bound", x, column("slud_bound"), None, "grey", ":"),
     ]
-    panel = Panel(
-        f"μ = {result.config.mu}, {result.config.iterations} RC iterations",
-        "initial demonstrations m",
-        "P(converges to R ≠ θ*)",
-        curves,
-    )
-    title = f"DAG counter-example, {result.config.seeds} seeds per m (mean ± SE)"
-    return {"csv": csv_path, "png": save_panels(out / "dag.png", [panel], title)}
+    title = f"μ = {result.config.mu}, {result.config.iterations} RC iterations"
+    panels = [
+        Panel(title, "initial demonstrations m", "P(converges to R ≠ θ*)", curves),
+        Panel(
+            title + " (log scale)", "initial demonstrations m", "probability", curves, yscale="log"
+        ),
+    ]
+    suptitle = f"DAG counter-example, {result.config.seeds} seeds per m (mean ± SE)"
+    return {"csv": csv_path, "png": save_panels(out / "dag.png", panels, suptitle)}

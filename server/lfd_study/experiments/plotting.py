@@ -7,7 +7,7 @@ same way: one panel per setting, one line per algorithm, error bars = SE of the 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -39,7 +39,8 @@ class Panel:
     curves: Sequence[Curve]
     reference: float | None = None
     """A horizontal line, e.g. the supervisor's normalised performance 1.0."""
-    extra: dict[str, str] = field(default_factory=dict)
+    yscale: str = "linear"
+    """"log" shows small probabilities (zeros are left out of a log axis)."""
 
 
 def save_panels(path: Path, panels: Sequence[Panel], suptitle: str) -> Path:
@@ -62,6 +63,7 @@ def save_panels(path: Path, panels: Sequence[Panel], suptitle: str) -> Path:
                 )
         if panel.reference is not None:
             ax.axhline(panel.reference, color="grey", linestyle=":", label="supervisor")
+        ax.set_yscale(panel.yscale)
         ax.set_title(panel.title)
         ax.set_xlabel(panel.xlabel)
         ax.set_ylabel(panel.ylabel)

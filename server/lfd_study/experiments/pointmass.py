@@ -354,7 +354,7 @@ def write_outputs(result: PointMassResult, out: Path) -> dict[str, Path]:
         visit.append(Curve(algorithm.upper(), x, mean, se, COLOURS[algorithm], "-o"))
     panels = [
         Panel("Performance", "iteration", "J(supervisor) / J(robot)", perf, reference=1.0),
-        Panel("Rollouts entering region 2", "iteration", "fraction of rollouts", visit),
+        Panel("Evaluation rollouts entering region 2", "iteration", "fraction", visit),
     ]
     title = f"Point mass, {result.config.trials} trials (mean ± SE)"
     return {"csv": csv_path, "png": save_panels(out / "pointmass.png", panels, title)}
