@@ -5,6 +5,8 @@
  * against the same golden fixtures in `frontend/protocol-fixtures/`.
  */
 
+import type { components } from "../api/schema.js";
+
 export const PROTOCOL_VERSION = 1;
 export const SUBPROTOCOL = "lfd.teleop.v1";
 export const FRAME_KIND = 1;
@@ -13,7 +15,7 @@ export const BODY_BYTES = 12;
 const FLAG_DONE = 1;
 const FLAG_SUCCESS = 2;
 
-export type Vec2 = readonly [number, number];
+export type Vec2 = [number, number];
 
 export interface InputMapping {
   rotation: string;
@@ -48,38 +50,22 @@ export interface PingMessage {
 }
 export type ClientMessage = StartMessage | CommandMessage | PingMessage;
 
-export interface ShapeSpec {
-  /** Polygon vertices in the body's frame, centimetres. */
-  vertices: Vec2[];
-  color: string;
-}
+/** The same JSON as the HTTP API's SceneSpecOut (one source: the server's colour render). */
+export type SceneSpec = components["schemas"]["SceneSpecOut"];
 
-export interface SceneSpec {
-  /** Workspace extent in centimetres: [xmin, ymin, xmax, ymax]. */
-  bounds: [number, number, number, number];
-  arm_base: Vec2;
-  gripper_width: number;
-  gripper_length: number;
-  arm_width: number;
-  bodies: ShapeSpec[];
-  background: string;
-  arm_color: string;
-  gripper_color: string;
-}
-
-export interface WelcomeMessage {
-  op: "welcome";
-  v: 1;
-  rate_hz: number;
-  horizon: number;
-  task: string;
-}
 export interface EpisodeMessage {
   op: "episode";
+  v: 1;
   episode: number;
   trajectory_id: number;
+  /** The step the episode stands at: the next command is for this t. */
   t: number;
   attempt: number;
+  task: string;
+  rate_hz: number;
+  horizon: number;
+  /** Highest step already committed (-1: none). */
+  acked_t: number;
   scene: SceneSpec;
 }
 export interface AckMessage {
@@ -105,7 +91,6 @@ export interface ErrorMessage {
   message: string;
 }
 export type ServerMessage =
-  | WelcomeMessage
   | EpisodeMessage
   | AckMessage
   | EndMessage
@@ -197,17 +182,21 @@ function parseScene(v: unknown): SceneSpec {
   return {
     bounds: [b[0] as number, b[1] as number, b[2] as number, b[3] as number],
     arm_base: vec2(v["arm_base"], "scene.arm_base"),
-    gripper_width: num(v, "gripper_width"),
-    gripper_length: num(v, "gripper_length"),
+    base_radius: num(v, "base_radius"),
     arm_width: num(v, "arm_width"),
-    background: str(v, "background"),
+    gripper_radius: num(v, "gripper_radius"),
+    success_distance: num(v, "success_distance"),
+    table_color: str(v, "table_color"),
+    object_color: str(v, "object_color"),
+    object_edge_color: str(v, "object_edge_color"),
     arm_color: str(v, "arm_color"),
     gripper_color: str(v, "gripper_color"),
+    success_color: str(v, "success_color"),
     bodies: bodies.map((s, i) => {
       if (!isObject(s) || !Array.isArray(s["vertices"])) {
-        throw new ProtocolParseError(`scene.bodies[${i}]: expected {vertices, color}`);
+        throw new ProtocolParseError(`scene.bodies[${i}]: expected {vertices}`);
       }
-      return { vertices: s["vertices"].map((p, j) => vec2(p, `scene.bodies[${i}].vertices[${j}]`)), color: str(s, "color") };
+      return { vertices: s["vertices"].map((p, j) => vec2(p, `scene.bodies[${i}].vertices[${j}]`)) };
     }),
   };
 }
@@ -223,15 +212,19 @@ export function parseServerMessage(text: string): ServerMessage {
   if (!isObject(data)) throw new ProtocolParseError("a message is a JSON object");
   const op = data["op"];
   switch (op) {
-    case "welcome":
-      return { op, v: 1, rate_hz: num(data, "rate_hz"), horizon: num(data, "horizon"), task: str(data, "task") };
     case "episode":
+      if (data["v"] !== PROTOCOL_VERSION) throw new ProtocolParseError("episode: unsupported version");
       return {
         op,
+        v: 1,
         episode: num(data, "episode"),
         trajectory_id: num(data, "trajectory_id"),
         t: num(data, "t"),
         attempt: num(data, "attempt"),
+        task: str(data, "task"),
+        rate_hz: num(data, "rate_hz"),
+        horizon: num(data, "horizon"),
+        acked_t: num(data, "acked_t"),
         scene: parseScene(data["scene"]),
       };
     case "ack":

@@ -1,9 +1,119 @@
-"""Commands of this group are registered on the main app by `register`."""
+"""`lfd-study serve` and `lfd-study demo`: the participant web app."""
 
 from __future__ import annotations
 
+import contextlib
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+def _uvicorn(settings: object, host: str, port: int) -> None:
+    import uvicorn
+
+    from lfd_study.api.app import create_app
+    from lfd_study.api.logging_setup import configure_logging
+    from lfd_study.api.settings import ApiSettings
+
+    assert isinstance(settings, ApiSettings)
+    configure_logging(settings.log_level)
+    config = uvicorn.Config(
+        create_app(settings),
+        host=host,
+        port=port,
+        log_config=None,
+        # Above the app's own limit, so oversize messages get the app's clear error first.
+        ws_max_size=1 << 20,
+        ws_ping_interval=10,
+        timeout_graceful_shutdown=5,
+    )
+    uvicorn.Server(config).run()
+
+
+@contextlib.contextmanager
+def _worker(database_url: str, backend: str, policy_dir: Path) -> Iterator[None]:
+    """A training worker in its own process (torch there cannot starve the event loop)."""
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "lfd_study.api.worker_proc",
+            "--database-url",
+            database_url,
+            "--backend",
+            backend,
+            "--policy-dir",
+            str(policy_dir),
+        ]
+    )
+    try:
+        yield
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
 
 
 def register(app: typer.Typer) -> None:
-    """Add this group's commands to `app` (filled in by the owning subpackage's work)."""
+    @app.command()
+    def serve(
+        host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
+        port: Annotated[int, typer.Option(help="TCP port")] = 8000,
+        worker: Annotated[bool, typer.Option(help="also run a training worker")] = True,
+    ) -> None:
+        """Serve the participant app (settings from LFD_* environment variables)."""
+        from lfd_study.api.settings import ApiSettings
+        from lfd_study.db.engine import database_url
+        from lfd_study.db.migrate import upgrade
+
+        settings = ApiSettings()
+        url = database_url(settings.database_url)
+        upgrade(url)
+        settings = settings.model_copy(update={"database_url": url})
+        if worker:
+            with _worker(url, settings.learning_backend, settings.policy_dir):
+                _uvicorn(settings, host, port)
+        else:
+            _uvicorn(settings, host, port)
+
+    @app.command()
+    def demo(
+        host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
+        port: Annotated[int, typer.Option(help="TCP port")] = 8000,
+        protocol: Annotated[Path, typer.Option(help="protocol of the demo study")] = REPO_ROOT
+        / "study_protocols"
+        / "pilot.yaml",
+        participants: Annotated[int, typer.Option(min=1, max=50)] = 3,
+    ) -> None:
+        """Migrate the database, seed a demo study, print participant links, and serve."""
+        from lfd_study.api.demo import seed_demo
+        from lfd_study.api.settings import ApiSettings
+        from lfd_study.db.engine import database_url, make_engine, make_session_factory
+        from lfd_study.db.migrate import upgrade
+
+        settings = ApiSettings()
+        url = database_url(settings.database_url)
+        upgrade(url)
+        if not (settings.frontend_dist / "index.html").is_file():
+            typer.echo("warning: frontend/dist is missing; run `make frontend`", err=True)
+        engine = make_engine(url)
+        links_file = Path("data") / "demo-links.json"
+        seeded = seed_demo(make_session_factory(engine), protocol, links_file, participants)
+        engine.dispose()
+        typer.echo(
+            f"{'Created' if seeded.created else 'Using'} demo study {seeded.study_id} "
+            f"({protocol.name}). Participant links:"
+        )
+        for code, path in seeded.links:
+            typer.echo(f"  {code}: http://{host}:{port}{path}")
+        settings = settings.model_copy(update={"database_url": url})
+        with _worker(url, settings.learning_backend, settings.policy_dir):
+            _uvicorn(settings, host, port)

@@ -1,0 +1,108 @@
+/**
+ * The participant app. The server owns the participant's place: on every load (a refresh,
+ * a reopened tab, any URL under /app/) the app asks `/api/participant/state` and renders
+ * exactly that page; every action returns the next state.
+ */
+import "./style.css";
+import { api, ApiError, type ParticipantState } from "./api/client.js";
+import { h, type Page } from "./dom.js";
+import { consentPage, donePage, instructionsPage, stoppedPage } from "./pages/simple.js";
+import { questionnairePage } from "./pages/questionnaire.js";
+import { waitingPage } from "./pages/waiting.js";
+import { watchPage } from "./pages/watch.js";
+import { teleopPage } from "./pages/teleop.js";
+import { labelPage } from "./pages/label.js";
+
+export interface AppContext {
+  /** Render a state the server returned (after an action). */
+  show(state: ParticipantState): void;
+  /** Ask the server where we are and render that. */
+  refresh(): Promise<void>;
+  /** Show an error without losing the page. */
+  error(err: unknown): void;
+}
+
+const root = document.getElementById("app") as HTMLElement;
+const progress = document.getElementById("progress") as HTMLElement;
+let current: Page | null = null;
+let currentKey = "";
+
+function keyOf(s: ParticipantState): string {
+  const t = s.task;
+  return JSON.stringify([t.kind, t.phase_index, "slot" in t ? t.slot : null, "done" in t ? t.done : null, "trajectory_id" in t ? t.trajectory_id : null]);
+}
+
+const ctx: AppContext = {
+  show(state) {
+    const key = keyOf(state);
+    // Waiting screens update in place; anything else is a new page.
+    if (key === currentKey && state.task.kind === "waiting" && current !== null) return;
+    current?.dispose();
+    currentKey = key;
+    root.replaceChildren();
+    const t = state.task;
+    progress.textContent =
+      t.kind === "done" ? `Participant ${state.code}` : `Participant ${state.code} · step ${state.phase_index + 1} of ${state.n_phases}`;
+    document.title = `${t.title || "Teach the robot"} — lfd-study`;
+    switch (t.kind) {
+      case "consent":
+        current = consentPage(root, t, ctx);
+        break;
+      case "instructions":
+        current = instructionsPage(root, t, ctx);
+        break;
+      case "watch_robot":
+        current = watchPage(root, t, ctx);
+        break;
+      case "teleop":
+      case "review":
+        current = teleopPage(root, t, ctx);
+        break;
+      case "label":
+        current = labelPage(root, t, ctx);
+        break;
+      case "questionnaire":
+        current = questionnairePage(root, t, ctx);
+        break;
+      case "waiting":
+        current = waitingPage(root, t, ctx);
+        break;
+      case "stopped":
+        current = stoppedPage(root, t, ctx);
+        break;
+      case "done":
+        current = donePage(root, t);
+        break;
+    }
+    root.dataset["page"] = t.kind;
+    root.focus({ preventScroll: true });
+  },
+  async refresh() {
+    try {
+      ctx.show(await api.state());
+    } catch (err) {
+      ctx.error(err);
+    }
+  },
+  error(err) {
+    const message =
+      err instanceof ApiError
+        ? err.status === 401
+          ? "Please open your participant link again to continue."
+          : err.message
+        : "The connection to the study server failed. Please try again.";
+    let box = document.getElementById("error");
+    if (box === null) {
+      box = h("div", { id: "error", class: "error", role: "alert" });
+      document.body.prepend(box);
+    }
+    box.replaceChildren(
+      h("span", {}, message),
+      h("button", { type: "button", class: "link", text: "Dismiss" }),
+    );
+    box.querySelector("button")?.addEventListener("click", () => box?.remove());
+    if (err instanceof ApiError && err.status === 409) void ctx.refresh();
+  },
+};
+
+void ctx.refresh();

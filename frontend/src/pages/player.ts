@@ -1,0 +1,89 @@
+/**
+ * A rollout on two canvases — the scene below, an overlay above — drawn at most once per
+ * animation frame with the latest frame index (excalidraw's static/interactive split).
+ */
+import type { Schemas } from "../api/client.js";
+import { h } from "../dom.js";
+import { drawPolicyInset, drawScene, fitCanvas } from "../render/scene.js";
+import type { View } from "../render/geometry.js";
+import { throttleRAF } from "../render/raf.js";
+
+export type Frames = Schemas["PoseFrameOut"][];
+export type Scene = Schemas["SceneSpecOut"];
+
+export class CanvasStack {
+  readonly el: HTMLElement;
+  readonly scene: HTMLCanvasElement;
+  readonly overlay: HTMLCanvasElement;
+  readonly inset: HTMLCanvasElement;
+  view: View | null = null;
+  private readonly drawScene: ReturnType<typeof throttleRAF<Schemas["PoseFrameOut"]>>;
+  private readonly drawOverlay: ReturnType<typeof throttleRAF<null>>;
+  overlayPainter: ((ctx: CanvasRenderingContext2D, view: View) => void) | null = null;
+
+  constructor(
+    private spec: Scene,
+    cssSize: number,
+    label: string,
+  ) {
+    this.scene = h("canvas", { class: "scene", "aria-hidden": "true" });
+    this.overlay = h("canvas", { class: "overlay", tabindex: 0, role: "img", "aria-label": label });
+    this.inset = h("canvas", { class: "inset", width: 64, height: 64, title: "What the robot's camera sees" });
+    this.el = h(
+      "div",
+      { class: "stack" },
+      this.scene,
+      this.overlay,
+      h("figure", { class: "inset-box" }, this.inset, h("figcaption", {}, "robot view")),
+    );
+    this.resize(cssSize);
+    this.drawScene = throttleRAF((f) => this.paintScene(f));
+    this.drawOverlay = throttleRAF(() => this.paintOverlay());
+  }
+
+  setScene(spec: Scene): void {
+    this.spec = spec;
+  }
+
+  resize(cssSize: number): void {
+    this.view = fitCanvas(this.scene, cssSize, this.spec);
+    fitCanvas(this.overlay, cssSize, this.spec);
+    this.el.style.width = `${cssSize}px`;
+    this.el.style.height = `${cssSize}px`;
+  }
+
+  show(frame: Schemas["PoseFrameOut"]): void {
+    this.drawScene(frame);
+  }
+
+  refreshOverlay(): void {
+    this.drawOverlay(null);
+  }
+
+  private paintScene(f: Schemas["PoseFrameOut"]): void {
+    const ctx = this.scene.getContext("2d");
+    if (ctx === null || this.view === null) return;
+    drawScene(ctx, this.view, this.spec, f);
+    const ictx = this.inset.getContext("2d");
+    if (ictx !== null) drawPolicyInset(ictx, 64, this.spec, f);
+  }
+
+  private paintOverlay(): void {
+    const ctx = this.overlay.getContext("2d");
+    if (ctx === null || this.view === null) return;
+    ctx.clearRect(0, 0, this.overlay.width, this.overlay.height);
+    this.overlayPainter?.(ctx, this.view);
+  }
+
+  dispose(): void {
+    this.drawScene.cancel();
+    this.drawOverlay.cancel();
+  }
+}
+
+/** The canvas size that fits a 1366×768 screen next to a side panel. */
+export function canvasSize(): number {
+  const byHeight = window.innerHeight - 150;
+  const byWidth = window.innerWidth - 420;
+  return Math.max(320, Math.min(640, byHeight, byWidth));
+}

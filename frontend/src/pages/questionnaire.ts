@@ -1,0 +1,100 @@
+import { api, type TaskOf } from "../api/client.js";
+import { h, type Page } from "../dom.js";
+import type { AppContext } from "../main.js";
+
+/** Likert items as radio groups, NASA-TLX as 0–100 sliders in steps of 5 (must be moved). */
+export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">, ctx: AppContext): Page {
+  const values = new Map<string, number | string>();
+  const submit = h("button", { type: "submit", class: "primary", text: "Submit answers" });
+  const missing = h("p", { class: "muted", "aria-live": "polite" });
+  const update = (): void => {
+    const left = t.items.filter((i) => i.required && !values.has(i.id)).length;
+    submit.disabled = left > 0;
+    missing.textContent = left > 0 ? `${left} question${left === 1 ? "" : "s"} left to answer.` : "";
+  };
+  const fields = t.items.map((item) => {
+    const name = `q_${item.id}`;
+    if (item.type === "likert") {
+      const options: HTMLElement[] = [];
+      for (let v = item.min; v <= item.max; v += item.step || 1) {
+        const input = h("input", { type: "radio", name, value: v, id: `${name}_${v}` });
+        input.addEventListener("change", () => {
+          values.set(item.id, v);
+          update();
+        });
+        options.push(h("label", { class: "likert-option", for: `${name}_${v}` }, input, h("span", {}, String(v))));
+      }
+      return h(
+        "fieldset",
+        { class: "question", "data-item": item.id },
+        h("legend", {}, item.text),
+        h(
+          "div",
+          { class: "likert" },
+          item.anchors ? h("span", { class: "anchor" }, item.anchors[0]) : null,
+          ...options,
+          item.anchors ? h("span", { class: "anchor" }, item.anchors[1]) : null,
+        ),
+      );
+    }
+    if (item.type === "tlx") {
+      const out = h("output", { for: name, class: "tlx-value" }, "not answered");
+      const input = h("input", {
+        type: "range",
+        id: name,
+        min: item.min,
+        max: item.max,
+        step: item.step,
+        value: (item.min + item.max) / 2,
+        class: "unanswered",
+      });
+      const set = (): void => {
+        const v = Number(input.value);
+        values.set(item.id, v);
+        input.classList.remove("unanswered");
+        out.textContent = String(v);
+        update();
+      };
+      input.addEventListener("input", set);
+      input.addEventListener("change", set);
+      return h(
+        "div",
+        { class: "question", "data-item": item.id },
+        h("label", { for: name }, item.text),
+        h(
+          "div",
+          { class: "tlx" },
+          h("span", { class: "anchor" }, item.anchors?.[0] ?? "low"),
+          input,
+          h("span", { class: "anchor" }, item.anchors?.[1] ?? "high"),
+          out,
+        ),
+      );
+    }
+    const area = h("textarea", { id: name, rows: 3, maxlength: item.max_length });
+    area.addEventListener("input", () => {
+      if (area.value.trim()) values.set(item.id, area.value);
+      else values.delete(item.id);
+      update();
+    });
+    return h("div", { class: "question", "data-item": item.id }, h("label", { for: name }, item.text), area);
+  });
+  const form = h("form", { class: "card" }, h("h1", {}, t.title || "Questionnaire"), ...fields, missing, h("div", { class: "actions" }, submit));
+  form.addEventListener("submit", (e) => {
+    e.preventDefault();
+    submit.disabled = true;
+    const answers = [...values.entries()].map(([item_id, v]) =>
+      typeof v === "number" ? { item_id, value: v } : { item_id, text: v },
+    );
+    api.questionnaire({ phase_index: t.phase_index, answers }).then(
+      (s) => ctx.show(s),
+      (err) => {
+        update();
+        ctx.error(err);
+      },
+    );
+  });
+  root.append(form);
+  update();
+  return { dispose() {} };
+}

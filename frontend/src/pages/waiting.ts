@@ -1,0 +1,52 @@
+import { api, type TaskOf } from "../api/client.js";
+import { h, type Page } from "../dom.js";
+import type { AppContext } from "../main.js";
+
+/** Real training progress, polled; the page changes by itself once the server moves on. */
+export function waitingPage(root: HTMLElement, t: TaskOf<"waiting">, ctx: AppContext): Page {
+  const list = h("div", { class: "jobs", "aria-live": "polite" });
+  const render = (task: TaskOf<"waiting">): void => {
+    list.replaceChildren(
+      ...(task.jobs.length === 0
+        ? [h("p", { class: "muted" }, "Queued…")]
+        : task.jobs.map((j) => {
+            const pct = Math.round(Math.max(0, Math.min(1, j.fraction)) * 100);
+            const detail = [
+              j.epoch !== null && j.epoch !== undefined && j.epochs ? `epoch ${j.epoch} of ${j.epochs}` : null,
+              j.loss !== null && j.loss !== undefined ? `loss ${j.loss.toFixed(4)}` : null,
+            ]
+              .filter(Boolean)
+              .join(" · ");
+            return h(
+              "div",
+              { class: "job" },
+              h("progress", { max: 100, value: pct, "aria-label": "training progress" }),
+              h("span", {}, `${j.message} ${pct}%${detail ? ` — ${detail}` : ""}`),
+            );
+          })),
+    );
+  };
+  root.append(
+    h("section", { class: "card" }, h("h1", {}, t.title || "Please wait"), h("p", {}, t.reason), list),
+  );
+  render(t);
+  let stopped = false;
+  const poll = async (): Promise<void> => {
+    while (!stopped) {
+      await new Promise((r) => setTimeout(r, 1000));
+      if (stopped) return;
+      try {
+        const s = await api.state();
+        if (s.task.kind === "waiting") render(s.task);
+        else {
+          ctx.show(s);
+          return;
+        }
+      } catch {
+        /* keep polling: the server may be restarting */
+      }
+    }
+  };
+  void poll();
+  return { dispose: () => (stopped = true) };
+}

@@ -1,0 +1,171 @@
+/**
+ * The browser half of a teleoperation episode: one command per control tick, only for the
+ * step the last frame showed, never more than one in flight, nothing queued while offline.
+ * After a reconnect it sends `start` again and continues from the step the server names.
+ */
+import {
+  decodeFrame,
+  encodeCommand,
+  parseServerMessage,
+  ProtocolParseError,
+  type EndMessage,
+  type EpisodeMessage,
+  type Frame,
+  type StartMessage,
+} from "../protocol/teleop.js";
+import { ReconnectingSocket, type SocketFactory } from "../net/reconnect.js";
+import type { InputSample, InputSource } from "../input/source.js";
+
+export type ConnectionStatus = "connecting" | "open" | "reconnecting" | "closed";
+
+export interface TeleopEvents {
+  episode(ep: EpisodeMessage): void;
+  frame(f: Frame, rttMs: number | null): void;
+  ack(t: number): void;
+  end(e: EndMessage): void;
+  status(s: ConnectionStatus, detail: string): void;
+  /** A server error or an unparseable message; `fatal` when the socket will not come back. */
+  error(message: string, fatal: boolean): void;
+  /** The sample sent with each command (for the on-screen command indicator). */
+  sample(s: InputSample): void;
+}
+
+export class TeleopClient {
+  private readonly socket: ReconnectingSocket;
+  private episode: EpisodeMessage | null = null;
+  private t = 0;
+  private inFlight: { t: number; sentAt: number } | null = null;
+  private running = false;
+  private wanted = false;
+  private timer: ReturnType<typeof setInterval> | null = null;
+
+  constructor(
+    factory: SocketFactory,
+    private source: InputSource,
+    private readonly events: TeleopEvents,
+    private readonly now: () => number = () => performance.now(),
+  ) {
+    this.socket = new ReconnectingSocket(factory, {
+      onOpen: () => {
+        this.events.status("open", "");
+        if (this.wanted) this.sendStart();
+      },
+      onText: (text) => this.onText(text),
+      onBinary: (data) => this.onBinary(data),
+      onClose: (code, reason, willRetry) => {
+        // Whatever was in flight is void: the server will say where the episode stands.
+        this.running = false;
+        this.inFlight = null;
+        this.events.status(willRetry ? "reconnecting" : "closed", `${code} ${reason}`.trim());
+      },
+    });
+  }
+
+  connect(): void {
+    this.events.status("connecting", "");
+    this.socket.start();
+  }
+
+  setSource(source: InputSource): void {
+    this.source = source;
+  }
+
+  /** Start (or resume) the current episode. */
+  begin(): void {
+    this.wanted = true;
+    if (this.socket.isOpen) this.sendStart();
+  }
+
+  get currentT(): number {
+    return this.t;
+  }
+
+  private sendStart(): void {
+    const msg: StartMessage = {
+      op: "start",
+      v: 1,
+      input: { device: this.source.device, id: this.source.id(), mapping: this.source.mapping() },
+    };
+    this.socket.send(JSON.stringify(msg));
+  }
+
+  private startTicking(rateHz: number): void {
+    if (this.timer !== null) clearInterval(this.timer);
+    this.timer = setInterval(() => this.tick(), 1000 / rateHz);
+  }
+
+  /** One control tick: send the held command for step t, unless one is still in flight. */
+  tick(): void {
+    const ep = this.episode;
+    if (!this.running || ep === null || this.inFlight !== null) return;
+    const sample = this.source.poll() ?? { u: [0, 0] as [number, number], raw: [], anyButton: false };
+    this.events.sample(sample);
+    if (this.socket.send(encodeCommand(ep.episode, ep.trajectory_id, this.t, sample.u, sample.raw))) {
+      this.inFlight = { t: this.t, sentAt: this.now() };
+    }
+  }
+
+  private onText(text: string): void {
+    let msg;
+    try {
+      msg = parseServerMessage(text);
+    } catch (err) {
+      this.events.error(err instanceof ProtocolParseError ? err.message : "bad message", false);
+      return;
+    }
+    switch (msg.op) {
+      case "episode":
+        this.episode = msg;
+        this.t = msg.t;
+        this.inFlight = null;
+        this.running = true;
+        this.startTicking(msg.rate_hz);
+        this.events.episode(msg);
+        if (msg.acked_t >= 0) this.events.ack(msg.acked_t);
+        break;
+      case "ack":
+        if (this.episode !== null && msg.trajectory_id === this.episode.trajectory_id) this.events.ack(msg.t);
+        break;
+      case "end":
+        this.running = false;
+        this.wanted = false;
+        this.events.end(msg);
+        break;
+      case "error":
+        this.running = false;
+        this.events.error(msg.message, msg.code >= 4000 && msg.code <= 4999);
+        break;
+      case "pong":
+        break;
+    }
+  }
+
+  private onBinary(data: ArrayBuffer): void {
+    let frame: Frame;
+    try {
+      frame = decodeFrame(data);
+    } catch (err) {
+      this.events.error(err instanceof ProtocolParseError ? err.message : "bad frame", false);
+      return;
+    }
+    if (this.episode === null || frame.episode !== this.episode.episode) return; // stale episode
+    let rtt: number | null = null;
+    if (this.inFlight !== null && frame.t === this.inFlight.t + 1) {
+      rtt = this.now() - this.inFlight.sentAt;
+      this.inFlight = null;
+    }
+    this.t = frame.t;
+    if (frame.done) this.running = false;
+    this.events.frame(frame, rtt);
+  }
+
+  dispose(): void {
+    if (this.timer !== null) clearInterval(this.timer);
+    this.socket.stop(1000, "page closed");
+  }
+}
+
+export function browserSocketFactory(subprotocol: string): SocketFactory {
+  const url = `${location.protocol === "https:" ? "wss:" : "ws:"}//${location.host}/ws/teleop`;
+  return () => new WebSocket(url, subprotocol);
+}

@@ -1,0 +1,79 @@
+"""The FastAPI app factory. Everything stateful (database engine, study engine, the hub of
+live teleop sockets) is made in the lifespan from the settings passed in: no import-time
+globals, so tests can run several apps side by side."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import functools
+from collections.abc import AsyncIterator, Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, TypeVar
+
+from fastapi import FastAPI
+
+from lfd_study.api.errors import install_error_handlers
+from lfd_study.api.participant import views
+from lfd_study.api.participant.store import (
+    EngineTeleopStore,
+    WebServices,
+    make_rollout_runtime,
+    token_lookup,
+)
+from lfd_study.api.settings import ApiSettings
+from lfd_study.api.static import mount_frontend
+from lfd_study.api.ws import endpoint
+from lfd_study.api.ws.runtime import Hub
+from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
+from lfd_study.study import engine as study_engine_module
+
+T = TypeVar("T")
+
+
+def create_app(settings: ApiSettings) -> FastAPI:
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        db_engine = make_engine(settings.database_url)
+        session_factory = make_session_factory(db_engine)
+        # Database work runs off the event loop, on a few threads (SQLite has one writer).
+        executor = ThreadPoolExecutor(max_workers=4, thread_name_prefix="lfd-db")
+        loop = asyncio.get_running_loop()
+
+        async def run_sync(fn: Callable[..., T], *args: Any) -> T:
+            return await loop.run_in_executor(executor, functools.partial(fn, *args))
+
+        # Trajectories still recording were cut off by a crash: the engine marks them
+        # incomplete (their acknowledged steps stay) and the slot restarts afresh.
+        with unit_of_work(session_factory) as s:
+            study_engine_module.recover_interrupted(s)
+        study_engine = WebServices(session_factory, make_rollout_runtime(settings.learning_backend))
+        app.state.db_engine = db_engine
+        app.state.session_factory = session_factory
+        app.state.study_engine = study_engine
+        app.state.run_sync = run_sync
+        app.state.hub = Hub()
+        app.state.teleop_store = EngineTeleopStore(session_factory)
+        app.state.participant_id_for_token = functools.partial(token_lookup, session_factory)
+        try:
+            yield
+        finally:
+            await app.state.hub.close_all(1012)
+            executor.shutdown(wait=True)
+            db_engine.dispose()
+
+    app = FastAPI(
+        title="lfd-study",
+        version="1",
+        lifespan=lifespan,
+        docs_url="/api/docs",
+        redoc_url=None,
+        openapi_url="/api/openapi.json",
+    )
+    app.state.settings = settings
+    install_error_handlers(app)
+    app.include_router(views.link_router)
+    app.include_router(views.router)
+    app.include_router(endpoint.router)
+    mount_frontend(app, settings.frontend_dist)
+    return app

@@ -1,0 +1,66 @@
+"""`Annotated` dependencies of the routes: settings, the request's unit of work, the engine,
+and the participant derived from their cookie."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from sqlalchemy.orm import Session
+
+from lfd_study.api.participant.store import WebServices
+from lfd_study.api.settings import ApiSettings
+from lfd_study.db.models import Participant
+from lfd_study.study.errors import AppError
+
+
+class NotAuthenticated(AppError):
+    status_code = 401
+    code = "not_authenticated"
+
+
+def get_settings(request: Request) -> ApiSettings:
+    settings: ApiSettings = request.app.state.settings
+    return settings
+
+
+def get_engine(request: Request) -> WebServices:
+    services: WebServices = request.app.state.study_engine
+    return services
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    """One transaction per request: committed when the handler returns, rolled back on error.
+
+    Services never commit; a response is only sent after this commit succeeded, so what the
+    browser was told is durable.
+    """
+    session: Session = request.app.state.session_factory()
+    try:
+        yield session
+        session.commit()
+    except BaseException:
+        session.rollback()
+        raise
+    finally:
+        session.close()
+
+
+SettingsDep = Annotated[ApiSettings, Depends(get_settings)]
+SessionDep = Annotated[Session, Depends(get_session)]
+EngineDep = Annotated[WebServices, Depends(get_engine)]
+
+
+def get_current_participant(
+    request: Request, session: SessionDep, settings: SettingsDep
+) -> Participant:
+    from lfd_study.api.participant.service import participant_for_token
+
+    token = request.cookies.get(settings.cookie_name)
+    if not token:
+        raise NotAuthenticated("open your participant link to continue", 401)
+    return participant_for_token(session, token)
+
+
+CurrentParticipant = Annotated[Participant, Depends(get_current_participant)]

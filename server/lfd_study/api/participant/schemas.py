@@ -1,0 +1,291 @@
+"""Request and response bodies of the participant API (they feed the generated TS types)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+# ---------------------------------------------------------------------------------- scene
+
+
+class ShapeOut(BaseModel):
+    vertices: list[tuple[float, float]]
+
+
+class SceneSpecOut(BaseModel):
+    """Everything static about an episode's picture (the colour render's geometry and
+    colours); poses then arrive per step."""
+
+    bounds: tuple[float, float, float, float]
+    arm_base: tuple[float, float]
+    base_radius: float
+    arm_width: float
+    gripper_radius: float
+    success_distance: float
+    table_color: str
+    object_color: str
+    object_edge_color: str
+    arm_color: str
+    gripper_color: str
+    success_color: str
+    bodies: list[ShapeOut]
+
+
+class PoseFrameOut(BaseModel):
+    """One state: arm (rotation rad, extension cm, gripper x, y) and each body's (x, y, angle)."""
+
+    t: int
+    arm: tuple[float, float, float, float]
+    bodies: list[tuple[float, float, float]]
+    success: bool
+
+
+class ControlBoundsOut(BaseModel):
+    rotation_deg: float
+    extension_cm: float
+
+
+# ---------------------------------------------------------------------------------- tasks
+
+
+class _Task(BaseModel):
+    phase_index: int
+    phase_id: str
+    title: str
+
+
+class ConsentTask(_Task):
+    kind: Literal["consent"] = "consent"
+    version: str
+    text: str
+
+
+class InstructionsTask(_Task):
+    kind: Literal["instructions"] = "instructions"
+    text: str
+
+
+class WatchRobotTask(_Task):
+    kind: Literal["watch_robot"] = "watch_robot"
+    n: int
+
+
+class TeleopTask(_Task):
+    """Teleoperate one episode over the WebSocket (practice, HC demo or consistency demo)."""
+
+    kind: Literal["teleop"] = "teleop"
+    phase_kind: str
+    slot: int
+    n: int
+    attempt: int
+    max_attempts: int
+    allow_redo: bool
+    rate_hz: float
+    horizon: int
+    #: The device check ("press any button", live axes) is shown before the first demo.
+    needs_device_check: bool
+    #: An unfinished episode to resume at this step (a reload, a dropped connection).
+    resume_t: int | None
+    done: int
+
+
+class ReviewTask(_Task):
+    """A demonstration ended without success: redo it or keep it."""
+
+    kind: Literal["review"] = "review"
+    phase_kind: str
+    trajectory_id: int
+    success: bool
+    can_redo: bool
+    n: int
+    done: int
+
+
+class LabelTask(_Task):
+    """Label one rollout retroactively (practice, RC iteration or consistency relabel)."""
+
+    kind: Literal["label"] = "label"
+    phase_kind: str
+    n: int
+    done: int
+    iteration: int | None
+
+
+class QuestionItemOut(BaseModel):
+    id: str
+    text: str
+    type: Literal["likert", "text", "tlx"]
+    min: float
+    max: float
+    step: float
+    required: bool
+    max_length: int
+    anchors: tuple[str, str] | None = None
+
+
+class QuestionnaireTask(_Task):
+    kind: Literal["questionnaire"] = "questionnaire"
+    questionnaire: str
+    items: list[QuestionItemOut]
+
+
+class JobProgressOut(BaseModel):
+    status: str
+    fraction: float
+    epoch: int | None = None
+    epochs: int | None = None
+    loss: float | None = None
+    message: str
+
+
+class WaitingTask(_Task):
+    kind: Literal["waiting"] = "waiting"
+    reason: str
+    jobs: list[JobProgressOut]
+
+
+class DoneTask(_Task):
+    kind: Literal["done"] = "done"
+    text: str
+
+
+class StoppedTask(_Task):
+    """Paused or withdrawn by the experimenter."""
+
+    kind: Literal["stopped"] = "stopped"
+    text: str
+
+
+Task = Annotated[
+    ConsentTask
+    | InstructionsTask
+    | WatchRobotTask
+    | TeleopTask
+    | ReviewTask
+    | LabelTask
+    | QuestionnaireTask
+    | WaitingTask
+    | DoneTask
+    | StoppedTask,
+    Field(discriminator="kind"),
+]
+
+
+class ParticipantStateOut(BaseModel):
+    """Where the server says the participant is; the browser renders exactly this."""
+
+    code: str
+    phase_index: int
+    n_phases: int
+    task: Task
+
+
+# ---------------------------------------------------------------------------------- inputs
+
+
+class ConsentIn(_In):
+    phase_index: int = Field(ge=0, le=10_000)
+    version: str = Field(max_length=50)
+    agree: bool
+
+
+class AdvanceIn(_In):
+    """Leave an informational phase (instructions, watching the robot)."""
+
+    phase_index: int = Field(ge=0, le=10_000)
+
+
+class AnswerIn(_In):
+    item_id: str = Field(max_length=100)
+    value: Finite | None = Field(default=None, ge=-1e6, le=1e6)
+    text: str | None = Field(default=None, max_length=20_000)
+
+
+class QuestionnaireIn(_In):
+    phase_index: int = Field(ge=0, le=10_000)
+    answers: list[AnswerIn] = Field(max_length=200)
+
+
+class LabelIn(_In):
+    """A correction for step `t`: what the robot should have done (normalised controls).
+
+    `revision` 1 is the first label of the step, 2 its first edit...: a resend of the same
+    revision is a harmless duplicate, a different value under it a conflict.
+    """
+
+    rotation: Unit
+    extension: Unit
+    revision: int = Field(ge=1, le=10_000)
+    client_time: Finite | None = Field(default=None, ge=0, le=1e13)
+
+
+class TeleopDecisionIn(_In):
+    """After an unsuccessful demo: redo it, or keep it and go on."""
+
+    phase_index: int = Field(ge=0, le=10_000)
+    trajectory_id: int = Field(ge=0, le=2**53)
+    redo: bool
+
+
+# ---------------------------------------------------------------------------------- outputs
+
+
+class LabelOut(BaseModel):
+    t: int
+    rotation: float
+    extension: float
+    revision: int
+
+
+class RolloutOut(BaseModel):
+    """A whole rollout, sent before playback so that scrubbing is instant."""
+
+    trajectory_id: int
+    phase_index: int
+    kind: str
+    scene: SceneSpecOut
+    frames: list[PoseFrameOut]
+    #: Controls the robot executed at each step (normalised), drawn faintly for context.
+    executed: list[tuple[float, float]]
+    labels: list[LabelOut]
+    rate_hz: float
+    playback_speed: float
+    required_steps: int
+    bounds: ControlBoundsOut
+    #: The robot executed these controls; hidden when relabelling one's own demos.
+    show_executed: bool
+
+
+class LabelAck(BaseModel):
+    """Acknowledged only after the label's transaction committed."""
+
+    trajectory_id: int
+    t: int
+    revision: int
+    duplicate: bool
+    labelled_steps: int
+    total_steps: int
+    required_steps: int
+
+
+class WatchOut(BaseModel):
+    """A successful rollout of the trained robot, for the watch phase."""
+
+    phase_index: int
+    scene: SceneSpecOut
+    frames: list[PoseFrameOut]
+    rate_hz: float
+    success: bool
+
+
+class OkOut(BaseModel):
+    ok: bool = True

@@ -1,0 +1,38 @@
+"""Web-server settings, read from `LFD_*` environment variables (pydantic-settings).
+
+Made once by the CLI (or a test) and passed to `create_app`; nothing reads the environment
+at import time.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+class ApiSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="LFD_", extra="ignore")
+
+    database_url: str | None = Field(
+        default=None, description="SQLAlchemy URL; default: the SQLite file under ./data"
+    )
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=1, le=65535)
+    #: Origins allowed to open the teleop socket; empty means "same host as the request".
+    allowed_origins: list[str] = Field(default_factory=list)
+    #: Mark cookies Secure (set when served behind TLS).
+    cookie_secure: bool = False
+    cookie_name: str = "lfd_participant"
+    frontend_dist: Path = REPO_ROOT / "frontend" / "dist"
+    #: Largest WebSocket message the app accepts (the protocol's own limit is lower).
+    ws_max_message_bytes: int = Field(default=4096, ge=256, le=1_048_576)
+    #: Steps are committed in batches at most this far apart (RELIABILITY.md: 100–250 ms).
+    commit_interval_s: float = Field(default=0.2, gt=0, le=1.0)
+    log_level: str = "info"
+    #: Learner behind RC rollouts and training: "torch" (the paper's CNN) or "feature_ridge".
+    learning_backend: str = "torch"
+    policy_dir: Path = Path("data") / "policies"

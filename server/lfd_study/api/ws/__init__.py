@@ -1,0 +1,1 @@
+"""The teleoperation WebSocket: protocol, per-episode runtime, endpoint."""
