@@ -1,0 +1,59 @@
+"""Helpers shared by the store's tests: a pilot study and walking a participant forward."""
+
+from __future__ import annotations
+
+import numpy as np
+from sqlalchemy.orm import Session, sessionmaker
+from tests.conftest import PROTOCOLS
+
+from lfd_study.db import unit_of_work
+from lfd_study.study import engine
+from lfd_study.study.backends import FeatureRidgeBackend
+from lfd_study.study.protocol import Protocol, load_protocol
+from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
+
+
+def pilot_protocol() -> tuple[Protocol, str]:
+    return load_protocol(PROTOCOLS / "pilot.yaml")
+
+
+def make_study(
+    factory: sessionmaker[Session], n: int = 2, protocol_file: str = "pilot.yaml"
+) -> tuple[int, list[engine.Enrolment]]:
+    protocol, source = load_protocol(PROTOCOLS / protocol_file)
+    with unit_of_work(factory) as s:
+        study = engine.create_study(s, protocol, source)
+        enrolments = engine.enrol(s, study.id, n)
+        return study.id, enrolments
+
+
+def synthetic(enrolment: engine.Enrolment, seed: int = 0) -> SyntheticParticipant:
+    rng = np.random.default_rng(seed)
+    return SyntheticParticipant(
+        enrolment.participant_id, enrolment.code, enrolment.block_order, NoiseProfile.draw(rng), rng
+    )
+
+
+def simulation(factory: sessionmaker[Session], protocol_file: str = "pilot.yaml") -> Simulation:
+    protocol, _ = load_protocol(PROTOCOLS / protocol_file)
+    return Simulation(factory, SimRuntime(FeatureRidgeBackend()), protocol.settings)
+
+
+def walk_to(
+    factory: sessionmaker[Session],
+    participant: SyntheticParticipant,
+    phase_kind: str,
+    protocol_file: str = "pilot.yaml",
+    max_tasks: int = 200,
+) -> engine.Task:
+    """Let the synthetic participant work until the current phase is of `phase_kind`."""
+    sim = simulation(factory, protocol_file)
+    for _ in range(max_tasks):
+        with unit_of_work(factory) as s:
+            task = engine.get_current_task(s, participant.participant_id)
+        if task.phase_kind == phase_kind:
+            return task
+        if not sim.step(participant):
+            raise AssertionError(f"participant waits for training before {phase_kind}")
+    raise AssertionError(f"never reached {phase_kind}")
