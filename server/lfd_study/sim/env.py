@@ -22,6 +22,7 @@ from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.initial_states import sample_initial_state
 from lfd_study.sim.render import render_color, render_policy_view
 from lfd_study.sim.state import SceneState
+from lfd_study.sim.success import is_singulated
 from lfd_study.sim.world import SingulationWorld
 
 Observation = npt.NDArray[np.uint8]
@@ -71,7 +72,7 @@ class SingulationEnv(gym.Env[Observation, Action]):
             raise RuntimeError("call reset() before step()")
         self.world.step(action)
         self._state = self.world.state()
-        success = self.world.is_success()
+        success = is_singulated(self._state, self.config)
         truncated = self._state.step >= self.config.horizon and not success
         return self._get_obs(), float(success), success, truncated, self._get_info(success)
 

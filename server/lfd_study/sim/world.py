@@ -5,13 +5,12 @@ Design notes (why it is built this way):
 * The gripper tip is the only part of the robot that collides: the arm passes over the
   objects, so only the tip has a shape.
 * The tip is driven the way pymunk's `examples/tank.py` drives its tank: a kinematic
-  *control body* moves exactly along the commanded joint path, set by velocity every
-  physics sub-step, and the tip (a dynamic disc) follows it through a stiff, force-limited
-  `PivotJoint`. Pymunk therefore resolves every contact, and when the tip squeezes an
-  object against a wall or a jammed pile it stalls instead of driving an infinite-mass
-  body into static geometry (which a purely kinematic tip would do, without bound).
-  The tip moves at most ~0.15 cm per 5 ms sub-step, far less than its radius, so it
-  cannot tunnel.
+  *control body* moves exactly along the commanded path, set by velocity, and the tip (a
+  dynamic disc) follows it through a stiff, force-limited `PivotJoint`. Pymunk therefore
+  resolves every contact, and when the tip squeezes an object against a wall or a jammed
+  pile it stalls instead of driving an infinite-mass body into static geometry (which a
+  purely kinematic tip would do, without bound). The tip moves at most ~0.15 cm per 5 ms
+  sub-step, far less than its radius, so it cannot tunnel.
 * Ground friction: every object is tied to the static body by a `PivotJoint` and a
   `GearJoint` with `max_bias = 0` and `max_force` = Coulomb friction force / torque, so
   objects stop within a few centimetres once nothing pushes them. Friction between bodies
@@ -46,6 +45,21 @@ from lfd_study.sim.success import is_singulated_centers
 
 def _clip(value: float, limits: tuple[float, float]) -> float:
     return min(max(value, limits[0]), limits[1])
+
+
+def _physical_control(control: npt.ArrayLike, config: WorldConfig) -> tuple[float, float]:
+    """`ControlBounds.to_physical` without numpy: the same clip and scale, in the hot loop."""
+    values = control if isinstance(control, np.ndarray) else np.asarray(control, dtype=np.float64)
+    if values.shape != (2,):
+        values = values.reshape(2)
+    rotation, extension = float(values[0]), float(values[1])
+    if not (math.isfinite(rotation) and math.isfinite(extension)):
+        raise ValueError(f"control must be finite, got {values!r}")
+    bounds = config.bounds
+    return (
+        min(max(rotation, -1.0), 1.0) * math.radians(bounds.rotation_deg),
+        min(max(extension, -1.0), 1.0) * bounds.extension_cm,
+    )
 
 
 def home_robot_state(config: WorldConfig) -> RobotState:
@@ -148,30 +162,31 @@ class SingulationWorld:
             raise RuntimeError("call reset_to(state) before stepping or reading the world")
 
     def step(self, control_normalised: npt.ArrayLike) -> None:
-        """One control step: clip and scale the control, move the arm, sub-step the physics."""
+        """One control step: clip and scale the control, move the arm, sub-step the physics.
+
+        The control body moves at constant velocity along the chord between the current and
+        the new joint targets; the chord stays within 0.01 cm of the joint-space arc even at
+        full reach, and setting the velocity once keeps the step cheap (it is the hot loop).
+        """
         self._require_ready()
         cfg = self.config
-        drot, dext = cfg.bounds.to_physical(control_normalised)
+        drot, dext = _physical_control(control_normalised, cfg)
         r0, e0 = self._rotation, self._extension
-        r1 = _clip(r0 + float(drot), cfg.rotation_limits_rad)
-        e1 = _clip(e0 + float(dext), cfg.extension_limits_cm)
+        r1 = _clip(r0 + drot, cfg.rotation_limits_rad)
+        e1 = _clip(e0 + dext, cfg.extension_limits_cm)
 
-        control, space, dt, n = self._control_body, self._space, cfg.physics_dt, cfg.substeps
-        bx, by = cfg.base_position_cm
-        x, y = bx - e0 * math.sin(r0), by + e0 * math.cos(r0)
-        control.position = (x, y)
-        for k in range(1, n + 1):
-            frac = k / n
-            rot = r0 + (r1 - r0) * frac
-            ext = e0 + (e1 - e0) * frac
-            tx, ty = bx - ext * math.sin(rot), by + ext * math.cos(rot)
-            control.velocity = ((tx - x) / dt, (ty - y) / dt)
+        x0, y0 = forward_kinematics(cfg, r0, e0)
+        x1, y1 = forward_kinematics(cfg, r1, e1)
+        control, space, dt = self._control_body, self._space, cfg.physics_dt
+        period = dt * cfg.substeps
+        control.position = (x0, y0)
+        control.velocity = ((x1 - x0) / period, (y1 - y0) / period)
+        for _ in range(cfg.substeps):
             space.step(dt)
-            x, y = tx, ty
         control.velocity = (0.0, 0.0)
 
         gx, gy = self._gripper.position
-        if math.hypot(gx - x, gy - y) > cfg.gripper_block_tolerance_cm:
+        if math.hypot(gx - x1, gy - y1) > cfg.gripper_block_tolerance_cm:
             rot, ext = inverse_kinematics(cfg, (gx, gy))
             r1 = _clip(rot, cfg.rotation_limits_rad)
             e1 = _clip(ext, cfg.extension_limits_cm)
@@ -181,14 +196,18 @@ class SingulationWorld:
     # -- reading ------------------------------------------------------------------------
 
     def state(self) -> SceneState:
-        """The current state (a fresh, immutable snapshot)."""
+        """The current state (a fresh, immutable snapshot).
+
+        Positions and velocities are pymunk `Vec2d`s, which are `(x, y)` tuples: equal to
+        and serialised like the plain tuples a state read from JSON holds.
+        """
         self._require_ready()
         objects = tuple(
             ObjectState(
                 vertices=vertices,
-                position=tuple(body.position),  # type: ignore[arg-type]
+                position=body.position,
                 angle=body.angle,
-                velocity=tuple(body.velocity),  # type: ignore[arg-type]
+                velocity=body.velocity,
                 angular_velocity=body.angular_velocity,
             )
             for body, vertices in self._objects
@@ -196,8 +215,8 @@ class SingulationWorld:
         robot = RobotState(
             rotation=self._rotation,
             extension=self._extension,
-            gripper_position=tuple(self._gripper.position),  # type: ignore[arg-type]
-            gripper_velocity=tuple(self._gripper.velocity),  # type: ignore[arg-type]
+            gripper_position=self._gripper.position,
+            gripper_velocity=self._gripper.velocity,
         )
         return SceneState(step=self._step, robot=robot, objects=objects)
 
