@@ -74,9 +74,11 @@ def render_color(
     cv2.polylines(image, polygons, True, OBJECT_EDGE_RGB, max(1, size // 256), aa, _SHIFT)
 
     if show_success:
-        ring = round(config.success_distance_cm / 2.0 * scale * _ONE)
         for index in singulated_objects(state, config):
-            x, y = state.objects[index].position
+            obj = state.objects[index]
+            radius = max(math.hypot(vx, vy) for vx, vy in obj.vertices) + 1.5
+            ring = round(radius * scale * _ONE)
+            x, y = obj.position
             center = (round(x * scale * _ONE), round((size - y * scale) * _ONE))
             cv2.circle(image, center, ring, SUCCESS_RGB, max(2, size // 170), aa, _SHIFT)
 
@@ -89,8 +91,3 @@ def render_color(
     gripper = round(max(config.gripper_radius_cm * scale, 2.0) * _ONE)
     cv2.circle(image, tuple(tip_px), gripper, GRIPPER_RGB, -1, aa, _SHIFT)
     return image
-
-
-def arm_angle_deg(state: SceneState) -> float:
-    """The arm's rotation in degrees (for captions)."""
-    return math.degrees(state.robot.rotation)
