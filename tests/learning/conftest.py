@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -50,3 +51,36 @@ def _blob_dataset(
             controls.append(np.clip((centre / resolution - 0.5) * 2.5, -1.0, 1.0))
         trajectories.append((np.array(observations), np.array(controls, dtype=np.float32)))
     return Dataset.from_trajectories(trajectories, world={"name": "blobs"})
+
+
+@pytest.fixture(scope="session")
+def world_config() -> Any:
+    from lfd_study.sim.config import WorldConfig
+
+    return WorldConfig()
+
+
+@pytest.fixture(scope="session")
+def supervisor_demos(world_config: Any) -> list[Any]:
+    """60 scripted-supervisor demonstrations from training stream 0, made once a session."""
+    from lfd_study.learning.singulation import SupervisorDemonstrator, TrainingStateStream
+    from lfd_study.supervisors import ScriptedSupervisor
+
+    demonstrator = SupervisorDemonstrator(
+        world_config, ScriptedSupervisor(world_config), TrainingStateStream(world_config, 0)
+    )
+    return demonstrator.demonstrate(60, np.random.default_rng(0))
+
+
+@pytest.fixture(scope="session")
+def fast_policy_60(world_config: Any, supervisor_demos: list[Any]) -> Any:
+    """The `fast` CNN trained on the 60 demonstrations (one torch thread)."""
+    from lfd_study.learning.loops import Aggregate
+    from lfd_study.learning.singulation import CnnFitter
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return CnnFitter(world_config, "fast", seed=0).fit(Aggregate(list(supervisor_demos)), None)
+    finally:
+        torch.set_num_threads(previous)

@@ -1,9 +1,123 @@
-"""Commands of this group are registered on the main app by `register`."""
+"""`lfd-study learn-curve`: the paper's HC-vs-RC learning curves offline, no database.
+
+Writes `curves.csv` (one row per policy), `curves.png` (success vs demonstrations, mean ±
+standard error over supervisors) and `summary.json` into `--out`.
+"""
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
 
 def register(app: typer.Typer) -> None:
-    """Add this group's commands to `app` (filled in by the owning subpackage's work)."""
+    """Add the `learn-curve` command to `app`."""
+    app.command("learn-curve")(learn_curve)
+
+
+def learn_curve(
+    supervisors: Annotated[
+        int, typer.Option("--supervisors", "-s", min=1, help="Synthetic supervisors (S).")
+    ] = 3,
+    out: Annotated[Path, typer.Option(help="Folder for curves.csv/png, summary.json.")] = Path(
+        "learn-curve"
+    ),
+    preset: Annotated[str, typer.Option(help="Policy preset (fast, paper, linear).")] = "fast",
+    hc_noise: Annotated[
+        str,
+        typer.Option(help="Teleoperation noise: none | gaussian:STD | random:P."),
+    ] = "gaussian:0.1",
+    rc_noise: Annotated[
+        str,
+        typer.Option(
+            help="Retroactive label noise: none | gaussian:STD | random:P | "
+            "retro:ANGLE_RAD,SHRINK,MISSING_P."
+        ),
+    ] = "gaussian:0.1",
+    initial_demos: Annotated[int, typer.Option(min=1, help="m: initial HC demos.")] = 20,
+    iterations: Annotated[int, typer.Option(min=0, help="K: DAgger iterations.")] = 2,
+    rollouts: Annotated[int, typer.Option(min=1, help="n: rollouts per iteration.")] = 20,
+    beta: Annotated[float, typer.Option(min=0.0, max=1.0, help="DAgger β mixing.")] = 0.0,
+    retrain: Annotated[str, typer.Option(help="scratch (paper) | finetune.")] = "scratch",
+    seed: Annotated[int, typer.Option(help="Seed of states, noise and training.")] = 0,
+    threads: Annotated[int, typer.Option(min=1, help="Torch threads.")] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Train and evaluate HC and RC policies for S synthetic supervisors; plot the curves."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    from lfd_study.learning.curves import (
+        CurveSettings,
+        plot_curves,
+        summarise,
+        timed,
+        write_csv,
+        write_summary,
+    )
+
+    if retrain not in ("scratch", "finetune"):
+        raise typer.BadParameter("retrain must be scratch or finetune", param_hint="--retrain")
+    try:
+        settings = CurveSettings(
+            supervisors=supervisors,
+            initial_demos=initial_demos,
+            iterations=iterations,
+            rollouts_per_iteration=rollouts,
+            preset=preset,
+            hc_noise=hc_noise,
+            rc_noise=rc_noise,
+            beta=beta,
+            retrain="scratch" if retrain == "scratch" else "finetune",
+            seed=seed,
+            threads=threads,
+        )
+    except (ValueError, KeyError) as error:
+        raise typer.BadParameter(str(error)) from None
+
+    console = Console(stderr=True)
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} policies"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, console=console, transient=as_json) as progress:
+        task = progress.add_task("learning curves", total=None)
+
+        def on_event(text: str, done: int, total: int) -> None:
+            progress.update(task, description=text, completed=done, total=total)
+
+        points, seconds = timed(settings, None, on_event)
+
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = write_csv(points, out / "curves.csv")
+    summary = summarise(points)
+    title = (
+        f"{supervisors} synthetic supervisors, {preset} CNN; HC noise {hc_noise}, "
+        f"RC noise {rc_noise}"
+    )
+    png_path = plot_curves(summary, out / "curves.png", title)
+    full = write_summary(settings, points, seconds, out / "summary.json")
+
+    if as_json:
+        typer.echo(json.dumps({k: full[k] for k in ("settings", "wall_seconds", "curves")}))
+        return
+    table = Table(title=f"Success on 30 held-out states ({seconds:.0f} s)")
+    for column in ("algorithm", "demos", "success", "± SE", "transl. mm", "rot. rad"):
+        table.add_column(column, justify="right")
+    for row in summary:
+        table.add_row(
+            row["algorithm"].upper(),
+            str(row["n_demos"]),
+            f"{row['success_mean']:.2f}",
+            f"{row['success_se']:.2f}",
+            f"{row['translation_mm_mean']:.2f}",
+            f"{row['rotation_rad_mean']:.4f}",
+        )
+    Console().print(table)
+    typer.echo(f"wrote {csv_path}, {png_path}, {out / 'summary.json'}")

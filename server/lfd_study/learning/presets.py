@@ -146,21 +146,40 @@ def config_from_dict(data: dict[str, Any]) -> PolicyConfig:
     raise ValueError(f"unknown policy kind {kind!r}")
 
 
+PAPER_RESOLUTION = 250
+
 PAPER = register_preset(
-    CnnConfig(name="paper", resolution=250, max_epochs=50, patience=5, batch_invariant=False)
+    CnnConfig(
+        name="paper", resolution=PAPER_RESOLUTION, max_epochs=50, patience=5, batch_invariant=False
+    )
 )
 
 FAST_PRESET_NOTES = """\
-fast: the paper's net6 at 64x64 input (not 250x250). Deviations, all measured on the
-2-core CPU: (1) resolution 64 px; (2) input scaled by 4 (binary {0, 4}) so that the tiny
-N(0, 0.005) initialisation still yields useful gradients at 1/15 of the paper's pixel
-count; (3) at most 40 epochs with patience 6 on a 10 % trajectory-level validation split.
-Everything else (5 11x11 filters, FC 128, tanh, 0.5*MSE, SGD lr 0.003 momentum 0.9,
-minibatch 200, N(0, 0.005)/N(0, 0.01) init) is the paper's.
+fast: the paper's net6 at 32x32 input instead of 250x250, chosen by measurement on the
+2-core CPU (60 scripted demos, ~1 550 frames; 1 torch thread, machine shared):
+  32 px, 100 epochs: 26-29 s to train, held-out success 0.97 / 0.70 (seeds 0 / 1),
+                     30-state evaluation 1.3 s;
+  48 px, early-stopped at 14 epochs: 8 s, success 0.87;
+  64 px, early-stopped at 15 epochs: 29 s, success 0.90, but evaluation 4.7 s (the
+                     conv's cost grows with the pixel count) - over the 3 s budget;
+  32 px with the paper's unscaled {0, 1} input, 40 epochs: 33 s, success 0.80.
+Deviations from the paper: (1) 32 px; (2) the binary input is scaled by 250/32 so that
+the activations entering the dense layer have the size they have at 250 px under the
+paper's N(0, 0.005) initialisation (without it SGD at lr 0.003 barely moves in the first
+hundreds of steps at small resolution); (3) up to 100 epochs with patience 20 on a 10 %
+trajectory-level validation split (the original trained a fixed number of iterations).
+Everything else - 5 11x11 filters, FC 128, tanh, 0.5*MSE, SGD lr 0.003 momentum 0.9,
+minibatch 200, N(0, 0.005) / N(0, 0.01) initialisation - is the paper's.
 """
 
 FAST = register_preset(
-    CnnConfig(name="fast", resolution=64, max_epochs=40, patience=6, input_scale=4.0)
+    CnnConfig(
+        name="fast",
+        resolution=32,
+        input_scale=PAPER_RESOLUTION / 32,
+        max_epochs=100,
+        patience=20,
+    )
 )
 
-LINEAR = register_preset(LinearConfig(name="linear", resolution=64, feature_resolution=16))
+LINEAR = register_preset(LinearConfig(name="linear", resolution=32, feature_resolution=16))

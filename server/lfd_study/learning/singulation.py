@@ -182,6 +182,7 @@ class PolicyFitter:
         self.device = device
         self.progress = progress
         self._cache: dict[int, tuple[Trajectory, NDArray[np.uint8], NDArray[np.float32]]] = {}
+        self.last_dataset: Dataset | None = None
 
     def dataset(self, data: Aggregate[SceneState, Control]) -> Dataset:
         """The aggregate as arrays (what the study engine trains on, too)."""
@@ -206,8 +207,9 @@ class PolicyFitter:
         warm_start: Policy[SceneState, Control] | None,
     ) -> StatePolicy:
         previous = warm_start.policy if isinstance(warm_start, StatePolicy) else None
+        self.last_dataset = self.dataset(data)
         policy = train_policy(
-            self.dataset(data),
+            self.last_dataset,
             self.preset,
             seed=self.seed,
             progress=self.progress,

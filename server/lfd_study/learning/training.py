@@ -71,6 +71,13 @@ def default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+def validation_split(
+    dataset: Dataset, preset: PolicyConfig, seed: int
+) -> tuple[Dataset, Dataset | None]:
+    """The (train, validation) trajectories `train_policy` uses for this preset and seed."""
+    return dataset.split_by_trajectory(preset.validation_fraction, np.random.default_rng(seed))
+
+
 def train_policy(
     dataset: Dataset,
     preset: PolicyConfig | str = "fast",
@@ -115,9 +122,7 @@ def _train_cnn(
     warm_start: CnnPolicy | None,
 ) -> CnnPolicy:
     started = time.perf_counter()
-    train, val = dataset.split_by_trajectory(
-        config.validation_fraction, np.random.default_rng(seed)
-    )
+    train, val = validation_split(dataset, config, seed)
     generator = torch.Generator().manual_seed(seed)
     net = Net6(config)
     if warm_start is not None:
