@@ -16,11 +16,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from sqlalchemy import Engine, create_engine, text
+from sqlalchemy import Engine, create_engine, inspect, text
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.db import make_engine, make_session_factory, migrate
-from lfd_study.db.models import ALL_TABLES
 
 PG_URL = os.environ.get("LFD_TEST_POSTGRES_URL")
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -85,7 +84,8 @@ def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
     url: str = request.getfixturevalue("postgres_url")
     eng = create_engine(url)
     with eng.begin() as conn:
-        tables = ", ".join(f'"{t}"' for t in ALL_TABLES)
+        names = [n for n in inspect(conn).get_table_names() if n != "alembic_version"]
+        tables = ", ".join(f'"{t}"' for t in names)
         conn.execute(text(f"TRUNCATE {tables} RESTART IDENTITY CASCADE"))
     eng.dispose()
     return url

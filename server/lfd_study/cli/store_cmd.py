@@ -1,9 +1,382 @@
-"""Commands of this group are registered on the main app by `register`."""
+"""Experimenter commands of the study store.
+
+``lfd-study db upgrade|downgrade|check``, ``lfd-study study create|status``,
+``lfd-study enrol``, ``lfd-study worker``, ``lfd-study simulate``, ``lfd-study export``.
+The database is ``--db``, else ``LFD_DATABASE_URL``, else ``./data/lfd_study.sqlite3``.
+Heavy imports happen inside the commands so that ``--help`` stays instant.
+"""
 
 from __future__ import annotations
 
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
+
+DbOption = Annotated[
+    str | None,
+    typer.Option(
+        "--db", help="database URL (default: LFD_DATABASE_URL or ./data/lfd_study.sqlite3)"
+    ),
+]
+DEFAULT_POLICY_DIR = Path("data") / "policies"
+
+
+def _url(db: str | None) -> str:
+    from lfd_study.db.engine import database_url
+
+    return database_url(db)
+
+
+def _factory(db: str | None) -> Any:
+    from lfd_study.db.engine import make_engine, make_session_factory
+
+    return make_session_factory(make_engine(_url(db)))
+
+
+def _fail(message: str) -> None:
+    typer.secho(message, err=True, fg=typer.colors.RED)
+    raise typer.Exit(1)
 
 
 def register(app: typer.Typer) -> None:
-    """Add this group's commands to `app` (filled in by the owning subpackage's work)."""
+    """Add the store's command groups and commands to `app`."""
+    db_app = typer.Typer(help="Database migrations.", no_args_is_help=True)
+    study_app = typer.Typer(help="Create studies and see their progress.", no_args_is_help=True)
+    app.add_typer(db_app, name="db")
+    app.add_typer(study_app, name="study")
+
+    @db_app.command("upgrade")
+    def db_upgrade(db: DbOption = None, revision: Annotated[str, typer.Option()] = "head") -> None:
+        """Migrate the database to `revision` (default: the newest)."""
+        from lfd_study.db import migrate
+
+        migrate.upgrade(_url(db), revision)
+        typer.echo(f"database at {revision}")
+
+    @db_app.command("downgrade")
+    def db_downgrade(
+        revision: Annotated[str, typer.Option(help="target revision, e.g. -1 or base")],
+        db: DbOption = None,
+    ) -> None:
+        """Migrate the database down to `revision` (explicit: data may be dropped)."""
+        from lfd_study.db import migrate
+
+        migrate.downgrade(_url(db), revision)
+        typer.echo(f"database at {revision}")
+
+    @db_app.command("check")
+    def db_check(db: DbOption = None) -> None:
+        """Fail when the models and the migrated schema disagree (`alembic check`)."""
+        from lfd_study.db import migrate
+
+        try:
+            migrate.check(_url(db))
+        except migrate.MigrationMismatchError as exc:
+            _fail(str(exc))
+        typer.echo("models and migrations agree")
+
+    @study_app.command("create")
+    def study_create(
+        protocol: Annotated[Path, typer.Option(help="protocol YAML file")],
+        name: Annotated[str | None, typer.Option(help="study name")] = None,
+        db: DbOption = None,
+    ) -> None:
+        """Create a study from a protocol file (frozen into the study with its hash)."""
+        from lfd_study.db.engine import unit_of_work
+        from lfd_study.study import engine
+        from lfd_study.study.protocol import ProtocolError, load_protocol
+
+        try:
+            proto, source = load_protocol(protocol)
+        except ProtocolError as exc:
+            _fail(str(exc))
+            return
+        with unit_of_work(_factory(db)) as s:
+            study = engine.create_study(s, proto, source, name=name, actor="cli")
+            typer.echo(
+                f"study {study.id}: {study.name} (protocol {proto.name} "
+                f"v{proto.version}, sha256 {study.protocol_sha256[:12]})"
+            )
+
+    @study_app.command("status")
+    def study_status(
+        study_id: Annotated[int, typer.Argument(help="study id")],
+        db: DbOption = None,
+        as_json: Annotated[bool, typer.Option("--json")] = False,
+    ) -> None:
+        """Participants' phase, demos, policies and the counterbalancing table."""
+        import dataclasses
+
+        from rich.console import Console
+        from rich.table import Table
+
+        from lfd_study.db.engine import unit_of_work
+        from lfd_study.study import engine
+        from lfd_study.study.errors import AppError
+
+        try:
+            with unit_of_work(_factory(db)) as s:
+                status = engine.study_status(s, study_id)
+        except AppError as exc:
+            _fail(exc.message)
+            return
+        if as_json:
+            typer.echo(json.dumps(dataclasses.asdict(status), indent=2))
+            return
+        console = Console()
+        console.print(
+            f"[bold]study {status.study_id}[/]: {status.name} "
+            f"(protocol {status.protocol}, {status.protocol_sha256[:12]})"
+        )
+        table = Table(
+            "code",
+            "status",
+            "block order",
+            "phase",
+            "HC demos",
+            "RC demos",
+            "policies",
+            "evaluated",
+        )
+        for p in status.participants:
+            table.add_row(
+                p.code,
+                p.status,
+                " → ".join(p.block_order),
+                f"{p.phase_index} {p.phase_id or ''}",
+                str(p.demos["hc"]),
+                str(p.demos["rc"]),
+                str(p.policies),
+                str(p.evaluations_complete),
+            )
+        console.print(table)
+        console.print("orders: " + ", ".join(f"{k}: {v}" for k, v in status.order_counts.items()))
+        console.print("jobs: " + (", ".join(f"{k}: {v}" for k, v in status.jobs.items()) or "none"))
+
+    @app.command("enrol")
+    def enrol(
+        study: Annotated[int, typer.Option("--study", help="study id")],
+        n: Annotated[int, typer.Option("-n", min=1, max=1000, help="participants")] = 1,
+        base_url: Annotated[
+            str, typer.Option(help="where the app is served")
+        ] = "http://127.0.0.1:8000",
+        db: DbOption = None,
+    ) -> None:
+        """Enrol participants; prints each one's link (shown once: only a hash is stored)."""
+        from lfd_study.db.engine import unit_of_work
+        from lfd_study.study import engine
+        from lfd_study.study.errors import AppError
+
+        try:
+            with unit_of_work(_factory(db)) as s:
+                enrolments = engine.enrol(s, study, n, actor="cli")
+        except AppError as exc:
+            _fail(exc.message)
+            return
+        for e in enrolments:
+            typer.echo(
+                f"{e.code}\t{' → '.join(e.block_order) or '-'}\t{base_url.rstrip('/')}/p/{e.token}"
+            )
+
+    @app.command("worker")
+    def worker(
+        db: DbOption = None,
+        backend: Annotated[
+            str, typer.Option(help="torch, feature_ridge or module:factory")
+        ] = "torch",
+        policy_dir: Annotated[
+            Path, typer.Option(help="where weights files go")
+        ] = DEFAULT_POLICY_DIR,
+        lease: Annotated[float, typer.Option(help="lease seconds (heartbeat every third)")] = 30.0,
+        exit_when_idle: Annotated[bool, typer.Option(help="stop when the queue is empty")] = False,
+        threads: Annotated[int, typer.Option(help="torch threads")] = 1,
+    ) -> None:
+        """Claim and run training/evaluation jobs until stopped (SIGTERM finishes cleanly)."""
+        os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+        logging.basicConfig(
+            level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s"
+        )
+        from lfd_study.study.backends import load_backend
+        from lfd_study.study.jobs import WorkerContext, run_worker
+
+        if backend == "torch":
+            import torch
+
+            torch.set_num_threads(threads)
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        ctx = WorkerContext(_factory(db), load_backend(backend), policy_dir, lease_s=lease)
+        done = run_worker(ctx, stop=stop, exit_when_idle=exit_when_idle, poll_s=0.5)
+        typer.echo(f"worker ran {done} job(s)")
+
+    @app.command("simulate")
+    def simulate(
+        protocol: Annotated[Path, typer.Option(help="protocol YAML file")],
+        participants: Annotated[int, typer.Option(min=1, max=200)] = 10,
+        db: DbOption = None,
+        backend: Annotated[str, typer.Option(help="torch or feature_ridge")] = "torch",
+        workers: Annotated[int, typer.Option(min=1, max=16, help="worker processes")] = 2,
+        policy_dir: Annotated[Path, typer.Option()] = DEFAULT_POLICY_DIR,
+        seed: Annotated[int, typer.Option()] = 0,
+        export_dir: Annotated[
+            Path | None, typer.Option("--export", help="export here afterwards")
+        ] = None,
+        report: Annotated[
+            Path | None, typer.Option(help="write the simulation report (JSON)")
+        ] = None,
+    ) -> None:
+        """Synthetic participants take part through the engine, with real training jobs."""
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        from lfd_study.db import migrate
+        from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
+        from lfd_study.study import engine as study_engine
+        from lfd_study.study.backends import load_backend
+        from lfd_study.study.protocol import ProtocolError, load_protocol
+        from lfd_study.study.runtime import SimRuntime
+        from lfd_study.study.simulate import simulate_study
+
+        try:
+            proto, source = load_protocol(protocol)
+        except ProtocolError as exc:
+            _fail(str(exc))
+            return
+        url = _url(db)
+        migrate.upgrade(url)
+        factory = make_session_factory(make_engine(url))
+        policy_dir.mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, "LFD_DATABASE_URL": url, "OMP_NUM_THREADS": "1"}
+        procs = [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "lfd_study.cli.main",
+                    "worker",
+                    "--backend",
+                    backend,
+                    "--policy-dir",
+                    str(policy_dir),
+                ],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            for _ in range(workers)
+        ]
+        console = Console()
+        n_phases = len(proto.plan(proto.block_ids))
+        started = time.perf_counter()
+        try:
+            with Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[phase]}"),
+                TimeElapsedColumn(),
+                console=console,
+            ) as bar:
+                rows: dict[str, Any] = {}
+                jobs_row = bar.add_task("training jobs", total=None, phase="")
+
+                def progress(code: str, phase_index: int, phase: str) -> None:
+                    if code not in rows:
+                        rows[code] = bar.add_task(code, total=n_phases, phase="")
+                    done = phase in ("done", "withdrawn")
+                    bar.update(rows[code], completed=n_phases if done else phase_index, phase=phase)
+
+                def jobs_progress(done: int, total: int, running: str) -> None:
+                    bar.update(jobs_row, completed=done, total=total, phase=running)
+
+                result = simulate_study(
+                    factory,
+                    proto,
+                    source,
+                    n_participants=participants,
+                    runtime=SimRuntime(load_backend(backend)),
+                    seed=seed,
+                    progress=progress,
+                    jobs_progress=jobs_progress,
+                )
+        finally:
+            for proc in procs:
+                proc.terminate()
+            for proc in procs:
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+        wall = time.perf_counter() - started
+        console.print(
+            f"study {result.study_id}: {participants} participants in {wall:.0f} s; "
+            f"orders {result.order_counts}"
+        )
+        from rich.table import Table
+
+        points = sorted({n for c in result.success.values() for d in c.values() for n in d})
+        table = Table("code", *[f"{c} @{n}" for c in ("hc", "rc") for n in points])
+        for code, by_condition in result.success.items():
+            table.add_row(
+                code,
+                *[
+                    f"{by_condition.get(c, {}).get(n, float('nan')):.2f}"
+                    for c in ("hc", "rc")
+                    for n in points
+                ],
+            )
+        console.print(table)
+        if report is not None:
+            report.parent.mkdir(parents=True, exist_ok=True)
+            report.write_text(
+                json.dumps(
+                    {
+                        "study_id": result.study_id,
+                        "wall_s": wall,
+                        "participants": result.participants,
+                        "order_counts": result.order_counts,
+                        "success": result.success,
+                    },
+                    indent=2,
+                )
+            )
+        if export_dir is not None:
+            from lfd_study.analysis.export import export_study
+
+            with unit_of_work(factory) as s:
+                study_engine.get_study(s, result.study_id)
+            written = export_study(factory, result.study_id, export_dir)
+            console.print(f"exported {len(written)} files to {export_dir}")
+
+    @app.command("export")
+    def export(
+        study: Annotated[int, typer.Option("--study", help="study id")],
+        out: Annotated[Path, typer.Option("--out", help="output directory")],
+        db: DbOption = None,
+    ) -> None:
+        """One CSV per table (long format, pseudonymous), a data dictionary, a SQLite copy."""
+        from lfd_study.analysis.export import export_study
+        from lfd_study.study.errors import AppError
+
+        try:
+            written = export_study(_factory(db), study, out)
+        except AppError as exc:
+            _fail(exc.message)
+            return
+        for path in written:
+            typer.echo(str(path))

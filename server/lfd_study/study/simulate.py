@@ -25,10 +25,11 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Evaluation, Participant, Policy
+from lfd_study.db.models import Evaluation, Job, JobStatus, Participant, Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
 from lfd_study.study import engine
+from lfd_study.study.errors import Conflict
 from lfd_study.study.protocol import Protocol, Settings
 from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.world import world_config
@@ -65,7 +66,8 @@ class SyntheticParticipant:
     rng: np.random.Generator
     done: bool = False
     tasks: int = 0
-    waiting_since: float | None = None
+    phase_index: int = 0
+    phase_id: str = ""
 
 
 @dataclass
@@ -77,7 +79,8 @@ class SimulationReport:
     order_counts: dict[str, int] = field(default_factory=dict)
 
 
-ProgressHook = Callable[[str, int, int], None]
+ProgressHook = Callable[[str, int, str], None]
+JobsHook = Callable[[int, int, str], None]
 
 
 class Simulation:
@@ -88,7 +91,9 @@ class Simulation:
         settings: Settings,
         *,
         progress: ProgressHook | None = None,
+        jobs_progress: JobsHook | None = None,
     ) -> None:
+        self.jobs_progress = jobs_progress
         self.factory = factory
         self.runtime = runtime
         self.settings = settings
@@ -105,7 +110,9 @@ class Simulation:
         kind, index = task.kind, task.phase_index
         if kind in ("done", "withdrawn"):
             p.done = True
+            p.phase_id = kind
             return True
+        p.phase_index, p.phase_id = index or 0, f"{task.phase_id} ({kind})"
         assert index is not None
         if kind == "wait_training":
             return False
@@ -217,7 +224,7 @@ class Simulation:
         try:
             with unit_of_work(self.factory) as s:
                 engine.finish_labelling(s, info.trajectory_id)
-        except engine.Conflict:
+        except Conflict:
             pass  # the rule is not met yet: the next turn labels the frames still missing
 
     def _questionnaire(self, p: SyntheticParticipant, task: engine.Task) -> None:
@@ -234,6 +241,19 @@ class Simulation:
 
     # -- the whole study -----------------------------------------------------------------
 
+    def _report_jobs(self) -> None:
+        if self.jobs_progress is None:
+            return
+        with unit_of_work(self.factory) as s:
+            rows = s.execute(select(Job.status, Job.kind, Job.progress)).all()
+        done = sum(1 for status, _, _ in rows if status == JobStatus.DONE)
+        running = [
+            f"{kind.value}: epoch {(prog or {}).get('epoch', '-')}"
+            for status, kind, prog in rows
+            if status == JobStatus.RUNNING
+        ]
+        self.jobs_progress(done, len(rows), "; ".join(running))
+
     def run(
         self,
         participants: list[SyntheticParticipant],
@@ -242,6 +262,7 @@ class Simulation:
         timeout_s: float = 3600.0,
     ) -> None:
         started = time.monotonic()
+        last_jobs = 0.0
         while not all(p.done for p in participants):
             progressed = False
             for p in participants:
@@ -250,7 +271,10 @@ class Simulation:
                 if self.step(p):
                     progressed = True
                 if self.progress:
-                    self.progress(p.code, p.tasks, 0)
+                    self.progress(p.code, p.phase_index, p.phase_id)
+                if time.monotonic() - last_jobs > 2.0:
+                    self._report_jobs()
+                    last_jobs = time.monotonic()
             if not progressed:
                 if time.monotonic() - started > timeout_s:
                     raise TimeoutError("synthetic participants still waiting for training")
@@ -283,6 +307,7 @@ def simulate_study(
     runtime: SimRuntime,
     seed: int = 0,
     progress: ProgressHook | None = None,
+    jobs_progress: JobsHook | None = None,
     timeout_s: float = 3600.0,
 ) -> SimulationReport:
     """Create a study, enrol `n_participants` and run them all to the end."""
@@ -302,8 +327,11 @@ def simulate_study(
                 e.participant_id, e.code, e.block_order, NoiseProfile.draw(rng), rng
             )
         )
-    sim = Simulation(factory, runtime, protocol.settings, progress=progress)
+    sim = Simulation(
+        factory, runtime, protocol.settings, progress=progress, jobs_progress=jobs_progress
+    )
     sim.run(participants, timeout_s=timeout_s)
+    sim._report_jobs()
     with unit_of_work(factory) as s:
         table = success_table(s, study_id)
         status = engine.study_status(s, study_id)

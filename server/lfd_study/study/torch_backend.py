@@ -1,0 +1,118 @@
+"""The project's learner (``lfd_study.learning``: the paper's CNN) behind LearningBackend.
+
+Training runs with one torch thread: on this project's 2-core machines a worker must never
+starve the live teleoperation sessions. Policies are checked on load against the preset and
+the world config they will be used with (control bounds, rate), so a policy can never be
+rolled out under settings it was not trained for.
+"""
+
+from __future__ import annotations
+
+import functools
+import subprocess
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import lfd_study
+from lfd_study.learning.evaluation import evaluate_policy
+from lfd_study.learning.observations import StatePolicy, dataset_from_states
+from lfd_study.learning.policies import CnnPolicy, LinearPolicy, jsonable, load_policy
+from lfd_study.learning.presets import get_preset
+from lfd_study.learning.training import TrainingProgress, train_policy
+from lfd_study.sim.state import SceneState
+from lfd_study.study.backends import (
+    Control,
+    Controller,
+    DemoTrajectory,
+    EpisodeResult,
+    TrainOutcome,
+    TrainProgress,
+)
+from lfd_study.study.protocol import Settings
+from lfd_study.study.world import world_config
+
+
+@functools.cache
+def code_version() -> str:
+    """Package version plus the git commit when run from a checkout."""
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+            check=False,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"lfd_study {lfd_study.__version__}" + (f"+{commit}" if commit else "")
+
+
+class TorchBackend:
+    name = "torch"
+
+    def __init__(self, threads: int = 1) -> None:
+        self.threads = threads
+        self.code_version = code_version()
+
+    def train(
+        self,
+        demos: Sequence[DemoTrajectory],
+        *,
+        preset: str,
+        seed: int,
+        settings: Settings,
+        progress: Callable[[TrainProgress], None],
+    ) -> TrainOutcome:
+        config = world_config(settings)
+        policy_config = get_preset(preset)
+        data = [
+            (
+                [SceneState.from_json(s) for s in d.states],
+                [np.asarray(c, dtype=np.float64) for c in d.controls],
+            )
+            for d in demos
+        ]
+        dataset = dataset_from_states(data, config, policy_config.resolution)
+
+        def report(p: TrainingProgress) -> None:
+            progress(TrainProgress(p.epoch, p.max_epochs, p.train_loss, p.validation_loss))
+
+        policy = train_policy(
+            dataset, policy_config, seed=seed, progress=report, threads=self.threads
+        )
+        metrics: dict[str, Any] = jsonable(policy.metadata.to_dict())
+        return TrainOutcome(policy, metrics)
+
+    def save(self, model: Any, path: Path) -> None:
+        if not isinstance(model, CnnPolicy | LinearPolicy):
+            raise TypeError(f"cannot save a {type(model).__name__}")
+        model.save(path)
+
+    def _load(self, weights: Path, preset: str, settings: Settings) -> CnnPolicy | LinearPolicy:
+        config = world_config(settings)
+        return load_policy(
+            weights, expected_config=get_preset(preset), expected_world=config.to_dict()
+        )
+
+    def evaluate(
+        self, weights: Path, *, preset: str, states: Sequence[str], settings: Settings
+    ) -> list[EpisodeResult]:
+        policy = self._load(weights, preset, settings)
+        result = evaluate_policy(
+            policy, world_config(settings), [SceneState.from_json(s) for s in states]
+        )
+        return [EpisodeResult(r.success, r.steps) for r in result.results]
+
+    def controller(self, weights: Path, *, preset: str, settings: Settings) -> Controller:
+        state_policy = StatePolicy(self._load(weights, preset, settings), world_config(settings))
+
+        def act(state_json: str) -> Control:
+            u = state_policy(SceneState.from_json(state_json))
+            return float(u[0]), float(u[1])
+
+        return act
