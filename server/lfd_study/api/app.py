@@ -13,6 +13,7 @@ from typing import Any, TypeVar
 
 from fastapi import FastAPI
 
+from lfd_study.api.admin import admin_router
 from lfd_study.api.errors import install_error_handlers
 from lfd_study.api.participant import views
 from lfd_study.api.participant.store import (
@@ -75,5 +76,6 @@ def create_app(settings: ApiSettings) -> FastAPI:
     app.include_router(views.link_router)
     app.include_router(views.router)
     app.include_router(endpoint.router)
+    app.include_router(admin_router)
     mount_frontend(app, settings.frontend_dist)
     return app

@@ -1,82 +1,81 @@
-"""`lfd-study report`: the paper's figures and tables for a stored study.
+"""`lfd-study admin`: experimenter accounts for the dashboard.
 
-The database, SQLAlchemy and matplotlib are imported inside the command so `--help`
-stays instant.
+The password is read from a hidden prompt (twice) or, for scripts, from standard input with
+``--password-stdin`` — never from an argument, where it would land in the shell history and
+the process list. The database is imported inside the commands so `--help` stays instant.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+import sys
 from typing import Annotated
 
 import typer
 
+admin_app = typer.Typer(
+    name="admin", help="Experimenter accounts for the dashboard.", no_args_is_help=True
+)
+
+DatabaseUrl = Annotated[
+    str | None,
+    typer.Option(
+        "--database-url",
+        help="SQLAlchemy URL; default LFD_DATABASE_URL, else ./data/lfd_study.sqlite3.",
+    ),
+]
+PasswordStdin = Annotated[
+    bool, typer.Option("--password-stdin", help="Read the password from standard input.")
+]
+
 
 def register(app: typer.Typer) -> None:
-    """Add the analysis commands to `app`."""
-    app.command("report")(report)
+    """Add the `admin` command group to `app`."""
+    app.add_typer(admin_app, name="admin")
 
 
-def report(
-    study: Annotated[int, typer.Option("--study", help="Id of the study to analyse.")],
-    out: Annotated[Path, typer.Option("--out", help="Folder for the report (created).")],
-    database_url: Annotated[
-        str | None,
-        typer.Option(
-            "--database-url",
-            help="SQLAlchemy URL; default LFD_DATABASE_URL, else ./data/lfd_study.sqlite3.",
-        ),
-    ] = None,
-    consistency_study: Annotated[
-        int | None,
-        typer.Option(
-            "--consistency-study",
-            help="A separate consistency study whose frames join Fig. 7 (as in the paper).",
-        ),
-    ] = None,
-    as_json: Annotated[
-        bool, typer.Option("--json", help="Print the report's numbers as JSON.")
-    ] = False,
-) -> None:
-    """Write index.html, the figures (PNG + SVG) and the CSV tables of a study to OUT."""
-    import json
+def _read_password(password_stdin: bool) -> str:
+    if password_stdin:
+        return sys.stdin.readline().rstrip("\r\n")
+    password: str = typer.prompt("Password", hide_input=True, confirmation_prompt=True)
+    return password
 
-    from sqlalchemy.engine import make_url
 
-    from lfd_study.analysis.compute import compute_analysis
-    from lfd_study.analysis.loader import StudyNotFoundError, load_analysis_input
-    from lfd_study.analysis.report import write_report
-    from lfd_study.db import database_url as resolve_url
-    from lfd_study.db import make_engine, make_session_factory
+def _run(database_url: str | None, action: str, username: str, password: str) -> None:
+    from lfd_study.api.admin import auth
+    from lfd_study.db import make_engine, make_session_factory, unit_of_work
+    from lfd_study.study.errors import AppError
 
-    url = resolve_url(database_url)
-    parsed = make_url(url)
-    if parsed.get_backend_name() == "sqlite" and not Path(parsed.database or "").is_file():
-        # make_engine would create an empty database; a report of nothing helps nobody.
-        typer.echo(f"error: no SQLite database at {parsed.database!r}", err=True)
-        raise typer.Exit(code=2)
-    engine = make_engine(url, check_durability=False)
+    engine = make_engine(database_url)
     try:
-        with make_session_factory(engine)() as session:
-            data = load_analysis_input(session, study, consistency_study_id=consistency_study)
-    except StudyNotFoundError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        with unit_of_work(make_session_factory(engine)) as session:
+            if action == "create":
+                auth.create_account(session, username, password)
+            else:
+                auth.set_password(session, username, password)
+    except AppError as exc:
+        typer.echo(f"error: {exc.message}", err=True)
         raise typer.Exit(code=2) from exc
     finally:
         engine.dispose()
-    result = compute_analysis(data)
-    files = write_report(data, out, result=result)
-    if as_json:
-        typer.echo(json.dumps(result.to_dict(), indent=2, sort_keys=True))
-        return
-    typer.echo(
-        f"study {data.study}: {len(data.participants)} participants "
-        f"({len(data.excluded)} withdrawn, excluded)"
-    )
-    for point in result.success:
-        typer.echo(
-            f"  {point.n_demos:>3} demos: HC {point.hc.mean:.3f} ± {point.hc.sem:.3f}, "
-            f"RC {point.rc.mean:.3f} ± {point.rc.sem:.3f}, paired t p = "
-            f"{point.paired.paired_t.p_value:.3g}"
-        )
-    typer.echo(f"wrote {len(files.all())} files; open {files.html}")
+
+
+@admin_app.command("create-user")
+def create_user(
+    username: Annotated[str, typer.Argument(help="Letters, digits, '.', '_' or '-'.")],
+    password_stdin: PasswordStdin = False,
+    database_url: DatabaseUrl = None,
+) -> None:
+    """Create an experimenter account (the password is hashed with argon2)."""
+    _run(database_url, "create", username, _read_password(password_stdin))
+    typer.echo(f"created experimenter {username!r}; log in at /admin")
+
+
+@admin_app.command("set-password")
+def set_password(
+    username: Annotated[str, typer.Argument()],
+    password_stdin: PasswordStdin = False,
+    database_url: DatabaseUrl = None,
+) -> None:
+    """Change an experimenter's password (their open sessions are ended)."""
+    _run(database_url, "set", username, _read_password(password_stdin))
+    typer.echo(f"password of {username!r} changed")

@@ -1,0 +1,597 @@
+"""What the dashboard does, over the study engine: studies, enrolment, progress, replays.
+
+Writes go through `lfd_study.study.engine` (which validates and audits); this module adds
+the read models the dashboard shows. Like the engine, nothing here commits: the request's
+session dependency does, after the handler returned.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Collection, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import segno
+from pydantic import ValidationError
+from sqlalchemy.orm import Session
+
+from lfd_study.api.admin import repository as repo
+from lfd_study.api.admin.auth import AdminIdentity
+from lfd_study.api.admin.schemas import (
+    AuditEventOut,
+    AuditPageOut,
+    CounterbalanceOut,
+    CounterbalanceRow,
+    EnrolmentOut,
+    EvaluateOut,
+    JobOut,
+    LiveOut,
+    ParticipantDetailOut,
+    ParticipantProgressOut,
+    PolicyOut,
+    ProgressOut,
+    ProtocolFileOut,
+    ProtocolProblem,
+    ReplayFrameOut,
+    ReplayOut,
+    StudyDetailOut,
+    StudyOut,
+    TrajectoryRowOut,
+)
+from lfd_study.api.settings import REPO_ROOT
+from lfd_study.api.ws.scene import pose_frame, scene_spec
+from lfd_study.db.models import (
+    Job,
+    JobKind,
+    JobStatus,
+    OrderAssignment,
+    Participant,
+    ParticipantStatus,
+    Step,
+    Study,
+    utcnow,
+)
+from lfd_study.sim.state import SceneState
+from lfd_study.study import engine
+from lfd_study.study import repository as study_repo
+from lfd_study.study.errors import AppError, Conflict, InvalidInput, NotFound
+from lfd_study.study.protocol import (
+    CONDITIONS,
+    PlannedPhase,
+    Protocol,
+    ProtocolError,
+    RcIterationsPhase,
+    TrainEvaluatePhase,
+    parse_protocol,
+)
+from lfd_study.study.world import world_config
+
+PROTOCOL_DIR = REPO_ROOT / "study_protocols"
+MAX_LIVE_FRAMES = 300
+MAX_REPLAY_STEPS = 5000
+
+
+class ProtocolInvalid(AppError):  # noqa: N818 - the store's HTTP vocabulary
+    """A protocol file did not validate; `problems` name file, field and problem."""
+
+    status_code = 422
+    code = "protocol_invalid"
+
+    def __init__(self, message: str, problems: list[ProtocolProblem]) -> None:
+        super().__init__(message)
+        self.problems = problems
+
+
+# -------------------------------------------------------------------------------- protocols
+
+
+def protocol_files(directory: Path = PROTOCOL_DIR) -> list[ProtocolFileOut]:
+    """The shipped protocols; only these names can be picked (no user-chosen paths)."""
+    out: list[ProtocolFileOut] = []
+    for path in sorted(directory.glob("*.yaml")):
+        try:
+            protocol = parse_protocol(path.read_text(encoding="utf-8"), path.name)
+            out.append(ProtocolFileOut(name=path.name, title=protocol.title, valid=True))
+        except (ProtocolError, OSError):
+            out.append(ProtocolFileOut(name=path.name, title=None, valid=False))
+    return out
+
+
+def _problems(exc: ProtocolError, source: str) -> list[ProtocolProblem]:
+    cause = exc.__cause__
+    if isinstance(cause, ValidationError):
+        problems = []
+        for err in cause.errors():
+            loc = ""
+            for part in err["loc"]:
+                loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
+            problems.append(ProtocolProblem(file=source, field=loc or None, problem=err["msg"]))
+        return problems
+    message = str(exc)
+    prefix = f"{source}: "
+    return [
+        ProtocolProblem(
+            file=source,
+            field=None,
+            problem=message[len(prefix) :] if message.startswith(prefix) else message,
+        )
+    ]
+
+
+def load_protocol_choice(
+    library_file: str | None,
+    upload_name: str | None,
+    upload_text: str | None,
+    directory: Path = PROTOCOL_DIR,
+) -> tuple[Protocol, str]:
+    if (library_file is None) == (upload_text is None):
+        raise InvalidInput("give either library_file or upload_text")
+    if library_file is not None:
+        by_name = {p.name: p for p in directory.glob("*.yaml")}
+        path = by_name.get(library_file)
+        if path is None:
+            raise NotFound(f"no protocol {library_file!r} in study_protocols/")
+        text, source = path.read_text(encoding="utf-8"), path.name
+    else:
+        assert upload_text is not None
+        text = upload_text
+        source = Path(upload_name or "upload.yaml").name or "upload.yaml"
+    try:
+        return parse_protocol(text, source), text
+    except ProtocolError as exc:
+        problems = _problems(exc, source)
+        raise ProtocolInvalid(f"{source}: invalid protocol", problems) from exc
+
+
+# ---------------------------------------------------------------------------------- studies
+
+
+def _study_out(study: Study, participants: int) -> StudyOut:
+    protocol = engine.study_protocol(study)
+    return StudyOut(
+        id=study.id,
+        name=study.name,
+        protocol_name=study.protocol_name,
+        protocol_version=study.protocol_version,
+        protocol_sha256=study.protocol_sha256,
+        created_at=study.created_at,
+        participants=participants,
+        blocks=list(protocol.block_ids),
+    )
+
+
+def list_studies(session: Session) -> list[StudyOut]:
+    return [_study_out(s, n) for s, n in repo.studies_with_counts(session)]
+
+
+def create_study(
+    session: Session,
+    admin: AdminIdentity,
+    *,
+    library_file: str | None,
+    upload_name: str | None,
+    upload_text: str | None,
+    name: str | None,
+) -> StudyOut:
+    protocol, text = load_protocol_choice(library_file, upload_name, upload_text)
+    study = engine.create_study(
+        session, protocol, text, name=(name or "").strip() or None, actor=admin.actor
+    )
+    return _study_out(study, 0)
+
+
+def _order_row(p: Participant, a: OrderAssignment) -> CounterbalanceRow:
+    return CounterbalanceRow(
+        participant_id=p.id,
+        code=p.code,
+        enrol_seq=p.enrol_seq,
+        block_order=[str(b) for b in a.block_order],
+        order_index=a.order_index,
+        source=a.source,
+        reason=a.reason,
+        assigned_at=a.assigned_at,
+    )
+
+
+def counterbalance(session: Session, study: Study) -> CounterbalanceOut:
+    participants = study_repo.participants_of(session, study.id)
+    by_id = {p.id: p for p in participants}
+    current: dict[int, OrderAssignment] = {}
+    for a in repo.order_history(session, list(by_id)):
+        current[a.participant_id] = a  # ordered by seq: the last one is current
+    rows = [_order_row(by_id[pid], a) for pid, a in current.items()]
+    rows.sort(key=lambda r: r.enrol_seq)
+    counts: dict[str, int] = {}
+    for r in rows:
+        key = " → ".join(r.block_order) or "-"
+        counts[key] = counts.get(key, 0) + 1
+    return CounterbalanceOut(
+        blocks=list(engine.study_protocol(study).block_ids), rows=rows, order_counts=counts
+    )
+
+
+def study_detail(session: Session, study_id: int) -> StudyDetailOut:
+    study = engine.get_study(session, study_id)
+    protocol = engine.study_protocol(study)
+    phases = []
+    for p in protocol.phases:
+        entry: dict[str, Any] = {"id": p.id, "kind": p.kind, "title": p.title}
+        if hasattr(p, "n"):
+            entry["n"] = p.n
+        if hasattr(p, "blocks"):
+            entry["blocks"] = [
+                {"id": b.id, "condition": b.condition, "phases": [q.id for q in b.phases]}
+                for b in p.blocks
+            ]
+        phases.append(entry)
+    return StudyDetailOut(
+        study=_study_out(study, repo.participant_count(session, study_id)),
+        settings=protocol.settings.model_dump(mode="json"),
+        phases=phases,
+        counterbalance=counterbalance(session, study),
+    )
+
+
+def qr_svg(link: str) -> str:
+    buffer = io.BytesIO()
+    segno.make(link, error="m").save(buffer, kind="svg", scale=3, border=2, xmldecl=False)
+    return buffer.getvalue().decode()
+
+
+def enrol(
+    session: Session, admin: AdminIdentity, study_id: int, n: int, base_url: str
+) -> list[EnrolmentOut]:
+    """Enrol `n`; the links (tokens) exist only in this answer — the store keeps hashes."""
+    out = []
+    for e in engine.enrol(session, study_id, n, actor=admin.actor):
+        link = f"{base_url.rstrip('/')}/p/{e.token}"
+        out.append(
+            EnrolmentOut(
+                participant_id=e.participant_id,
+                code=e.code,
+                block_order=list(e.block_order),
+                link=link,
+                qr_svg=qr_svg(link),
+            )
+        )
+    return out
+
+
+# --------------------------------------------------------------------------------- progress
+
+
+def _job_out(job: Job) -> JobOut:
+    return JobOut(
+        id=job.id,
+        kind=job.kind.value,
+        status=job.status.value,
+        attempts=job.attempts,
+        progress=job.progress,
+        error=(job.error or "")[-2000:] or None,
+        created_at=job.created_at,
+        finished_at=job.finished_at,
+    )
+
+
+def _plan(session: Session, study: Study, participant_id: int) -> list[PlannedPhase]:
+    order = study_repo.current_order(session, participant_id)
+    blocks = [str(b) for b in order.block_order] if order else []
+    return engine.study_protocol(study).plan(blocks)
+
+
+def _progress(
+    session: Session,
+    study: Study,
+    p: Participant,
+    jobs: Sequence[Job],
+    live_ids: Collection[int],
+) -> ParticipantProgressOut:
+    plan = _plan(session, study, p.id)
+    current = plan[p.phase_index] if p.phase_index < len(plan) else None
+    demos: dict[str, int] = dict.fromkeys(CONDITIONS, 0)
+    for t in study_repo.kept_demos(session, p.id):
+        for c in t.conditions:
+            demos[str(c)] = demos.get(str(c), 0) + 1
+    in_phase = sum(1 for t in study_repo.phase_trajectories(session, p.id, p.phase_index) if t.kept)
+    training = [
+        j
+        for j in jobs
+        if j.kind == JobKind.TRAIN_POLICY and j.status in (JobStatus.QUEUED, JobStatus.RUNNING)
+    ]
+    needs_policy = current is not None and isinstance(
+        current.phase, RcIterationsPhase | TrainEvaluatePhase
+    )
+    open_jobs = [j for j in jobs if j.status in (JobStatus.QUEUED, JobStatus.RUNNING)]
+    waiting = p.status == ParticipantStatus.ACTIVE and needs_policy and bool(open_jobs)
+    recording = repo.recording_trajectory(session, p.id)
+    if p.id in live_ids:
+        connection: Literal["teleop", "session", "offline"] = "teleop"
+    elif study_repo.active_session(session, p.id) is not None:
+        connection = "session"
+    else:
+        connection = "offline"
+    order = study_repo.current_order(session, p.id)
+    return ParticipantProgressOut(
+        participant_id=p.id,
+        code=p.code,
+        status=p.status.value,
+        block_order=[str(b) for b in order.block_order] if order else [],
+        phase_index=p.phase_index,
+        phases_total=len(plan),
+        phase_id=current.phase.id if current else None,
+        phase_kind=current.phase.kind if current else None,
+        block_id=current.block_id if current else None,
+        demos=demos,
+        demos_in_phase=in_phase,
+        waiting_for_training=waiting,
+        training=[_job_out(j) for j in training],
+        last_activity_at=p.last_activity_at,
+        connection=connection,
+        recording_trajectory_id=recording.id if recording else None,
+    )
+
+
+def progress(session: Session, study_id: int, live_ids: Collection[int]) -> ProgressOut:
+    study = engine.get_study(session, study_id)
+    participants = study_repo.participants_of(session, study_id)
+    jobs = repo.jobs_of_participants(session, [p.id for p in participants])
+    by_participant: dict[int, list[Job]] = {}
+    counts: dict[str, int] = {}
+    for j in jobs:
+        if j.participant_id is not None:
+            by_participant.setdefault(j.participant_id, []).append(j)
+        counts[j.status.value] = counts.get(j.status.value, 0) + 1
+    return ProgressOut(
+        study_id=study_id,
+        at=utcnow(),
+        participants=[
+            _progress(session, study, p, by_participant.get(p.id, []), live_ids)
+            for p in participants
+        ],
+        jobs=counts,
+    )
+
+
+def _participant(session: Session, participant_id: int) -> tuple[Participant, Study]:
+    p = study_repo.get_participant(session, participant_id)
+    if p is None:
+        raise NotFound(f"participant {participant_id} does not exist")
+    study = engine.get_study(session, p.study_id)
+    return p, study
+
+
+def participant_detail(
+    session: Session, participant_id: int, live_ids: Collection[int]
+) -> ParticipantDetailOut:
+    p, study = _participant(session, participant_id)
+    jobs = study_repo.participant_jobs(session, p.id)
+    trajectories = study_repo.participant_trajectories(session, p.id)
+    ids = [t.id for t in trajectories]
+    steps = repo.step_counts(session, ids)
+    labels = repo.labelled_counts(session, ids)
+    policies = study_repo.participant_policies(session, p.id)
+    stats = repo.evaluation_stats(session, [pol.id for pol in policies])
+    eval_jobs = [j for j in jobs if j.kind == JobKind.EVALUATE_POLICY]
+    history = [_order_row(p, a) for a in repo.order_history(session, [p.id])]
+    return ParticipantDetailOut(
+        progress=_progress(session, study, p, jobs, live_ids),
+        order_history=history,
+        trajectories=[
+            TrajectoryRowOut(
+                id=t.id,
+                kind=t.kind.value,
+                phase_index=t.phase_index,
+                phase_id=t.phase_id,
+                conditions=[str(c) for c in t.conditions],
+                iteration=t.iteration,
+                slot=t.slot,
+                attempt=t.attempt,
+                status=t.status.value,
+                success=t.success,
+                kept=t.kept,
+                discard_reason=t.discard_reason,
+                steps=steps.get(t.id, 0),
+                labels=labels.get(t.id, 0),
+                started_at=t.started_at,
+                finished_at=t.finished_at,
+            )
+            for t in trajectories
+        ],
+        policies=[
+            PolicyOut(
+                id=pol.id,
+                condition=pol.condition,
+                iteration=pol.iteration,
+                n_demos=pol.n_demos,
+                preset=pol.preset,
+                weights_sha256=pol.weights_sha256,
+                code_version=pol.code_version,
+                created_at=pol.created_at,
+                training_metrics=pol.training_metrics,
+                evaluations=stats.get(pol.id, (0, 0))[0],
+                successes=stats.get(pol.id, (0, 0))[1],
+                success_rate=(
+                    stats[pol.id][1] / stats[pol.id][0] if stats.get(pol.id, (0, 0))[0] else None
+                ),
+                evaluation_jobs=[
+                    _job_out(j) for j in eval_jobs if pol.id in j.payload.get("policy_ids", [])
+                ],
+            )
+            for pol in policies
+        ],
+        jobs=[_job_out(j) for j in jobs],
+    )
+
+
+def set_status(
+    session: Session, admin: AdminIdentity, participant_id: int, status: str, reason: str
+) -> None:
+    """Pause, resume or withdraw; withdrawn data is kept (and left out of the analysis)."""
+    engine.set_participant_status(
+        session, participant_id, ParticipantStatus(status), reason=reason, actor=admin.actor
+    )
+
+
+def override_order(
+    session: Session, admin: AdminIdentity, participant_id: int, order: list[str], reason: str
+) -> None:
+    engine.override_order(session, participant_id, order, reason=reason, actor=admin.actor)
+
+
+# ---------------------------------------------------------------------------------- replays
+
+
+def _frames(
+    steps: Sequence[Step], config: Any, labels: dict[int, tuple[float, float]]
+) -> list[ReplayFrameOut]:
+    frames = []
+    for st in steps:
+        state = SceneState.from_json(st.state)
+        pose = pose_frame(state, config)
+        frames.append(
+            ReplayFrameOut(
+                t=st.t,
+                arm=pose.arm,
+                bodies=pose.bodies,
+                success=pose.success,
+                u=(st.control_rotation, st.control_extension),
+                driver=st.driver.value,
+                label=labels.get(st.t),
+            )
+        )
+    return frames
+
+
+def replay(session: Session, trajectory_id: int) -> ReplayOut:
+    traj = study_repo.get_trajectory(session, trajectory_id)
+    if traj is None:
+        raise NotFound(f"trajectory {trajectory_id} does not exist")
+    _, study = _participant(session, traj.participant_id)
+    settings = engine.study_protocol(study).settings
+    config = world_config(settings)
+    steps = study_repo.trajectory_steps(session, traj.id)[:MAX_REPLAY_STEPS]
+    labels = {
+        t: (lab.rotation, lab.extension)
+        for t, lab in study_repo.latest_labels(session, traj.id).items()
+    }
+    initial = SceneState.from_json(traj.initial_state)
+    return ReplayOut(
+        trajectory_id=traj.id,
+        participant_id=traj.participant_id,
+        kind=traj.kind.value,
+        status=traj.status.value,
+        success=traj.success,
+        control_hz=settings.control_hz,
+        scene=scene_spec(config, initial),
+        frames=_frames(steps, config, labels),
+    )
+
+
+def live(session: Session, participant_id: int, trajectory_id: int | None, after_t: int) -> LiveOut:
+    """New committed steps of the participant's open (else latest) trajectory since `after_t`.
+
+    Polled by the dashboard: it sees what is durable, a fraction of a second behind the
+    participant (steps are committed in ~200 ms batches), and never touches their socket.
+    """
+    p, study = _participant(session, participant_id)
+    traj = repo.recording_trajectory(session, p.id) or repo.latest_trajectory(session, p.id)
+    if traj is None:
+        return LiveOut(
+            participant_id=p.id,
+            trajectory_id=None,
+            kind=None,
+            status=None,
+            scene=None,
+            frames=[],
+            next_t=0,
+        )
+    config = world_config(engine.study_protocol(study).settings)
+    if traj.id != trajectory_id:
+        after_t = -1  # a new episode: send its shapes and its steps from the start
+    steps = repo.steps_after(session, traj.id, after_t, MAX_LIVE_FRAMES)
+    if traj.id != trajectory_id:
+        # Start close to now rather than replaying a long episode from its first step.
+        newest = study_repo.max_step_t(session, traj.id)
+        if newest is not None and newest >= MAX_LIVE_FRAMES:
+            steps = repo.steps_after(session, traj.id, newest - 30, MAX_LIVE_FRAMES)
+    return LiveOut(
+        participant_id=p.id,
+        trajectory_id=traj.id,
+        kind=traj.kind.value,
+        status=traj.status.value,
+        scene=scene_spec(config, SceneState.from_json(traj.initial_state))
+        if traj.id != trajectory_id
+        else None,
+        frames=_frames(steps, config, {}),
+        next_t=steps[-1].t if steps else after_t,
+    )
+
+
+# ------------------------------------------------------------------------------ evaluations
+
+
+def rerun_evaluation(session: Session, admin: AdminIdentity, policy_id: int) -> EvaluateOut:
+    """Enqueue the store's evaluation job for a policy (audited).
+
+    Evaluation is deterministic (fixed held-out states, a deterministic policy), so a
+    complete evaluation is not repeated: 409. A failed job is queued again; a missing one
+    is created through the store's `enqueue_evaluation`.
+    """
+    from lfd_study.study import jobs as jobqueue
+    from lfd_study.study.jobs import EVALUATION_SET_SIZE
+
+    policy = repo.get_policy(session, policy_id)
+    if policy is None:
+        raise NotFound(f"policy {policy_id} does not exist")
+    participant, _ = _participant(session, policy.participant_id)
+    done = study_repo.evaluation_count(session, policy.id)
+    if done >= EVALUATION_SET_SIZE:
+        raise Conflict(f"policy {policy_id} is already evaluated on all {done} held-out states")
+    job = jobqueue.enqueue_evaluation(session, [policy])
+    queued = job.status == JobStatus.QUEUED
+    if job.status == JobStatus.FAILED or (job.status == JobStatus.DONE and done == 0):
+        job.status = JobStatus.QUEUED
+        job.attempts = 0
+        job.error = None
+        job.lease_owner = None
+        job.lease_expires_at = None
+        job.finished_at = None
+        queued = True
+    engine.audit(
+        session,
+        admin.actor,
+        "policy.evaluate",
+        study_id=participant.study_id,
+        participant_id=participant.id,
+        policy_id=policy.id,
+        job_id=job.id,
+    )
+    session.flush()
+    return EvaluateOut(job=_job_out(job), queued=queued)
+
+
+# ------------------------------------------------------------------------------------ audit
+
+
+def audit_page(
+    session: Session, study_id: int | None, before_id: int | None, limit: int
+) -> AuditPageOut:
+    if study_id is not None:
+        engine.get_study(session, study_id)
+    rows = repo.audit_page(session, study_id, before_id, limit)
+    return AuditPageOut(
+        events=[
+            AuditEventOut(
+                id=r.id,
+                at=r.at,
+                actor=r.actor,
+                action=r.action,
+                study_id=r.study_id,
+                participant_id=r.participant_id,
+                details=r.details,
+            )
+            for r in rows
+        ],
+        next_before_id=rows[-1].id if len(rows) == limit else None,
+    )
