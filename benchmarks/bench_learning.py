@@ -25,7 +25,7 @@ from lfd_study.learning.dataset import Dataset
 from lfd_study.learning.evaluation import evaluate
 from lfd_study.learning.loops import Aggregate
 from lfd_study.learning.network import Net6, init_net6, surrogate_loss
-from lfd_study.learning.observations import StatePolicy
+from lfd_study.learning.observations import StatePolicy, render_observations
 from lfd_study.learning.presets import CnnConfig, get_preset
 from lfd_study.learning.singulation import CnnFitter, SupervisorDemonstrator, TrainingStateStream
 from lfd_study.learning.training import train_policy
@@ -62,9 +62,7 @@ def samples_per_second(config: CnnConfig, data: Dataset, steps: int) -> float:
 
 def latency_ms(policy: StatePolicy, states: list[Any], repeats: int) -> dict[str, float]:
     """Batch-1 inference: render + forward (`act`) and forward only (`predict`)."""
-    obs = [policy.policy.predict for _ in range(1)][0]
-    from lfd_study.learning.observations import render_observations
-
+    predict_only = policy.policy.predict
     images = render_observations(states[:1], policy.config, policy.resolution)
     for _ in range(5):
         policy(states[0])
@@ -74,7 +72,7 @@ def latency_ms(policy: StatePolicy, states: list[Any], repeats: int) -> dict[str
         policy(states[i % len(states)])
         act.append(time.perf_counter() - t)
         t = time.perf_counter()
-        obs(images)
+        predict_only(images)
         predict.append(time.perf_counter() - t)
     return {
         "act_median_ms": 1e3 * statistics.median(act),

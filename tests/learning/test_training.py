@@ -139,5 +139,5 @@ def test_linear_save_load(tmp_path: Path, blob_dataset: Blobs) -> None:
 
 def test_resolution_mismatch_is_refused(blob_dataset: Blobs) -> None:
     data = blob_dataset(2, 3, 16, np.random.default_rng(0))
-    with pytest.raises(ValueError, match="expects 64 px"):
+    with pytest.raises(ValueError, match="expects 32 px"):
         train_policy(data, FAST)
