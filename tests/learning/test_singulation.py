@@ -67,6 +67,7 @@ def test_labeller_drops_missing_labels_and_matches_the_supervisor(
     states = [list(supervisor_demos[1].states[:5]), list(supervisor_demos[2].states[:3])]
     clean = SupervisorLabeller(supervisor).label(states)
     for got, want in zip(clean[0], supervisor.label_states(states[0]), strict=True):
+        assert got is not None
         assert np.array_equal(got, want)
     silent = RetroactiveLabelNoise(0.0, 1.0, 1.0, np.random.default_rng(0))
     labels = SupervisorLabeller(supervisor, silent).label(states)
