@@ -1,0 +1,113 @@
+/** The Analysis tab: the numbers of `lfd_study.analysis.compute` and its figures. */
+import { adminApi, exportUrls } from "./api.js";
+import { fmtNum, h, table, type Child } from "./dom.js";
+import type { Summary } from "./types.js";
+
+type Obj = Record<string, unknown>;
+
+function obj(x: unknown): Obj {
+  return typeof x === "object" && x !== null && !Array.isArray(x) ? (x as Obj) : {};
+}
+function arr(x: unknown): unknown[] {
+  return Array.isArray(x) ? x : [];
+}
+function summary(x: unknown): Summary {
+  const o = obj(x);
+  return {
+    n: typeof o["n"] === "number" ? o["n"] : 0,
+    mean: typeof o["mean"] === "number" ? o["mean"] : null,
+    sd: typeof o["sd"] === "number" ? o["sd"] : null,
+    sem: typeof o["sem"] === "number" ? o["sem"] : null,
+  };
+}
+function pm(x: unknown, digits = 3): string {
+  const s = summary(x);
+  return s.mean === null ? `— (n = ${s.n})` : `${s.mean.toFixed(digits)} ± ${fmtNum(s.sem, digits)} (n = ${s.n})`;
+}
+function p(x: unknown, key = "p_value"): string {
+  const v = obj(x)[key];
+  return typeof v === "number" ? v.toPrecision(3) : String(obj(x)["note"] ?? "—");
+}
+
+export async function analysisPanel(studyId: number): Promise<HTMLElement> {
+  const data = await adminApi.analysis(studyId);
+  const r = data.result;
+  const parts: Child[] = [];
+  const participants = arr(r["participants"]).map(String);
+  const excluded = arr(r["excluded"]).map(String);
+  parts.push(
+    h(
+      "p",
+      { "data-testid": "analysis-participants" },
+      `${participants.length} participants analysed`,
+      excluded.length ? ` (${excluded.length} withdrawn, excluded: ${excluded.join(", ")})` : "",
+      ". Mean ± standard error over participants; HC vs RC compared within participants (paired t, Wilcoxon signed-rank; Holm across demonstration counts).",
+    ),
+  );
+  const success = arr(r["success"]).map(obj);
+  parts.push(h("h3", {}, "Success vs demonstrations (Fig. 5)"));
+  parts.push(
+    success.length === 0
+      ? h("p", { class: "muted", "data-testid": "no-success" }, "No evaluated policies yet.")
+      : table(
+          ["demos", "HC success", "RC success", "paired t p", "Wilcoxon p", "Holm p (t)"],
+          success.map((s) => {
+            const paired = obj(s["paired"]);
+            return [
+              String(s["n_demos"]),
+              pm(s["hc"]),
+              pm(s["rc"]),
+              p(paired["paired_t"]),
+              p(paired["wilcoxon"]),
+              fmtNum(s["holm_p_t"]),
+            ];
+          }),
+          { "data-testid": "success-table" },
+        ),
+  );
+  const loss = obj(r["surrogate_loss"]);
+  parts.push(h("h3", {}, "Surrogate loss on held-out demonstrations (Table I)"));
+  parts.push(
+    table(
+      ["", "HC", "RC", "paired t p"],
+      [
+        ["translation (mm)", pm(obj(loss["translation_mm"])["hc"]), pm(obj(loss["translation_mm"])["rc"]), p(obj(loss["translation_mm"])["paired_t"])],
+        ["rotation (rad)", pm(obj(loss["rotation_rad"])["hc"], 4), pm(obj(loss["rotation_rad"])["rc"], 4), p(obj(loss["rotation_rad"])["paired_t"])],
+      ],
+      { "data-testid": "loss-table" },
+    ),
+  );
+  const cons = obj(r["consistency"]);
+  parts.push(h("h3", {}, "Consistency: teleoperation vs retroactive labels (Fig. 7)"));
+  parts.push(
+    table(
+      ["frames", "Pearson r rotation", "Pearson r translation", "r angle"],
+      [[String(cons["n_frames"] ?? 0), fmtNum(obj(cons["rotation"])["r"]), fmtNum(obj(cons["translation"])["r"]), fmtNum(obj(cons["angle"])["r"])]],
+      { "data-testid": "consistency-table" },
+    ),
+  );
+  const q = arr(r["questionnaire"]).map(obj);
+  parts.push(h("h3", {}, "Questionnaires (NASA-TLX and others)"));
+  parts.push(
+    q.length === 0
+      ? h("p", { class: "muted" }, "No answers yet.")
+      : table(
+          ["instrument", "item", "HC", "RC", "paired t p"],
+          q.map((item) => {
+            const c = obj(item["comparison"]);
+            return [String(item["instrument"]), String(item["item"]), pm(c["hc"], 1), pm(c["rc"], 1), p(c["paired_t"])];
+          }),
+        ),
+  );
+  parts.push(h("h3", {}, "Figures"));
+  const figs = h("div", { class: "figures" });
+  for (const name of data.figures) {
+    const img = h("img", { alt: name, loading: "lazy", "data-figure": name });
+    img.src = exportUrls.figure(studyId, name);
+    figs.append(h("figure", {}, img, h("figcaption", {}, name)));
+  }
+  parts.push(figs);
+  const el = h("section", { "data-testid": "analysis" });
+  for (const part of parts) if (part instanceof Node) el.append(part);
+  return el;
+}

@@ -1,0 +1,457 @@
+/**
+ * The experimenter dashboard: a hash-routed single page over `/api/admin`.
+ *
+ * Routes: `#/studies`, `#/study/<id>/<tab>`, `#/participant/<id>`, `#/audit`. Every view
+ * returns a disposer so that polling (progress, live view) stops when the experimenter
+ * navigates away. The server decides who may see what: a 401 anywhere shows the login.
+ */
+import "./admin.css";
+import { analysisPanel } from "./analysis.js";
+import { AdminApiError, adminApi, exportUrls, setCsrf } from "./api.js";
+import { ago, button, fmtTime, h, svgImage, table, type Child } from "./dom.js";
+import { liveView, replayPlayer, type Disposable } from "./player.js";
+import type { AuditEvent, Enrolment, ParticipantProgress, Progress, Study } from "./types.js";
+
+const root = document.getElementById("admin") as HTMLElement;
+const userBox = document.getElementById("user") as HTMLElement;
+let disposers: Array<() => void> = [];
+let username: string | null = null;
+
+const PROGRESS_POLL_MS = 1000;
+
+function cleanup(): void {
+  for (const d of disposers) d();
+  disposers = [];
+}
+
+function errorText(e: unknown): string {
+  return e instanceof Error ? e.message : String(e);
+}
+
+function errorBox(e: unknown): HTMLElement {
+  return h("p", { class: "error", role: "alert" }, errorText(e));
+}
+
+function go(hash: string): void {
+  if (location.hash === hash) void route();
+  else location.hash = hash;
+}
+
+// ------------------------------------------------------------------------------ login
+
+function showLogin(message?: string): void {
+  cleanup();
+  username = null;
+  userBox.replaceChildren();
+  const user = h("input", { id: "login-username", name: "username", autocomplete: "username", required: true });
+  const pass = h("input", { id: "login-password", name: "password", type: "password", autocomplete: "current-password", required: true });
+  const err = h("p", { class: "error", role: "alert", "data-testid": "login-error" }, message ?? "");
+  const form = h(
+    "form",
+    { class: "login", "aria-label": "Log in" },
+    h("h1", {}, "Experimenter login"),
+    h("label", { for: "login-username" }, "Username"),
+    user,
+    h("label", { for: "login-password" }, "Password"),
+    pass,
+    h("button", { type: "submit" }, "Log in"),
+    err,
+  );
+  form.addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    adminApi
+      .login(user.value, pass.value)
+      .then((s) => {
+        setCsrf(s.csrf_token);
+        username = s.username;
+        if (!location.hash || location.hash === "#/login") location.hash = "#/studies";
+        else void route();
+      })
+      .catch((e: unknown) => {
+        err.textContent = errorText(e);
+      });
+  });
+  root.replaceChildren(form);
+  user.focus();
+}
+
+function header(): void {
+  userBox.replaceChildren(
+    h("a", { href: "#/studies" }, "Studies"),
+    " · ",
+    h("a", { href: "#/audit" }, "Audit log"),
+    " · ",
+    h("span", { "data-testid": "username" }, username ?? ""),
+    " ",
+    button("Log out", () => {
+      adminApi.logout().finally(() => showLogin("Logged out."));
+    }),
+  );
+}
+
+// ---------------------------------------------------------------------------- studies
+
+async function studiesView(): Promise<HTMLElement> {
+  const [studies, protocols] = await Promise.all([adminApi.studies(), adminApi.protocols()]);
+  const select = h("select", { id: "protocol-file", name: "protocol" });
+  for (const p of protocols) {
+    const opt = h("option", { value: p.name }, `${p.name}${p.title ? ` — ${p.title}` : ""}${p.valid ? "" : " (invalid)"}`);
+    select.append(opt);
+  }
+  const file = h("input", { id: "protocol-upload", type: "file", accept: ".yaml,.yml,text/yaml" });
+  const name = h("input", { id: "study-name", placeholder: "optional study name", maxlength: 200 });
+  const errors = h("div", { "data-testid": "protocol-errors", "aria-live": "polite" });
+  const create = async (body: { library_file?: string; upload_name?: string; upload_text?: string }): Promise<void> => {
+    errors.replaceChildren();
+    try {
+      const study = await adminApi.createStudy({ ...body, ...(name.value ? { name: name.value } : {}) });
+      go(`#/study/${study.id}/progress`);
+    } catch (e) {
+      if (e instanceof AdminApiError && e.problems.length > 0) {
+        errors.append(
+          h("p", { class: "error", role: "alert" }, e.message),
+          table(
+            ["file", "field", "problem"],
+            e.problems.map((p) => [p.file, p.field ?? "—", p.problem]),
+            { class: "problems" },
+          ),
+        );
+      } else errors.append(errorBox(e));
+    }
+  };
+  const form = h(
+    "section",
+    { class: "card" },
+    h("h2", {}, "New study"),
+    h("p", {}, h("label", { for: "protocol-file" }, "Protocol from study_protocols/ "), select, " ", button("Create from this protocol", () => void create({ library_file: select.value }), { id: "create-from-library" })),
+    h("p", {}, h("label", { for: "protocol-upload" }, "…or upload a protocol file "), file, " ", button("Create from upload", () => {
+      const f = file.files?.[0];
+      if (f === undefined) {
+        errors.replaceChildren(h("p", { class: "error" }, "Choose a YAML file first."));
+        return;
+      }
+      void f.text().then((text) => create({ upload_name: f.name, upload_text: text }));
+    }, { id: "create-from-upload" })),
+    h("p", {}, h("label", { for: "study-name" }, "Name "), name),
+    errors,
+  );
+  const list = studies.length === 0
+    ? h("p", { class: "muted" }, "No studies yet.")
+    : table(
+        ["id", "name", "protocol", "participants", "created"],
+        studies.map((s: Study) => [String(s.id), h("a", { href: `#/study/${s.id}/progress` }, s.name), `${s.protocol_name} v${s.protocol_version}`, String(s.participants), fmtTime(s.created_at)]),
+        { "data-testid": "studies" },
+      );
+  return h("div", {}, h("h1", {}, "Studies"), list, form);
+}
+
+// ------------------------------------------------------------------------------ study
+
+const TABS = ["progress", "enrol", "counterbalancing", "analysis", "exports", "audit"] as const;
+type Tab = (typeof TABS)[number];
+
+function connectionBadge(c: ParticipantProgress["connection"]): HTMLElement {
+  const label = c === "teleop" ? "teleoperating" : c === "session" ? "connected" : "offline";
+  return h("span", { class: `badge ${c}` }, label);
+}
+
+function progressRow(p: ParticipantProgress): Child[] {
+  const training = p.training.map((j) => {
+    const pr = j.progress ?? {};
+    const epoch = typeof pr["epoch"] === "number" ? ` epoch ${String(pr["epoch"])}/${String(pr["max_epochs"] ?? "?")}` : "";
+    return `${j.kind} ${j.status}${epoch}`;
+  });
+  return [
+    h("a", { href: `#/participant/${p.participant_id}` }, p.code),
+    h("span", { class: `status ${p.status}` }, p.status),
+    `${p.phase_index + 1}/${p.phases_total} ${p.phase_id ?? "done"}${p.block_id ? ` (${p.block_id})` : ""}`,
+    h("span", { "data-testid": `demos-${p.code}` }, `HC ${p.demos["hc"] ?? 0} · RC ${p.demos["rc"] ?? 0}`),
+    String(p.demos_in_phase),
+    p.waiting_for_training ? h("strong", {}, "waiting for training") : training.join("; ") || "—",
+    h("span", { title: fmtTime(p.last_activity_at) }, ago(p.last_activity_at)),
+    connectionBadge(p.connection),
+  ];
+}
+
+function progressPanel(studyId: number): HTMLElement {
+  const body = h("div", { "data-testid": "progress" }, h("p", { class: "muted" }, "Loading…"));
+  const stamp = h("p", { class: "muted", "aria-live": "off" });
+  let timer: number | null = null;
+  let stopped = false;
+  const render = (prog: Progress): void => {
+    body.replaceChildren(
+      prog.participants.length === 0
+        ? h("p", { class: "muted" }, "No participants yet: enrol some.")
+        : table(
+            ["participant", "status", "phase", "demos kept", "in phase", "training", "last activity", "connection"],
+            prog.participants.map(progressRow),
+            { class: "progress-table" },
+          ),
+      h("p", {}, `jobs: ${Object.entries(prog.jobs).map(([k, v]) => `${k} ${v}`).join(", ") || "none"}`),
+    );
+    stamp.textContent = `updated ${new Date(prog.at).toLocaleTimeString()}`;
+  };
+  const tick = async (): Promise<void> => {
+    try {
+      render(await adminApi.progress(studyId));
+    } catch (e) {
+      if (e instanceof AdminApiError && e.status === 401) return showLogin(e.message);
+      body.replaceChildren(errorBox(e));
+    }
+    if (!stopped) timer = window.setTimeout(() => void tick(), PROGRESS_POLL_MS);
+  };
+  void tick();
+  disposers.push(() => {
+    stopped = true;
+    if (timer !== null) clearTimeout(timer);
+  });
+  return h("div", {}, body, stamp);
+}
+
+function enrolmentSheet(enrolled: Enrolment[]): HTMLElement {
+  return h(
+    "div",
+    { class: "sheet", "data-testid": "enrolment" },
+    h("p", { class: "warning" }, "These links are shown once (only their hashes are stored): print or copy them now."),
+    button("Print", () => window.print()),
+    ...enrolled.map((e) =>
+      h(
+        "div",
+        { class: "ticket", "data-testid": "ticket" },
+        svgImage(e.qr_svg, `QR code for ${e.code}`),
+        h("div", {}, h("strong", {}, e.code), h("p", {}, `order: ${e.block_order.join(" → ")}`), h("p", { class: "link" }, h("code", { "data-testid": "link" }, e.link))),
+      ),
+    ),
+  );
+}
+
+function enrolPanel(studyId: number): HTMLElement {
+  const n = h("input", { id: "enrol-n", type: "number", min: 1, max: 200, value: 2 });
+  const out = h("div", {});
+  const go = button("Enrol", () => {
+    adminApi
+      .enrol(studyId, Number(n.value))
+      .then((r) => out.replaceChildren(enrolmentSheet(r.enrolled)))
+      .catch((e: unknown) => out.replaceChildren(errorBox(e)));
+  }, { id: "enrol-button" });
+  return h("div", {}, h("p", {}, h("label", { for: "enrol-n" }, "Participants to enrol "), n, " ", go), out);
+}
+
+async function counterbalancePanel(studyId: number): Promise<HTMLElement> {
+  const d = await adminApi.study(studyId);
+  const cb = d.counterbalance;
+  return h(
+    "div",
+    { "data-testid": "counterbalancing" },
+    h("p", {}, `Blocks: ${cb.blocks.join(", ") || "none (no counterbalanced phase)"}`),
+    table(["order", "participants"], Object.entries(cb.order_counts).map(([k, v]) => [k, String(v)]), { class: "counts" }),
+    table(
+      ["participant", "enrolment #", "block order", "order index", "source", "reason", "assigned"],
+      cb.rows.map((r) => [r.code, String(r.enrol_seq + 1), r.block_order.join(" → "), r.order_index === null ? "—" : String(r.order_index), r.source, r.reason ?? "", fmtTime(r.assigned_at)]),
+    ),
+    h("h3", {}, "Protocol"),
+    table(["phase", "kind", "n"], d.phases.map((p) => [p.id, p.kind, p.n === undefined ? "" : String(p.n)])),
+    h("pre", { class: "settings" }, JSON.stringify(d.settings, null, 2)),
+  );
+}
+
+function exportsPanel(studyId: number): HTMLElement {
+  const link = (href: string, label: string, id: string): HTMLElement =>
+    h("li", {}, h("a", { href, download: "", "data-testid": id }, label));
+  return h(
+    "div",
+    {},
+    h("p", {}, "Each download is recorded in the audit log."),
+    h(
+      "ul",
+      {},
+      link(exportUrls.csv(studyId), "CSV bundle with data dictionary (zip)", "export-csv"),
+      link(exportUrls.sqlite(studyId), "SQLite copy of this study", "export-sqlite"),
+      link(exportUrls.sql(studyId), "SQL dump of this study", "export-sql"),
+    ),
+    h("p", { class: "muted" }, "A participant's policy (weights + metadata) is downloaded from their page."),
+  );
+}
+
+function auditTable(events: AuditEvent[]): HTMLTableElement {
+  return table(
+    ["#", "when", "actor", "action", "participant", "details"],
+    events.map((e) => [String(e.id), fmtTime(e.at), e.actor, e.action, e.participant_id === null ? "" : String(e.participant_id), h("code", {}, JSON.stringify(e.details))]),
+    { class: "audit", "data-testid": "audit" },
+  );
+}
+
+async function auditPanel(studyId: number | null): Promise<HTMLElement> {
+  const el = h("div", {});
+  let before: number | null = null;
+  const more = button("Older entries", () => void load());
+  const load = async (): Promise<void> => {
+    const page = await adminApi.audit(studyId, before ?? undefined);
+    el.insertBefore(auditTable(page.events), more);
+    before = page.next_before_id;
+    more.hidden = before === null;
+  };
+  el.append(more);
+  await load();
+  return el;
+}
+
+async function studyView(studyId: number, tab: Tab): Promise<HTMLElement> {
+  const d = await adminApi.study(studyId);
+  const nav = h(
+    "nav",
+    { class: "tabs", "aria-label": "study sections" },
+    ...TABS.map((t) => h("a", { href: `#/study/${studyId}/${t}`, class: t === tab ? "active" : "", "aria-current": t === tab ? "page" : undefined, "data-tab": t }, t[0]?.toUpperCase() + t.slice(1))),
+  );
+  let panel: HTMLElement;
+  if (tab === "progress") panel = progressPanel(studyId);
+  else if (tab === "enrol") panel = enrolPanel(studyId);
+  else if (tab === "counterbalancing") panel = await counterbalancePanel(studyId);
+  else if (tab === "analysis") panel = await analysisPanel(studyId);
+  else if (tab === "exports") panel = exportsPanel(studyId);
+  else panel = await auditPanel(studyId);
+  return h(
+    "div",
+    {},
+    h("h1", { "data-testid": "study-title" }, `${d.study.name}`),
+    h("p", { class: "muted" }, `study ${d.study.id} · ${d.study.protocol_name} v${d.study.protocol_version} · sha256 ${d.study.protocol_sha256.slice(0, 12)}… · ${d.study.participants} participants`),
+    nav,
+    h("section", { class: "panel", "data-panel": tab }, panel),
+  );
+}
+
+// ------------------------------------------------------------------------ participant
+
+async function participantView(pid: number): Promise<HTMLElement> {
+  const d = await adminApi.participant(pid);
+  const p = d.progress;
+  const reason = h("input", { id: "status-reason", placeholder: "reason (required, audited)", maxlength: 500 });
+  const msg = h("p", { role: "status" });
+  const setStatus = (status: "active" | "paused" | "withdrawn"): void => {
+    if (!reason.value.trim()) {
+      msg.textContent = "Give a reason first.";
+      return;
+    }
+    if (status === "withdrawn" && !window.confirm(`Withdraw ${p.code}? Their data is kept but excluded from the analysis.`)) return;
+    adminApi
+      .setStatus(pid, status, reason.value.trim())
+      .then(() => go(`#/participant/${pid}`))
+      .catch((e: unknown) => (msg.textContent = errorText(e)));
+  };
+  const actions = h(
+    "div",
+    { class: "actions" },
+    reason,
+    " ",
+    p.status === "paused" ? button("Resume", () => setStatus("active")) : button("Pause", () => setStatus("paused"), { disabled: p.status !== "active" }),
+    " ",
+    button("Withdraw", () => setStatus("withdrawn"), { disabled: p.status === "withdrawn" || p.status === "completed", class: "danger" }),
+    msg,
+  );
+  const live = liveView(pid);
+  disposers.push(() => live.dispose());
+  const replayBox = h("div", {});
+  let replay: Disposable | null = null;
+  disposers.push(() => replay?.dispose());
+  const trajectories = table(
+    ["id", "kind", "phase", "slot/attempt", "status", "success", "kept", "steps", "labels", "started", ""],
+    d.trajectories.map((t) => [
+      String(t.id),
+      t.kind,
+      t.phase_id,
+      `${t.slot}/${t.attempt}`,
+      t.status,
+      t.success === null ? "—" : t.success ? "yes" : "no",
+      t.kept ? "kept" : (t.discard_reason ?? "no"),
+      String(t.steps),
+      String(t.labels),
+      fmtTime(t.started_at),
+      button("Replay", () => {
+        replay?.dispose();
+        const r = replayPlayer(t.id);
+        replay = r;
+        replayBox.replaceChildren(r.el);
+      }, { "data-replay": t.id }),
+    ]),
+    { "data-testid": "trajectories" },
+  );
+  const evalMsg = h("p", { role: "status" });
+  const policies = d.policies.length === 0
+    ? h("p", { class: "muted" }, "No policies yet.")
+    : table(
+        ["id", "condition", "iteration", "demos", "preset", "evaluated", "success", "evaluation job", "", ""],
+        d.policies.map((pol) => [
+          String(pol.id),
+          pol.condition.toUpperCase(),
+          String(pol.iteration),
+          String(pol.n_demos),
+          pol.preset,
+          `${pol.evaluations}/30`,
+          pol.success_rate === null ? "—" : `${(100 * pol.success_rate).toFixed(0)}% (${pol.successes})`,
+          pol.evaluation_jobs.map((j) => `#${j.id} ${j.status}`).join(", ") || "—",
+          button("Re-run evaluation", () => {
+            adminApi.evaluate(pol.id).then((r) => (evalMsg.textContent = `evaluation job #${r.job.id} ${r.queued ? "queued" : r.job.status}`)).catch((e: unknown) => (evalMsg.textContent = errorText(e)));
+          }),
+          h("a", { href: exportUrls.policy(pol.id), download: "" }, "Download"),
+        ]),
+        { "data-testid": "policies" },
+      );
+  const jobs = table(
+    ["id", "kind", "status", "attempts", "progress", "error"],
+    d.jobs.map((j) => [String(j.id), j.kind, j.status, String(j.attempts), j.progress ? JSON.stringify(j.progress) : "", j.error ? h("details", {}, h("summary", {}, "error"), h("pre", {}, j.error)) : ""]),
+  );
+  return h(
+    "div",
+    {},
+    h("p", {}, h("a", { href: "#/studies" }, "Studies"), " / participant"),
+    h("h1", {}, `Participant ${p.code}`),
+    table(["status", "phase", "block order", "demos kept", "last activity", "connection"], [[p.status, `${p.phase_index + 1}/${p.phases_total} ${p.phase_id ?? "done"}`, p.block_order.join(" → "), `HC ${p.demos["hc"] ?? 0} · RC ${p.demos["rc"] ?? 0}`, ago(p.last_activity_at), connectionBadge(p.connection)]]),
+    actions,
+    h("div", { class: "split" }, live.el, replayBox),
+    h("h2", {}, "Trajectories"),
+    trajectories,
+    h("h2", {}, "Policies and evaluations (30 held-out states)"),
+    policies,
+    evalMsg,
+    h("h2", {}, "Jobs"),
+    jobs,
+    h("h2", {}, "Order history"),
+    table(["seq", "block order", "source", "reason", "assigned"], d.order_history.map((r, i) => [String(i), r.block_order.join(" → "), r.source, r.reason ?? "", fmtTime(r.assigned_at)])),
+  );
+}
+
+// ----------------------------------------------------------------------------- router
+
+async function route(): Promise<void> {
+  cleanup();
+  if (username === null) {
+    try {
+      const s = await adminApi.session();
+      setCsrf(s.csrf_token);
+      username = s.username;
+    } catch {
+      showLogin();
+      return;
+    }
+  }
+  header();
+  const parts = location.hash.replace(/^#\/?/, "").split("/");
+  const [kind, id, sub] = parts;
+  root.replaceChildren(h("p", { class: "muted" }, "Loading…"));
+  try {
+    let view: HTMLElement;
+    if (kind === "study" && id !== undefined) {
+      const tab = (TABS as readonly string[]).includes(sub ?? "") ? (sub as Tab) : "progress";
+      view = await studyView(Number(id), tab);
+    } else if (kind === "participant" && id !== undefined) view = await participantView(Number(id));
+    else if (kind === "audit") view = h("div", {}, h("h1", {}, "Audit log"), await auditPanel(null));
+    else view = await studiesView();
+    root.replaceChildren(view);
+  } catch (e) {
+    if (e instanceof AdminApiError && e.status === 401) return showLogin(e.message);
+    root.replaceChildren(errorBox(e));
+  }
+}
+
+window.addEventListener("hashchange", () => void route());
+void route();
