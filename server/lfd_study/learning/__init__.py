@@ -1,1 +1,20 @@
-"""Learning from demonstration: datasets, the paper's CNN, training, evaluation, learners."""
+"""Learning from demonstration: datasets, the paper's CNN, training, evaluation, learners.
+
+Nothing is imported here (the generic `loops` are used by torch-free experiments too);
+import from the modules:
+
+- `presets`: `CnnConfig`, `LinearConfig`, `get_preset("fast" | "paper" | "linear")`,
+  `register_preset`; `FAST_PRESET_NOTES` records how `fast` was chosen.
+- `dataset.Dataset`: uint8 {0, 1} observations, normalised controls, trajectory ids;
+  `observations.dataset_from_states(...)` renders `SceneState`s into one.
+- `training.train_policy(dataset, preset, seed=, progress=, threads=, device=,
+  warm_start=)` → `CnnPolicy | LinearPolicy`; `worker.train_in_subprocess(...)` does the
+  same in a spawned process.
+- `policies`: `CnnPolicy` / `LinearPolicy` (`predict`, `save`), `load_policy(path,
+  expected_config=, expected_world=)` raising `PolicyMismatchError`.
+- `evaluation`: `evaluate_policy(policy, world_config)` on the 30 held-out states
+  (batched), `evaluate(act_batch, ...)`, `rollout_batch`, `surrogate_loss_physical`.
+- `singulation`: `SupervisorDemonstrator`, `PolicyRoller`, `SupervisorLabeller`,
+  `CnnFitter`, `LinearFitter`, `TrainingStateStream` for `loops.learn_hc/learn_dagger`.
+- `curves`: the offline HC-vs-RC learning curves behind `lfd-study learn-curve`.
+"""
