@@ -94,7 +94,8 @@ def server(
     thread.start()
     deadline = time.monotonic() + 20
     while not uv.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "server did not start"
+        assert thread.is_alive(), "server thread died"
+        assert time.monotonic() < deadline, "server did not start"
         time.sleep(0.02)
     try:
         yield Server(f"http://127.0.0.1:{port}", factory)
@@ -223,8 +224,9 @@ def test_experimenter_runs_a_study_from_the_dashboard(server: Server, tmp_path: 
             ).to_be_visible()
             figure = page.locator("img[data-figure=fig5_success_vs_demos]")
             expect(figure).to_be_visible()
+            figure_loaded = "(img) => img.complete && img.naturalWidth > 0"
             page.wait_for_function(
-                "() => document.querySelector('img[data-figure=fig5_success_vs_demos]').naturalWidth > 0"
+                f"() => ({figure_loaded})(document.querySelector('img[data-figure]'))"
             )
 
             page.click("[data-tab=exports]")
