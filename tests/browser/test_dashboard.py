@@ -30,6 +30,7 @@ from lfd_study.api.settings import ApiSettings
 from lfd_study.db import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.models import AuditEvent, Participant
 from lfd_study.study import engine
+from lfd_study.study import repository as study_repo
 from lfd_study.study.backends import load_backend
 from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
@@ -111,7 +112,7 @@ def _drive(factory: sessionmaker[Session], study_id: int, stop: threading.Event)
         study = engine.get_study(s, study_id)
         settings = engine.study_protocol(study).settings
         people = [
-            (p.id, p.code, engine.repo.current_order(s, p.id))
+            (p.id, p.code, study_repo.current_order(s, p.id))
             for p in s.query(Participant).filter_by(study_id=study_id).order_by(Participant.id)
         ]
     sim = Simulation(factory, SimRuntime(load_backend("feature_ridge")), settings)
