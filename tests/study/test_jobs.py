@@ -1,0 +1,174 @@
+"""The job queue: deduplication, claiming, leases and fencing, retries, atomic weights."""
+
+from __future__ import annotations
+
+import datetime as dt
+import threading
+from pathlib import Path
+
+import pytest
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session, sessionmaker
+from tests.study.helpers import make_study, simulation, synthetic
+
+from lfd_study.db import unit_of_work
+from lfd_study.db.models import Job, JobKind, JobStatus, Policy
+from lfd_study.study import engine
+from lfd_study.study import jobs as jobqueue
+from lfd_study.study.backends import FeatureRidgeBackend
+
+
+def _two_demos(factory: sessionmaker[Session]) -> tuple[int, int]:
+    """A pilot participant after the two shared demos (θ_0 queued); returns (pid, job id)."""
+    _, (e, _) = make_study(factory)
+    p = synthetic(e)
+    sim = simulation(factory)
+    for _ in range(100):
+        with unit_of_work(factory) as s:
+            job = s.scalars(select(Job)).one_or_none()
+            if job is not None:
+                return e.participant_id, job.id
+        assert sim.step(p)
+    raise AssertionError("no training job was queued")
+
+
+def test_identical_datasets_share_one_job(factory: sessionmaker[Session]) -> None:
+    pid, job_id = _two_demos(factory)
+    with unit_of_work(factory) as s:
+        job = s.get(Job, job_id)
+        assert job is not None
+        targets = sorted((t["condition"], t["n_demos"]) for t in job.payload["targets"])
+        assert targets == [("hc", 2), ("rc", 2)]  # the shared demos train one policy
+        again = engine.request_training(s, pid, [("rc", 2), ("hc", 2)])
+        assert [j.id for j in again] == [job_id]
+        assert len(s.scalars(select(Job)).all()) == 1
+        with pytest.raises(engine.InvalidInput, match="demos"):
+            engine.request_training(s, pid, [("hc", 3)])  # not collected yet
+
+
+def test_claim_heartbeat_complete_are_fenced(factory: sessionmaker[Session]) -> None:
+    _, job_id = _two_demos(factory)
+    with unit_of_work(factory) as s:
+        claim = jobqueue.claim_next(s, "w1", lease_s=60)
+    assert claim is not None
+    assert claim.id == job_id
+    assert claim.attempt == 1
+    with unit_of_work(factory) as s:
+        assert jobqueue.claim_next(s, "w2") is None  # leased
+        assert jobqueue.heartbeat(s, claim, progress={"epoch": 3, "max_epochs": 10})
+    with unit_of_work(factory) as s:
+        assert jobqueue.job_progress(s, job_id) == {
+            "status": "running",
+            "attempts": 1,
+            "progress": {"epoch": 3, "max_epochs": 10},
+        }
+        # expire the lease: another worker takes over with a new attempt number
+        s.execute(
+            update(Job)
+            .where(Job.id == job_id)
+            .values(lease_expires_at=dt.datetime.now(dt.UTC) - dt.timedelta(seconds=1))
+        )
+    with unit_of_work(factory) as s:
+        retry = jobqueue.claim_next(s, "w2", lease_s=60)
+    assert retry is not None
+    assert retry.attempt == 2
+    with unit_of_work(factory) as s:
+        assert not jobqueue.heartbeat(s, claim)  # w1 lost its lease
+        assert not jobqueue.fail(s, claim, "late failure")
+    with pytest.raises(jobqueue.LeaseLostError), unit_of_work(factory) as s:
+        jobqueue.complete(s, claim, {})
+    with unit_of_work(factory) as s:
+        jobqueue.complete(s, retry, {"ok": True})
+    with unit_of_work(factory) as s:
+        job = s.get(Job, job_id)
+        assert job is not None
+        assert (job.status, job.result) == (JobStatus.DONE, {"ok": True})
+
+
+def test_failures_retry_then_give_up(factory: sessionmaker[Session]) -> None:
+    _, job_id = _two_demos(factory)
+    for attempt in (1, 2, 3):
+        with unit_of_work(factory) as s:
+            claim = jobqueue.claim_next(s, "w")
+            assert claim is not None
+            assert claim.attempt == attempt
+            assert jobqueue.fail(s, claim, f"boom {attempt}")
+    with unit_of_work(factory) as s:
+        job = s.get(Job, job_id)
+        assert job is not None
+        assert job.status == JobStatus.FAILED
+        assert "boom 3" in (job.error or "")
+        assert jobqueue.claim_next(s, "w") is None
+
+
+def test_worker_trains_writes_weights_atomically_and_evaluates(
+    factory: sessionmaker[Session], policy_dir: Path
+) -> None:
+    pid, job_id = _two_demos(factory)
+    ctx = jobqueue.WorkerContext(factory, FeatureRidgeBackend(), policy_dir, lease_s=5)
+    assert jobqueue.run_one(ctx, "w") == job_id
+    with unit_of_work(factory) as s:
+        policies = s.scalars(select(Policy).order_by(Policy.condition)).all()
+        assert [(p.condition, p.n_demos, p.iteration) for p in policies] == [
+            ("hc", 2, 0),
+            ("rc", 2, 0),
+        ]
+        path = Path(policies[0].weights_path or "")
+        eval_job = s.scalars(select(Job).where(Job.kind == JobKind.EVALUATE_POLICY)).one()
+        assert sorted(eval_job.payload["policy_ids"]) == sorted(p.id for p in policies)
+    assert path.parent == policy_dir
+    assert not list(policy_dir.glob(".tmp-*"))
+    import hashlib
+
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == policies[0].weights_sha256
+    assert jobqueue.run_one(ctx, "w") == eval_job.id
+    with unit_of_work(factory) as s:
+        for p in policies:
+            assert engine.repo.evaluation_count(s, p.id) == jobqueue.EVALUATION_SET_SIZE
+    assert jobqueue.run_one(ctx, "w") is None
+
+
+def test_a_broken_backend_fails_the_job_without_results(
+    factory: sessionmaker[Session], policy_dir: Path
+) -> None:
+    _, job_id = _two_demos(factory)
+
+    class Broken(FeatureRidgeBackend):
+        def train(self, *args: object, **kwargs: object) -> jobqueue.Any:  # type: ignore[override]
+            raise RuntimeError("out of memory")
+
+    ctx = jobqueue.WorkerContext(factory, Broken(), policy_dir, lease_s=5)
+    assert jobqueue.run_one(ctx, "w") == job_id
+    with unit_of_work(factory) as s:
+        job = s.get(Job, job_id)
+        assert job is not None
+        assert job.status == JobStatus.QUEUED  # retried later
+        assert "out of memory" in (job.error or "")
+        assert not s.scalars(select(Policy)).all()
+
+
+def test_concurrent_claims_take_different_jobs(factory: sessionmaker[Session]) -> None:
+    """Two workers claiming at once never get the same job (SKIP LOCKED / BEGIN IMMEDIATE)."""
+    _two_demos(factory)
+    with unit_of_work(factory) as s:
+        for i in range(5):
+            s.add(Job(kind=JobKind.EVALUATE_POLICY, dedupe_key=f"extra-{i}", payload={}))
+    claims: list[int] = []
+    lock = threading.Lock()
+
+    def worker(name: str) -> None:
+        while True:
+            with unit_of_work(factory) as s:
+                claim = jobqueue.claim_next(s, name)
+            if claim is None:
+                return
+            with lock:
+                claims.append(claim.id)
+
+    threads = [threading.Thread(target=worker, args=(f"w{i}",)) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(claims) == sorted(set(claims))
+    assert len(claims) == 6
