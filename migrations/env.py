@@ -7,9 +7,9 @@ from logging.config import fileConfig
 from alembic import context
 from sqlalchemy import Connection
 
+import lfd_study.db.admin_models  # noqa: F401  (experimenter accounts join the metadata)
 from lfd_study.db.engine import database_url, make_engine
 from lfd_study.db.models import Base
-import lfd_study.db.admin_models  # noqa: F401  (experimenter accounts join the metadata)
 
 config = context.config
 if config.config_file_name is not None and config.attributes.get("configure_logger", True):

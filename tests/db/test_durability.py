@@ -98,16 +98,20 @@ def test_one_active_session_enforced_by_the_database(factory: sessionmaker[Sessi
     pid = _pilot_participant(factory)
     with unit_of_work(factory) as s:
         study.open_session(s, pid, {"ua": "tab 1"})
-    with pytest.raises(IntegrityError), unit_of_work(factory) as s:
-        s.add(
-            ParticipantSession(
-                participant_id=pid,
-                active_participant_id=pid,
-                session_key_sha256="0" * 64,
-                client_info={},
-            )
-        )
-        s.flush()
+    second = ParticipantSession(
+        participant_id=pid,
+        active_participant_id=pid,
+        session_key_sha256="0" * 64,
+        client_info={},
+    )
+
+    def insert_second() -> None:
+        with unit_of_work(factory) as s:
+            s.add(second)
+            s.flush()
+
+    with pytest.raises(IntegrityError):
+        insert_second()
     with unit_of_work(factory) as s:
         assert s.query(ParticipantSession).count() == 1
 

@@ -11,7 +11,8 @@ from lfd_study.study.counterbalance import balanced_latin_square, block_orders, 
 
 def test_two_blocks_alternate() -> None:
     orders = [order_for(["hc", "rc"], k)[1] for k in range(10)]
-    assert orders[0] == ["hc", "rc"] and orders[1] == ["rc", "hc"]
+    assert orders[0] == ["hc", "rc"]
+    assert orders[1] == ["rc", "hc"]
     assert Counter(tuple(o) for o in orders) == {("hc", "rc"): 5, ("rc", "hc"): 5}
 
 
@@ -23,7 +24,8 @@ def test_latin_square_is_balanced(n: int) -> None:
         assert sorted(row) == list(range(n))
     for position in range(n):  # every block equally often in every position
         counts = Counter(row[position] for row in rows)
-        assert len(set(counts.values())) == 1 and len(counts) == n
+        assert len(set(counts.values())) == 1
+        assert len(counts) == n
     # first-order carry-over: every ordered pair (a then b) equally often
     pairs = Counter((row[i], row[i + 1]) for row in rows for i in range(n - 1))
     assert len(pairs) == n * (n - 1)

@@ -84,7 +84,8 @@ def test_order_override_is_audited_and_refused_once_blocks_started(
         event = s.scalars(
             select(AuditEvent).where(AuditEvent.action == "participant.order_override")
         ).one()
-        assert event.actor == "admin:a" and event.details["previous"] == ["hc_block", "rc_block"]
+        assert event.actor == "admin:a"
+        assert event.details["previous"] == ["hc_block", "rc_block"]
     with pytest.raises(InvalidInput), unit_of_work(factory) as s:
         engine.override_order(s, e.participant_id, ["hc_block"], reason="x", actor="admin:a")
     p = synthetic(e)
@@ -100,7 +101,8 @@ def test_phases_must_be_done_in_order(factory: sessionmaker[Session]) -> None:
     pid = e.participant_id
     with unit_of_work(factory) as s:
         task = engine.get_current_task(s, pid)
-        assert task.kind == "consent" and task.phase_index == 0
+        assert task.kind == "consent"
+        assert task.phase_index == 0
     with pytest.raises(WrongPhase), unit_of_work(factory) as s:
         engine.start_trajectory(s, pid, 3)  # practice_hc, but the participant is at consent
     with pytest.raises(WrongPhase), unit_of_work(factory) as s:
@@ -123,7 +125,8 @@ def test_teleop_steps_are_idempotent_and_validated(factory: sessionmaker[Session
     with unit_of_work(factory) as s:
         info = engine.start_trajectory(s, e.participant_id, task.phase_index)  # type: ignore[arg-type]
     tid = info.trajectory_id
-    assert info.next_t == 0 and info.initial_state.startswith("{")
+    assert info.next_t == 0
+    assert info.initial_state.startswith("{")
     with unit_of_work(factory) as s:
         ack = engine.record_steps(s, tid, [_step(0), _step(1), _step(2)])
     assert (ack.highest_t, ack.inserted, ack.duplicates) == (2, 3, 0)
@@ -169,12 +172,14 @@ def test_teleop_steps_are_idempotent_and_validated(factory: sessionmaker[Session
     with unit_of_work(factory) as s:
         again = engine.start_trajectory(s, e.participant_id, task.phase_index)  # type: ignore[arg-type]
         current = engine.get_current_task(s, e.participant_id)
-    assert again.trajectory_id == tid and again.next_t == 4
+    assert again.trajectory_id == tid
+    assert again.next_t == 4
     assert current.data["trajectory"].trajectory_id == tid
 
     with unit_of_work(factory) as s:
         result = engine.finish_trajectory(s, tid, success=True)
-    assert result.kept and not result.awaiting_decision
+    assert result.kept
+    assert not result.awaiting_decision
     with unit_of_work(factory) as s:
         assert engine.finish_trajectory(s, tid, success=True).duplicate
         with pytest.raises(Conflict):
@@ -199,8 +204,10 @@ def test_recover_interrupted_marks_incomplete_and_restarts_the_slot(
         assert engine.recover_interrupted(s) == 1
     with unit_of_work(factory) as s:
         traj = s.get(Trajectory, info.trajectory_id)
-        assert traj is not None and traj.status == TrajectoryStatus.INCOMPLETE
-        assert traj.discard_reason == "interrupted" and not traj.kept
+        assert traj is not None
+        assert traj.status == TrajectoryStatus.INCOMPLETE
+        assert traj.discard_reason == "interrupted"
+        assert not traj.kept
         assert repo.step_count(s, info.trajectory_id) == 2  # acknowledged steps stay
         resumed = engine.start_trajectory(s, e.participant_id, task.phase_index)  # type: ignore[arg-type]
     assert resumed.trajectory_id != info.trajectory_id
@@ -219,7 +226,8 @@ def test_unsuccessful_demo_may_be_redone_when_the_protocol_allows(
         first = engine.start_trajectory(s, e.participant_id, index)
         engine.record_steps(s, first.trajectory_id, [_step(0)])
         result = engine.finish_trajectory(s, first.trajectory_id, success=False)
-    assert result.awaiting_decision and not result.kept
+    assert result.awaiting_decision
+    assert not result.kept
     with unit_of_work(factory) as s:
         assert engine.get_current_task(s, e.participant_id).kind == "review"
         with pytest.raises(Conflict, match="redo"):
@@ -231,7 +239,8 @@ def test_unsuccessful_demo_may_be_redone_when_the_protocol_allows(
         engine.record_steps(s, second.trajectory_id, [_step(0)])
         result = engine.finish_trajectory(s, second.trajectory_id, success=False)
     assert (second.slot, second.attempt) == (0, 1)
-    assert result.kept and not result.awaiting_decision  # max_hc_attempts reached
+    assert result.kept
+    assert not result.awaiting_decision
     with unit_of_work(factory) as s:
         kept = {
             t.id: (t.kept, t.discard_reason)
@@ -244,7 +253,8 @@ def test_labels_keep_history_and_refuse_bad_input(factory: sessionmaker[Session]
     _, (e, _) = make_study(factory)
     p = synthetic(e)
     task = walk_to(factory, p, "practice_rc")
-    assert task.kind == "label" and task.data["trajectory"] is None
+    assert task.kind == "label"
+    assert task.data["trajectory"] is None
     from tests.study.helpers import simulation
 
     sim = simulation(factory)
@@ -295,7 +305,8 @@ def test_questionnaire_answers_are_validated_and_idempotent(
     p = synthetic(e)
     task = walk_to(factory, p, "questionnaire", protocol_file="laskey2017_consistency.yaml")
     index = task.phase_index
-    assert index is not None and task.data["items"][0]["id"] == "relabel_difficulty"
+    assert index is not None
+    assert task.data["items"][0]["id"] == "relabel_difficulty"
     pid = e.participant_id
     for answers, message in [
         ({}, "needs an answer"),
@@ -315,7 +326,8 @@ def test_questionnaire_answers_are_validated_and_idempotent(
         assert s.scalar(select(func.count()).select_from(QuestionnaireAnswer)) == 1
         assert engine.get_current_task(s, pid).kind == "done"
         participant = s.get(Participant, pid)
-        assert participant is not None and participant.status == ParticipantStatus.COMPLETED
+        assert participant is not None
+        assert participant.status == ParticipantStatus.COMPLETED
         # the relabel trajectories copy the teleop demos step for step
         relabels = [
             t
@@ -364,6 +376,7 @@ def test_withdrawal_keeps_data_and_stops_writes(factory: sessionmaker[Session]) 
         assert engine.get_current_task(s, e.participant_id).kind == "withdrawn"
         assert repo.step_count(s, info.trajectory_id) == 1
         traj = s.get(Trajectory, info.trajectory_id)
-        assert traj is not None and traj.discard_reason == "withdrawn"
+        assert traj is not None
+        assert traj.discard_reason == "withdrawn"
     with pytest.raises(Conflict), unit_of_work(factory) as s:
         engine.record_steps(s, info.trajectory_id, [_step(1)])

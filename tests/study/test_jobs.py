@@ -104,7 +104,7 @@ def test_failures_retry_then_give_up(factory: sessionmaker[Session]) -> None:
 def test_worker_trains_writes_weights_atomically_and_evaluates(
     factory: sessionmaker[Session], policy_dir: Path
 ) -> None:
-    pid, job_id = _two_demos(factory)
+    _pid, job_id = _two_demos(factory)
     ctx = jobqueue.WorkerContext(factory, FeatureRidgeBackend(), policy_dir, lease_s=5)
     assert jobqueue.run_one(ctx, "w") == job_id
     with unit_of_work(factory) as s:
