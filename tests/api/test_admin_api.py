@@ -293,3 +293,31 @@ def test_audit_log_pages_newest_first(client: TestClient, admin_env: AdminEnv) -
     assert older[0]["id"] < events[1]["id"]
     everything = client.get("/api/admin/audit").json()["events"]
     assert any(e["action"] == "admin.login" for e in everything)
+
+
+def test_withdrawn_data_is_deleted_only_when_asked(client: TestClient, admin_env: AdminEnv) -> None:
+    from lfd_study.db.models import Participant, Step, Trajectory
+
+    _drive(admin_env, 6)
+    pid = admin_env.participant_id
+    url = f"/api/admin/participants/{pid}/delete-data"
+    body = {"confirm_code": "P001", "reason": "participant asked"}
+    assert client.post(url, json=body).status_code == 409  # not withdrawn yet
+    status = f"/api/admin/participants/{pid}/status"
+    assert client.post(status, json={"status": "withdrawn", "reason": "asked"}).status_code == 200
+    with admin_env.factory() as s:
+        assert s.query(Trajectory).filter_by(participant_id=pid).count() > 0  # kept on withdrawal
+    wrong = client.post(url, json={**body, "confirm_code": "P002"})
+    assert wrong.status_code == 422
+    r = client.post(url, json=body)
+    assert r.status_code == 200, r.text
+    assert r.json()["deleted"]["steps"] > 0
+    with admin_env.factory() as s:
+        assert s.query(Trajectory).filter_by(participant_id=pid).count() == 0
+        assert s.query(Step).count() == 0
+        participant = s.get(Participant, pid)
+        assert participant is not None
+        assert participant.status.value == "withdrawn"
+    assert "participant.delete_data" in _actions(admin_env)
+    detail = client.get(f"/api/admin/participants/{pid}").json()
+    assert detail["trajectories"] == []

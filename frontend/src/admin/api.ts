@@ -85,6 +85,11 @@ export const adminApi = {
   participant: (id: number) => call<ParticipantDetail>("GET", `${A}/participants/${id}`),
   setStatus: (id: number, status: "active" | "paused" | "withdrawn", reason: string) =>
     call<{ ok: boolean }>("POST", `${A}/participants/${id}/status`, { status, reason }),
+  deleteData: (id: number, confirmCode: string, reason: string) =>
+    call<{ deleted: Record<string, number> }>("POST", `${A}/participants/${id}/delete-data`, {
+      confirm_code: confirmCode,
+      reason,
+    }),
   overrideOrder: (id: number, blockOrder: string[], reason: string) =>
     call<{ ok: boolean }>("POST", `${A}/participants/${id}/order`, { block_order: blockOrder, reason }),
   live: (id: number, trajectoryId: number | null, afterT: number) => {

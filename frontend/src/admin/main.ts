@@ -348,6 +348,28 @@ async function participantView(pid: number): Promise<HTMLElement> {
     button("Withdraw", () => setStatus("withdrawn"), { disabled: p.status === "withdrawn" || p.status === "completed", class: "danger" }),
     msg,
   );
+  if (p.status === "withdrawn") {
+    const confirmCode = h("input", { id: "delete-confirm", placeholder: `type ${p.code} to confirm`, maxlength: 32 });
+    actions.append(
+      h(
+        "p",
+        {},
+        "Withdrawn: their data is kept and excluded from the analysis. If they asked for deletion: ",
+        confirmCode,
+        " ",
+        button("Delete their data", () => {
+          if (!reason.value.trim()) {
+            msg.textContent = "Give a reason first.";
+            return;
+          }
+          adminApi
+            .deleteData(pid, confirmCode.value, reason.value.trim())
+            .then(() => go(`#/participant/${pid}`))
+            .catch((e: unknown) => (msg.textContent = errorText(e)));
+        }, { class: "danger" }),
+      ),
+    );
+  }
   const live = liveView(pid);
   disposers.push(() => live.dispose());
   const replayBox = h("div", {});

@@ -208,3 +208,55 @@ def audit_page(
     if before_id is not None:
         query = query.where(AuditEvent.id < before_id)
     return session.scalars(query.order_by(AuditEvent.id.desc()).limit(limit)).all()
+
+
+# ----------------------------------------------------------------------------- deletion
+
+
+def delete_participant_data(session: Session, participant_id: int) -> dict[str, int]:
+    """Delete everything recorded *from* a participant, in foreign-key order.
+
+    Kept: the participant row (pseudonymous code, status) and its order assignments, so the
+    counterbalancing on record still adds up, and the append-only audit log.
+    """
+    from sqlalchemy import delete
+
+    from lfd_study.db.models import (
+        ConsentRecord,
+        ParticipantSession,
+        PhaseProgress,
+        QuestionnaireAnswer,
+    )
+
+    trajectories = select(Trajectory.id).where(Trajectory.participant_id == participant_id)
+    policies = select(Policy.id).where(Policy.participant_id == participant_id)
+    counts: dict[str, int] = {}
+    statements = [
+        ("labels", delete(Label).where(Label.trajectory_id.in_(trajectories))),
+        ("steps", delete(Step).where(Step.trajectory_id.in_(trajectories))),
+        ("evaluations", delete(Evaluation).where(Evaluation.policy_id.in_(policies))),
+        ("trajectories", delete(Trajectory).where(Trajectory.participant_id == participant_id)),
+        ("policies", delete(Policy).where(Policy.participant_id == participant_id)),
+        ("jobs", delete(Job).where(Job.participant_id == participant_id)),
+        (
+            "questionnaire_answers",
+            delete(QuestionnaireAnswer).where(QuestionnaireAnswer.participant_id == participant_id),
+        ),
+        (
+            "consent_records",
+            delete(ConsentRecord).where(ConsentRecord.participant_id == participant_id),
+        ),
+        (
+            "phase_progress",
+            delete(PhaseProgress).where(PhaseProgress.participant_id == participant_id),
+        ),
+        (
+            "participant_sessions",
+            delete(ParticipantSession).where(ParticipantSession.participant_id == participant_id),
+        ),
+    ]
+    for name, statement in statements:
+        result = session.execute(statement.execution_options(synchronize_session=False))
+        counts[name] = int(getattr(result, "rowcount", 0) or 0)
+    session.expire_all()
+    return counts

@@ -204,6 +204,16 @@ class StatusIn(_In):
     reason: str = Field(min_length=1, max_length=500)
 
 
+class DeleteDataIn(_In):
+    #: The participant's code, typed again: deletion cannot be undone.
+    confirm_code: str = Field(min_length=1, max_length=32)
+    reason: str = Field(min_length=1, max_length=500)
+
+
+class DeletedOut(BaseModel):
+    deleted: dict[str, int]
+
+
 class OrderIn(_In):
     block_order: list[str] = Field(min_length=1, max_length=20)
     reason: str = Field(min_length=1, max_length=500)

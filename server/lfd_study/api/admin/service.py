@@ -439,6 +439,35 @@ def override_order(
     engine.override_order(session, participant_id, order, reason=reason, actor=admin.actor)
 
 
+def delete_withdrawn_data(
+    session: Session, admin: AdminIdentity, participant_id: int, confirm_code: str, reason: str
+) -> dict[str, int]:
+    """On request, delete a withdrawn participant's data (audited; the audit log stays).
+
+    Only after withdrawal, only with the participant's code typed as confirmation, and not
+    while one of their jobs is running (a worker would write results back afterwards).
+    """
+    p, _ = _participant(session, participant_id)
+    if p.status != ParticipantStatus.WITHDRAWN:
+        raise Conflict(f"participant {p.code} must be withdrawn before their data is deleted")
+    if confirm_code != p.code:
+        raise InvalidInput(f"type the participant's code ({p.code}) to confirm the deletion")
+    if any(j.status == JobStatus.RUNNING for j in study_repo.participant_jobs(session, p.id)):
+        raise Conflict(f"a job of {p.code} is running; delete once it has finished")
+    counts = repo.delete_participant_data(session, p.id)
+    engine.audit(
+        session,
+        admin.actor,
+        "participant.delete_data",
+        study_id=p.study_id,
+        participant_id=p.id,
+        reason=reason,
+        deleted=counts,
+    )
+    session.flush()
+    return counts
+
+
 # ---------------------------------------------------------------------------------- replays
 
 

@@ -21,6 +21,8 @@ from lfd_study.api.admin.schemas import (
     AnalysisOut,
     AuditPageOut,
     CreateStudyIn,
+    DeleteDataIn,
+    DeletedOut,
     EnrolIn,
     EnrolOut,
     EvaluateOut,
@@ -220,6 +222,17 @@ def set_status(
     """Pause, resume (status ``active``) or withdraw a participant (data kept, audited)."""
     service.set_status(session, admin, participant_id, body.status, body.reason)
     return OkOut()
+
+
+@api_router.post("/participants/{participant_id}/delete-data", operation_id="adminDeleteData")
+def delete_data(
+    participant_id: Id, body: DeleteDataIn, admin: CurrentAdmin, session: AdminSessionDep
+) -> DeletedOut:
+    """Delete a withdrawn participant's recorded data, when they asked for it (audited)."""
+    counts = service.delete_withdrawn_data(
+        session, admin, participant_id, body.confirm_code, body.reason
+    )
+    return DeletedOut(deleted=counts)
 
 
 @api_router.post("/participants/{participant_id}/order", operation_id="adminOverrideOrder")
