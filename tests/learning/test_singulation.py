@@ -189,3 +189,73 @@ def test_hc_and_dagger_loops_on_singulation(world_config: Any, supervisor_demos:
     added = checkpoints[1].n_pairs - checkpoints[0].n_pairs
     assert 2 <= added <= 2 * world_config.horizon
     assert roller.states.next_index == 4
+
+
+def test_dagger_with_beta_one_rolls_out_the_supervisor(world_config: Any) -> None:
+    """β = 1 executes the expert everywhere: RC's rollouts are then HC's demonstrations."""
+    supervisor = ScriptedSupervisor(world_config)
+    demos = SupervisorDemonstrator(
+        world_config, supervisor, TrainingStateStream(world_config, 5, start=1)
+    ).demonstrate(2, np.random.default_rng(0))
+    roller = PolicyRoller(world_config, TrainingStateStream(world_config, 5, start=1))
+    visited: list[list[Any]] = []
+
+    class Recorder(SupervisorLabeller):
+        def label(self, rollouts: Any) -> list[list[Any]]:
+            visited.extend(list(r) for r in rollouts)
+            return super().label(rollouts)
+
+    first = SupervisorDemonstrator(world_config, supervisor, TrainingStateStream(world_config, 5))
+    checkpoints = learn_dagger(
+        first,
+        roller,
+        Recorder(supervisor),
+        LinearFitter(world_config),
+        initial_demos=1,
+        iterations=1,
+        rollouts_per_iteration=2,
+        rng=np.random.default_rng(0),
+        beta=1.0,
+        expert=supervisor.act,
+    )
+    assert [list(d.states) for d in demos] == visited
+    assert checkpoints[1].n_pairs - checkpoints[0].n_pairs == sum(len(d.states) for d in demos)
+
+
+def test_learn_curve_command_writes_csv_png_json(tmp_path: Any) -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from lfd_study.cli.main import app
+
+    out = tmp_path / "curves"
+    result = CliRunner().invoke(
+        app,
+        [
+            "learn-curve",
+            "--supervisors",
+            "2",
+            "--initial-demos",
+            "2",
+            "--iterations",
+            "1",
+            "--rollouts",
+            "1",
+            "--preset",
+            "linear",
+            "--out",
+            str(out),
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    curves = {(c["algorithm"], c["n_demos"]): c for c in summary["curves"]}
+    assert set(curves) == {("hc", 2), ("hc", 3), ("rc", 2), ("rc", 3)}
+    assert all(c["n_supervisors"] == 2 for c in curves.values())
+    # HC and RC share the first policy, so their first points agree exactly.
+    assert curves["hc", 2]["success_mean"] == curves["rc", 2]["success_mean"]
+    rows = (out / "curves.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 2 * 4
+    assert (out / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -98,8 +98,8 @@ def learn_curve(
     csv_path = write_csv(points, out / "curves.csv")
     summary = summarise(points)
     title = (
-        f"{supervisors} synthetic supervisors, {preset} CNN; HC noise {hc_noise}, "
-        f"RC noise {rc_noise}"
+        f"{supervisors} synthetic supervisors, preset {preset}\n"
+        f"HC noise {hc_noise}, RC noise {rc_noise}; mean ± SE"
     )
     png_path = plot_curves(summary, out / "curves.png", title)
     full = write_summary(settings, points, seconds, out / "summary.json")
