@@ -26,6 +26,7 @@ const root = document.getElementById("app") as HTMLElement;
 const progress = document.getElementById("progress") as HTMLElement;
 let current: Page | null = null;
 let currentKey = "";
+let renders = 0;
 
 function keyOf(s: ParticipantState): string {
   const t = s.task;
@@ -40,6 +41,8 @@ const ctx: AppContext = {
     current?.dispose();
     currentKey = key;
     root.replaceChildren();
+    // Pages publish their state as data attributes (tests read them); start each page clean.
+    for (const k of Object.keys(root.dataset)) delete root.dataset[k];
     const t = state.task;
     progress.textContent =
       t.kind === "done" ? `Participant ${state.code}` : `Participant ${state.code} · step ${state.phase_index + 1} of ${state.n_phases}`;
@@ -75,6 +78,8 @@ const ctx: AppContext = {
         break;
     }
     root.dataset["page"] = t.kind;
+    renders += 1;
+    root.dataset["render"] = String(renders);
     root.focus({ preventScroll: true });
   },
   async refresh() {

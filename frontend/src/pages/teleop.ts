@@ -363,7 +363,8 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
     g.stroke();
   };
 
-  if (t.needs_device_check || pref === null) deviceCheck();
+  // The check runs before the first demo of every browser tab (a reload keeps its choice).
+  if (pref === null) deviceCheck();
   else if (pref.device === "gamepad") {
     const pad = GamepadSource.first(getPads);
     if (pad === null) deviceCheck();

@@ -318,7 +318,12 @@ class TeleopConnection:
                 t=msg.t,
                 state_json=before.to_json(),
                 control=control,
-                raw_input={"device": self._input.device, "values": list(msg.raw)},
+                raw_input={
+                    "device": self._input.device,
+                    "id": self._input.id,
+                    "mapping": self._input.mapping,
+                    "values": list(msg.raw),
+                },
                 server_time=dt.datetime.now(dt.UTC),
             )
         )

@@ -1,0 +1,125 @@
+"""Synthetic participants that drive the real server through HTTP and the WebSocket."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import httpx
+from websockets.sync.client import ClientConnection, connect
+
+from lfd_study.api.ws.protocol import SUBPROTOCOL, Frame, decode_frame
+
+KEYBOARD = {
+    "device": "keyboard",
+    "id": "keyboard",
+    "mapping": {
+        "rotation": "ArrowLeft/ArrowRight,A/D",
+        "extension": "ArrowUp/ArrowDown,W/S",
+        "invert_rotation": False,
+        "invert_extension": False,
+        "dead_zone": 0.0,
+    },
+}
+
+
+def open_socket(ws_url: str, token: str | None, origin: str | None = None) -> ClientConnection:
+    headers: dict[str, str] = {}
+    if token is not None:
+        headers["Cookie"] = f"lfd_participant={token}"
+    if origin is not None:
+        headers["Origin"] = origin
+    return connect(
+        ws_url,
+        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
+        additional_headers=headers,
+        open_timeout=10,
+        max_size=2**20,
+    )
+
+
+@dataclass
+class Episode:
+    episode: int
+    trajectory_id: int
+    t: int
+    horizon: int
+    frames: list[Frame] = field(default_factory=list)
+    acked: int = -1
+    end: dict[str, Any] | None = None
+
+
+def receive_until(ws: ClientConnection, ep: Episode | None, want: str, timeout: float = 10.0) -> dict[str, Any]:
+    """Read messages (recording frames and acks) until a JSON message with op `want`."""
+    while True:
+        msg = ws.recv(timeout=timeout)
+        if isinstance(msg, bytes):
+            frame = decode_frame(msg)
+            if ep is not None:
+                ep.frames.append(frame)
+                ep.t = frame.t
+            if want == "frame":
+                return {"op": "frame", "t": frame.t, "done": frame.done}
+            continue
+        data = json.loads(msg)
+        if data["op"] == "ack" and ep is not None:
+            ep.acked = data["t"]
+        if data["op"] == want:
+            return dict(data)
+        if data["op"] == "error":
+            raise AssertionError(f"server error: {data}")
+
+
+def start(ws: ClientConnection, device: dict[str, Any] = KEYBOARD) -> Episode:
+    ws.send(json.dumps({"op": "start", "v": 1, "input": device}))
+    msg = receive_until(ws, None, "episode")
+    ep = Episode(msg["episode"], msg["trajectory_id"], msg["t"], msg["horizon"], acked=msg["acked_t"])
+    receive_until(ws, ep, "frame")
+    return ep
+
+
+def command(ws: ClientConnection, ep: Episode, u: tuple[float, float]) -> None:
+    ws.send(
+        json.dumps(
+            {"op": "command", "episode": ep.episode, "trajectory_id": ep.trajectory_id, "t": ep.t, "u": list(u), "raw": list(u)}
+        )
+    )
+    receive_until(ws, ep, "frame")
+
+
+def drive(ws: ClientConnection, ep: Episode, steps: int | None = None) -> Episode:
+    """Push the arm forwards with a little sweep; stop after `steps` or at the episode's end."""
+    n = 0
+    while steps is None or n < steps:
+        last = ep.frames[-1]
+        if last.done:
+            ep.end = receive_until(ws, ep, "end")
+            break
+        command(ws, ep, (math.sin(ep.t / 5.0) * 0.8, 1.0))
+        n += 1
+    return ep
+
+
+def state(c: httpx.Client) -> dict[str, Any]:
+    r = c.get("/api/participant/state")
+    assert r.status_code == 200, r.text
+    return dict(r.json())
+
+
+def label_rollout(c: httpx.Client) -> dict[str, Any]:
+    """Fetch the rollout to label, label every frame, finish; returns the rollout."""
+    r = c.get("/api/participant/rollout")
+    assert r.status_code == 200, r.text
+    rollout = r.json()
+    steps = len(rollout["frames"]) - 1
+    for t in range(steps):
+        ack = c.put(
+            f"/api/participant/rollouts/{rollout['trajectory_id']}/labels/{t}",
+            json={"rotation": 0.5, "extension": -0.25, "revision": 1, "client_time": 1.0},
+        )
+        assert ack.status_code == 200, ack.text
+    done = c.post(f"/api/participant/rollouts/{rollout['trajectory_id']}/finish")
+    assert done.status_code == 200, done.text
+    return dict(rollout)

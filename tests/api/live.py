@@ -1,0 +1,108 @@
+"""A real server for API and browser tests: uvicorn on a free loopback port, a migrated
+database, a pilot study with enrolled participants, and an in-process training worker."""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+import uvicorn
+from sqlalchemy.orm import Session, sessionmaker
+
+from lfd_study.api.app import create_app
+from lfd_study.api.settings import ApiSettings
+from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
+from lfd_study.study import engine
+from lfd_study.study.backends import load_backend
+from lfd_study.study.jobs import WorkerContext, background_worker
+from lfd_study.study.protocol import load_protocol
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+PILOT = REPO_ROOT / "study_protocols" / "pilot.yaml"
+
+
+@dataclass
+class LiveServer:
+    base_url: str
+    ws_url: str
+    tokens: list[str]
+    factory: sessionmaker[Session]
+    study_id: int
+
+    def client(self, token: str | None = None) -> httpx.Client:
+        """An HTTP client that opened participant link `token` (cookie set), or none."""
+        c = httpx.Client(base_url=self.base_url, timeout=30.0)
+        if token is not None:
+            r = c.get(f"/p/{token}", follow_redirects=False)
+            assert r.status_code == 303, r.text
+        return c
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@contextlib.contextmanager
+def live_server(
+    db_url: str,
+    policy_dir: Path,
+    *,
+    participants: int = 2,
+    protocol: Path = PILOT,
+    worker: bool = True,
+    frontend_dist: Path | None = None,
+) -> Iterator[LiveServer]:
+    eng = make_engine(db_url)
+    factory = make_session_factory(eng)
+    proto, source = load_protocol(protocol)
+    with unit_of_work(factory) as s:
+        study = engine.create_study(s, proto, source, name="test")
+        s.flush()
+        tokens = [e.token for e in engine.enrol(s, study.id, participants)]
+        study_id = study.id
+    port = free_port()
+    settings = ApiSettings(
+        database_url=db_url,
+        learning_backend="feature_ridge",
+        policy_dir=policy_dir,
+        frontend_dist=frontend_dist or (REPO_ROOT / "frontend" / "dist"),
+        commit_interval_s=0.1,
+    )
+    config = uvicorn.Config(
+        create_app(settings),
+        host="127.0.0.1",
+        port=port,
+        log_level="warning",
+        ws_max_size=1 << 20,
+        lifespan="on",
+    )
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the test server did not start")
+        time.sleep(0.02)
+    ctx = WorkerContext(factory, load_backend("feature_ridge"), policy_dir)
+    stack = contextlib.ExitStack()
+    if worker:
+        stack.enter_context(background_worker(ctx, poll_s=0.05))
+    try:
+        with stack:
+            yield LiveServer(
+                f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}/ws/teleop", tokens, factory, study_id
+            )
+    finally:
+        server.should_exit = True
+        thread.join(timeout=15)
+        eng.dispose()

@@ -1,0 +1,252 @@
+"""A participant completes the pilot protocol in real headless Chromium.
+
+Teleoperation with the keyboard and with a gamepad injected into the page (browser test
+tools cannot emulate gamepads: `navigator.getGamepads` is replaced by an init script and
+the test moves its axes), labelling by dragging on the canvas, a reload in the middle of a
+demonstration, the questionnaire; then the database must hold every step and label.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import pytest
+from playwright.sync_api import Browser, Page, expect
+from sqlalchemy import func, select
+
+from api.live import REPO_ROOT, LiveServer
+from lfd_study.db.engine import unit_of_work
+from lfd_study.db.models import Label, Step, Trajectory, TrajectoryKind
+
+pytestmark = pytest.mark.browser
+
+FAKE_GAMEPAD = """
+(() => {
+  const buttons = Array.from({length: 17}, () => ({pressed: false, touched: false, value: 0}));
+  window.__pad = {axes: [0, 0, 0, 0], buttons};
+  navigator.getGamepads = () => [{
+    id: "Fake Xbox Controller (STANDARD GAMEPAD)", index: 0, connected: true,
+    mapping: "standard", timestamp: performance.now(),
+    axes: window.__pad.axes.slice(), buttons: window.__pad.buttons.map(b => ({...b})),
+    vibrationActuator: null, hapticActuators: [],
+  }];
+})();
+"""
+SHOTS = REPO_ROOT / "docs" / "img"
+
+
+def page_kind(page: Page) -> str:
+    return str(page.locator("#app").get_attribute("data-page") or "")
+
+
+_seen = {"render": 0}
+
+
+def wait_page(page: Page, kinds: tuple[str, ...], timeout_s: float = 60) -> str:
+    """Wait for a freshly rendered page of one of `kinds` (not the one already shown)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        k = page_kind(page)
+        render = data_int(page, "render")
+        if k in kinds and render != _seen["render"]:
+            _seen["render"] = render
+            return k
+        page.wait_for_timeout(50)
+    raise AssertionError(f"page stayed {page_kind(page)!r}, wanted {kinds}")
+
+
+def set_pad(page: Page, axes: list[float] | None = None, button: bool | None = None) -> None:
+    page.evaluate(
+        """([axes, button]) => {
+          if (axes) window.__pad.axes = axes;
+          if (button !== null) window.__pad.buttons[0] = {pressed: button, touched: button, value: button ? 1 : 0};
+        }""",
+        [axes, button],
+    )
+
+
+def data_int(page: Page, name: str) -> int:
+    v = page.locator("#app").get_attribute(f"data-{name}")
+    return -1 if v is None else int(v)
+
+
+def finish_episode(page: Page) -> None:
+    """Wait for the outcome and move on (keep an unsuccessful demo)."""
+    expect(page.locator("#outcome")).to_be_visible(timeout=30_000)
+    keep = page.get_by_role("button", name="Keep it and continue")
+    if keep.count():
+        keep.click()
+    else:
+        page.get_by_role("button", name="Continue").click()
+
+
+def teleop_keyboard(page: Page, device_check: bool) -> None:
+    if device_check:
+        page.locator("#use-keyboard").click()
+    page.locator("#begin").click()
+    page.keyboard.down("ArrowUp")
+    page.keyboard.down("a")
+    finish_episode_after_keys(page)
+
+
+def finish_episode_after_keys(page: Page) -> None:
+    expect(page.locator("#outcome")).to_be_visible(timeout=30_000)
+    page.keyboard.up("ArrowUp")
+    page.keyboard.up("a")
+    finish_episode(page)
+
+
+def gamepad_check(page: Page) -> None:
+    page.get_by_role("button", name="Change controller").click()
+    expect(page.locator("#pad-prompt")).to_contain_text("Press any button")
+    set_pad(page, button=True)
+    expect(page.locator("#pad-prompt")).to_contain_text("move the stick")
+    set_pad(page, button=False)
+    for axes in ([-1, 0, 0, 0], [1, 0, 0, 0], [0, -1, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0]):
+        set_pad(page, axes=axes)
+        page.wait_for_timeout(80)
+    page.locator("#pad-done").click()
+
+
+def label_by_dragging(page: Page, shot: bool) -> None:
+    expect(page.locator("#finish")).to_be_visible(timeout=30_000)
+    rollout: dict[str, Any] = page.evaluate("fetch('/api/participant/rollout').then(r => r.json())")
+    canvas = page.locator("canvas.overlay")
+    box = canvas.bounding_box()
+    assert box is not None
+    scale = box["width"] / 120.0
+
+    def gripper_px(i: int) -> tuple[float, float]:
+        arm = rollout["frames"][i]["arm"]
+        return box["x"] + arm[2] * scale, box["y"] + box["height"] - arm[3] * scale
+
+    def drag(i: int, dx: float, dy: float) -> None:
+        x, y = gripper_px(i)
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + dx / 2, y + dy / 2, steps=3)
+        page.mouse.move(x + dx, y + dy, steps=3)
+        page.mouse.up()
+
+    steps = len(rollout["frames"]) - 1
+    # Frame 0: drag forward along the arm; then replace it (an edit, history kept).
+    drag(0, 0, -30)
+    expect(page.locator("#frame-info")).to_contain_text("extension")
+    drag(0, 25, -10)
+    # A few frames one by one with the step button.
+    for _ in range(3):
+        page.get_by_role("button", name="Step ▶").click()
+        i = int(page.locator("#scrub").input_value())
+        drag(i, -20, -20)
+    # Then hold a drag while playing: every frame shown gets the held vector.
+    page.locator("#play").click()
+    i = int(page.locator("#scrub").input_value())
+    x, y = gripper_px(i)
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + 15, y - 25, steps=4)
+    if shot:
+        page.wait_for_timeout(200)
+        page.screenshot(path=str(SHOTS / "labelling.png"))
+    deadline = time.monotonic() + 30
+    needed = rollout["required_steps"]
+    while data_int(page, "labelled") < max(needed, min(steps, 8)) and time.monotonic() < deadline:
+        page.wait_for_timeout(100)
+    page.mouse.up()
+    expect(page.locator("#finish")).to_be_enabled(timeout=10_000)
+    page.locator("#finish").click()
+
+
+def test_participant_completes_pilot_in_chromium(browser: Browser, browser_server: LiveServer) -> None:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    context = browser.new_context(viewport={"width": 1366, "height": 768})
+    context.add_init_script(FAKE_GAMEPAD)
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(f"{browser_server.base_url}/p/{browser_server.tokens[0]}")
+    assert "/p/" not in page.url, "the token must leave the address bar"
+
+    wait_page(page, ("consent",))
+    page.get_by_label("I have read the above and agree to take part.").check()
+    page.get_by_role("button", name="Continue").click()
+    wait_page(page, ("instructions",))
+    page.get_by_role("button", name="Continue").click()
+    wait_page(page, ("watch_robot",))
+    expect(page.get_by_role("button", name="Continue")).to_be_enabled(timeout=30_000)
+    page.get_by_role("button", name="Continue").click()
+
+    # practice_hc: the keyboard, after the device check offers it.
+    wait_page(page, ("teleop",))
+    teleop_keyboard(page, device_check=True)
+
+    # practice_rc: labelling by dragging.
+    wait_page(page, ("label",))
+    label_by_dragging(page, shot=False)
+
+    # initial demo 1: the injected gamepad; a reload in the middle resumes at the same step.
+    wait_page(page, ("teleop",))
+    gamepad_check(page)
+    page.locator("#begin").click()
+    set_pad(page, axes=[-0.6, -1.0, 0, 0])
+    page.wait_for_function("Number(document.querySelector('#app').dataset.step || 0) >= 12")
+    page.screenshot(path=str(SHOTS / "teleop.png"))
+    trajectory_id = data_int(page, "episode")
+    set_pad(page, axes=[0, 0, 0, 0])
+    before = page.evaluate("Number(document.querySelector('#app').dataset.step)")
+    page.reload()
+    _seen["render"] = 0
+    wait_page(page, ("teleop",))
+    page.wait_for_function("document.querySelector('#app').dataset.episode !== undefined")
+    assert data_int(page, "episode") == trajectory_id
+    resumed = data_int(page, "step")
+    with unit_of_work(browser_server.factory) as db:
+        stored = db.scalar(select(func.count()).select_from(Step).where(Step.trajectory_id == trajectory_id))
+    assert stored is not None and stored >= resumed - 1
+    assert 0 <= resumed - before <= 1, (before, resumed)
+    set_pad(page, axes=[0.4, -1.0, 0, 0])
+    finish_episode(page)
+
+    # Remaining demos and rollouts in the counterbalanced order, with the keyboard.
+    deadline = time.monotonic() + 150
+    while True:
+        assert time.monotonic() < deadline
+        kind = wait_page(page, ("teleop", "review", "label", "questionnaire", "waiting", "done"))
+        if kind == "teleop":
+            page.get_by_role("button", name="Change controller").click()
+            teleop_keyboard(page, device_check=True)
+        elif kind == "review":
+            finish_episode(page)
+        elif kind == "label":
+            label_by_dragging(page, shot=not (SHOTS / "labelling.png").exists() or True)
+        elif kind == "questionnaire":
+            for fieldset in page.locator("fieldset.question").all():
+                fieldset.locator("input[type=radio]").last.check()
+            page.get_by_role("button", name="Submit answers").click()
+            page.wait_for_function("document.querySelector('#app').dataset.page !== 'questionnaire'")
+        elif kind == "waiting":
+            pass  # the waiting page turns into the next page by itself
+        else:
+            break
+    expect(page.get_by_role("heading", name="Thank you")).to_be_visible()
+    assert errors == []
+
+    with unit_of_work(browser_server.factory) as db:
+        trajectories = db.scalars(select(Trajectory)).all()
+        human = [t for t in trajectories if t.kind in (TrajectoryKind.PRACTICE_HC, TrajectoryKind.HC_DEMO)]
+        assert len([t for t in human if t.kept]) == 5
+        for t in human:
+            ts = db.scalars(select(Step.t).where(Step.trajectory_id == t.id).order_by(Step.t)).all()
+            assert list(ts) == list(range(len(ts))) and ts, t.id
+        devices = {
+            d["device"]
+            for d in db.scalars(select(Step.raw_input).where(Step.raw_input.is_not(None))).all()
+            if d is not None
+        }
+        assert devices == {"keyboard", "gamepad"}
+        labelled = [t for t in trajectories if t.kind in (TrajectoryKind.PRACTICE_RC, TrajectoryKind.RC_ROLLOUT)]
+        assert len([t for t in labelled if t.kept]) == 3
+        edits = db.scalar(select(func.count()).select_from(Label).where(Label.revision > 1))
+        assert edits is not None and edits >= 1
+    context.close()
