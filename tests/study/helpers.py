@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 from tests.conftest import PROTOCOLS
@@ -13,6 +15,14 @@ from lfd_study.study.protocol import Protocol, load_protocol
 from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
 
+TEST_PROTOCOLS = Path(__file__).with_name("protocols")
+
+
+def protocol_path(name: str) -> Path:
+    """A shipped protocol, or one of the tests' own (tests/study/protocols)."""
+    own = TEST_PROTOCOLS / name
+    return own if own.is_file() else PROTOCOLS / name
+
 
 def pilot_protocol() -> tuple[Protocol, str]:
     return load_protocol(PROTOCOLS / "pilot.yaml")
@@ -21,7 +31,7 @@ def pilot_protocol() -> tuple[Protocol, str]:
 def make_study(
     factory: sessionmaker[Session], n: int = 2, protocol_file: str = "pilot.yaml"
 ) -> tuple[int, list[engine.Enrolment]]:
-    protocol, source = load_protocol(PROTOCOLS / protocol_file)
+    protocol, source = load_protocol(protocol_path(protocol_file))
     with unit_of_work(factory) as s:
         study = engine.create_study(s, protocol, source)
         enrolments = engine.enrol(s, study.id, n)
@@ -36,7 +46,7 @@ def synthetic(enrolment: engine.Enrolment, seed: int = 0) -> SyntheticParticipan
 
 
 def simulation(factory: sessionmaker[Session], protocol_file: str = "pilot.yaml") -> Simulation:
-    protocol, _ = load_protocol(PROTOCOLS / protocol_file)
+    protocol, _ = load_protocol(protocol_path(protocol_file))
     return Simulation(factory, SimRuntime(FeatureRidgeBackend()), protocol.settings)
 
 

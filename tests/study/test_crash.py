@@ -37,8 +37,8 @@ def _integrity_ok(factory: sessionmaker[Session]) -> None:
 def test_sigkill_while_recording_loses_no_acknowledged_step(
     factory: sessionmaker[Session], db_url: str, round_: int
 ) -> None:
-    _, (e, _) = make_study(factory)
-    task = walk_to(factory, synthetic(e), "hc_demos")
+    _, (e, _) = make_study(factory, protocol_file="tiny.yaml")
+    task = walk_to(factory, synthetic(e), "hc_demos", "tiny.yaml")
     index = task.phase_index
     assert index is not None
     rng = random.Random(round_)
@@ -92,10 +92,10 @@ def test_sigkill_while_recording_loses_no_acknowledged_step(
 
 
 def _queued_training(factory: sessionmaker[Session]) -> int:
-    """A participant who just finished the pilot's two shared demos: θ_0 is queued."""
-    _, (e, _) = make_study(factory)
+    """A participant who just finished the two shared demos: θ_0 is queued."""
+    _, (e, _) = make_study(factory, protocol_file="tiny.yaml")
     p = synthetic(e)
-    sim = simulation(factory)
+    sim = simulation(factory, "tiny.yaml")
     for _ in range(100):
         with unit_of_work(factory) as s:
             if s.scalar(select(func.count()).select_from(Job)):

@@ -72,8 +72,8 @@ def test_garbage_is_refused_cleanly(
 
 @pytest.fixture
 def fuzz_trajectory(factory: sessionmaker[Session]) -> tuple[sessionmaker[Session], int]:
-    _, (e, _) = make_study(factory)
-    task = walk_to(factory, synthetic(e), "practice_hc")
+    _, (e, _) = make_study(factory, protocol_file="tiny.yaml")
+    task = walk_to(factory, synthetic(e), "hc_demos", "tiny.yaml")
     with unit_of_work(factory) as s:
         info = engine.start_trajectory(s, e.participant_id, task.phase_index)  # type: ignore[arg-type]
     return factory, info.trajectory_id

@@ -19,10 +19,10 @@ from lfd_study.study.backends import FeatureRidgeBackend
 
 
 def _two_demos(factory: sessionmaker[Session]) -> tuple[int, int]:
-    """A pilot participant after the two shared demos (θ_0 queued); returns (pid, job id)."""
-    _, (e, _) = make_study(factory)
+    """A tiny-protocol participant after the shared demos (θ_0 queued): (pid, job id)."""
+    _, (e, _) = make_study(factory, protocol_file="tiny.yaml")
     p = synthetic(e)
-    sim = simulation(factory)
+    sim = simulation(factory, "tiny.yaml")
     for _ in range(100):
         with unit_of_work(factory) as s:
             job = s.scalars(select(Job)).one_or_none()

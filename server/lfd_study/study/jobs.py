@@ -109,7 +109,7 @@ def enqueue_training(
     targets: list[dict[str, Any]],
 ) -> Job:
     key = f"train:{participant_id}:{dataset_sha256}"
-    job = repo.job_by_key(session, key)
+    job = repo.job_by_key(session, key, lock=True)
     if job is None:
         job = _insert_job(
             session,
@@ -207,7 +207,7 @@ def enqueue_evaluation(session: Session, policies: list[Policy]) -> Job:
     """Evaluate policies (sharing weights) on the held-out set; one job per weights file."""
     first = policies[0]
     key = f"eval:{first.participant_id}:{first.weights_sha256}:held_out_30"
-    job = repo.job_by_key(session, key)
+    job = repo.job_by_key(session, key, lock=True)
     ids = [p.id for p in policies]
     if job is None:
         return _insert_job(

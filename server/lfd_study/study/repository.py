@@ -213,8 +213,13 @@ def evaluation_count(session: Session, policy_id: int) -> int:
     return session.scalar(select(func.count()).where(Evaluation.policy_id == policy_id)) or 0
 
 
-def job_by_key(session: Session, dedupe_key: str) -> Job | None:
-    return session.scalars(select(Job).where(Job.dedupe_key == dedupe_key)).one_or_none()
+def job_by_key(session: Session, dedupe_key: str, *, lock: bool = False) -> Job | None:
+    """The job for a dedupe key; ``lock`` takes its row lock (PostgreSQL) before a merge,
+    so a worker completing it concurrently is serialised with us."""
+    query = select(Job).where(Job.dedupe_key == dedupe_key)
+    if lock:
+        query = query.with_for_update().execution_options(populate_existing=True)
+    return session.scalars(query).one_or_none()
 
 
 def participant_jobs(session: Session, participant_id: int) -> Sequence[Job]:
