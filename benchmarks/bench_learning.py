@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -154,7 +155,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     demos = demonstrator.demonstrate(args.demos, np.random.default_rng(0))
     report: dict[str, Any] = {
-        "machine": {"torch_threads": args.threads, "device": "cpu", "torch": torch.__version__},
+        "machine": {
+            "torch_threads": args.threads,
+            "device": "cpu",
+            "cpu_count": os.cpu_count(),
+            "torch": torch.__version__,
+            "load_average_1min_at_start": os.getloadavg()[0],
+        },
         "demos": args.demos,
         "demo_seconds": time.perf_counter() - t,
         "presets": [],
@@ -163,10 +170,18 @@ def main(argv: list[str] | None = None) -> int:
         report["presets"].append(bench_preset(name, config, Aggregate(list(demos)), args))
         if not args.json:
             _print_preset(report["presets"][-1])
+    report["machine"]["load_average_1min_at_end"] = os.getloadavg()[0]
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        print(f"({args.demos} supervisor demos generated in {report['demo_seconds']:.1f} s)")
+        machine = report["machine"]
+        print(
+            f"({args.demos} supervisor demos generated in {report['demo_seconds']:.1f} s; "
+            f"{machine['cpu_count']} CPUs, {args.threads} torch threads, 1-min load average "
+            f"{machine['load_average_1min_at_start']:.1f} at start, "
+            f"{machine['load_average_1min_at_end']:.1f} at end: a shared machine's timings "
+            "scale with its load)"
+        )
     return 0
 
 
