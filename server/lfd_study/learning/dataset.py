@@ -84,8 +84,6 @@ class Dataset:
         ids = np.concatenate(
             [np.full(len(o), i, np.int64) for i, (o, _) in enumerate(trajectories)]
         )
-        if obs.ndim != 3:
-            obs = obs.reshape(0, resolution or 1, resolution or 1)
         return cls(obs, ctl.reshape(-1, 2), ids, len(trajectories), world)
 
     def select_trajectories(self, which: NDArray[np.int64]) -> Dataset:

@@ -246,11 +246,14 @@ def load_policy(
         raise PolicyMismatchError(f"{path}: not a readable policy file ({error})") from None
     if not isinstance(payload, dict) or payload.get("format") != FILE_FORMAT:
         raise PolicyMismatchError(f"{path}: not a {FILE_FORMAT} file")
-    config = config_from_dict(dict(payload["config"]))
-    meta_dict = dict(payload["metadata"])
-    meta_dict.pop("architecture", None)
-    meta_dict.pop("normalisation", None)
-    metadata = PolicyMetadata(**meta_dict)
+    try:
+        config = config_from_dict(dict(payload["config"]))
+        meta_dict = dict(payload["metadata"])
+        meta_dict.pop("architecture", None)
+        meta_dict.pop("normalisation", None)
+        metadata = PolicyMetadata(**meta_dict)
+    except (KeyError, TypeError, ValueError) as error:
+        raise PolicyMismatchError(f"{path}: unreadable policy settings ({error})") from None
     if expected_config is not None and expected_config != config:
         diff = _diff(expected_config.to_dict(), config.to_dict())
         raise PolicyMismatchError(f"{path}: policy preset differs from expected: {diff}")
