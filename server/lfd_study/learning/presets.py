@@ -156,20 +156,30 @@ PAPER = register_preset(
 
 FAST_PRESET_NOTES = """\
 fast: the paper's net6 at 32x32 input instead of 250x250, chosen by measurement on the
-2-core CPU (60 scripted demos, ~1 550 frames; 1 torch thread, machine shared):
-  32 px, 100 epochs: 26-29 s to train, held-out success 0.97 / 0.70 (seeds 0 / 1),
-                     30-state evaluation 1.3 s;
-  48 px, early-stopped at 14 epochs: 8 s, success 0.87;
-  64 px, early-stopped at 15 epochs: 29 s, success 0.90, but evaluation 4.7 s (the
-                     conv's cost grows with the pixel count) - over the 3 s budget;
-  32 px with the paper's unscaled {0, 1} input, 40 epochs: 33 s, success 0.80.
+project's 2-core CPU (60 scripted demos stopped at success, ~1 550 frames).
+  SGD step on a minibatch of 200, 2 threads, quiet machine: 32 px 15 ms, 48 px 90 ms,
+  64 px 113 ms, 96 px 266 ms (250 px: ~5.5 s, the paper preset's bench).
+  60-demo policy, 1 torch thread, machine shared with other work:
+    32 px, 100 epochs:  26-29 s to train; held-out success 0.97 / 0.70 (seeds 0 / 1);
+                        evaluation of the 30 held-out states 1.3 s;
+    48 px, 100 epochs:  129 s to train (loaded machine); success 0.87;
+    48 px, early-stopped at 14 epochs: 8 s; success 0.87;
+    64 px, early-stopped at 15 epochs: 29 s; success 0.90; evaluation 4.7 s - over the
+                        3 s budget, as the convolution's cost grows with the pixels;
+    32 px, the paper's unscaled {0, 1} input, 40 epochs: 33 s; success 0.80.
+  Resolution buys little here: the task's cue (where the pile and the tip are) survives
+  32 px, and the policies' error is dominated by the supervisor's discrete choice of which
+  object to push. (For scale: on this world a constant full-speed forward push already
+  singulates 27 of the 30 held-out piles; a random policy none.)
 Deviations from the paper: (1) 32 px; (2) the binary input is scaled by 250/32 so that
 the activations entering the dense layer have the size they have at 250 px under the
 paper's N(0, 0.005) initialisation (without it SGD at lr 0.003 barely moves in the first
-hundreds of steps at small resolution); (3) up to 100 epochs with patience 20 on a 10 %
-trajectory-level validation split (the original trained a fixed number of iterations).
-Everything else - 5 11x11 filters, FC 128, tanh, 0.5*MSE, SGD lr 0.003 momentum 0.9,
-minibatch 200, N(0, 0.005) / N(0, 0.01) initialisation - is the paper's.
+hundreds of steps at small resolution: on a synthetic task 300 steps left the loss at
+the constant predictor's, against 1 % of it with the scaling); (3) up to 100 epochs with
+patience 20 on a 10 % trajectory-level validation split (the original trained a fixed
+number of iterations). Everything else - 5 11x11 filters, FC 128, tanh, 0.5*MSE, SGD lr
+0.003 momentum 0.9, minibatch 200, N(0, 0.005) / N(0, 0.01) initialisation - is the
+paper's.
 """
 
 FAST = register_preset(
