@@ -15,6 +15,7 @@ from fastapi import FastAPI
 
 from lfd_study.api.admin import admin_router
 from lfd_study.api.errors import install_error_handlers
+from lfd_study.api.limits import BodyLimit
 from lfd_study.api.participant import views
 from lfd_study.api.participant.store import (
     EngineTeleopStore,
@@ -72,6 +73,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
         openapi_url="/api/openapi.json",
     )
     app.state.settings = settings
+    app.add_middleware(BodyLimit)
     install_error_handlers(app)
     app.include_router(views.link_router)
     app.include_router(views.router)

@@ -12,7 +12,7 @@ from sqlalchemy.orm import Session
 from lfd_study.api.participant.store import WebServices
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.models import Participant
-from lfd_study.study.errors import AppError
+from lfd_study.study.errors import AppError, NotFound
 
 
 class NotAuthenticated(AppError):
@@ -60,7 +60,10 @@ def get_current_participant(
     token = request.cookies.get(settings.cookie_name)
     if not token:
         raise NotAuthenticated("open your participant link to continue", 401)
-    return participant_for_token(session, token)
+    try:
+        return participant_for_token(session, token)
+    except NotFound:
+        raise NotAuthenticated("this participant link is not valid; open it again", 401) from None
 
 
 CurrentParticipant = Annotated[Participant, Depends(get_current_participant)]
