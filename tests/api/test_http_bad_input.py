@@ -139,3 +139,30 @@ def test_questionnaire_validation(server: LiveServer) -> None:
     r = c.post("/api/participant/questionnaire", content=dup, headers={"Content-Type": "application/json"})
     assert r.status_code in (409, 422)
     assert snapshot(server) == before
+
+
+def test_a_label_is_committed_before_it_is_acknowledged(server: LiveServer) -> None:
+    """The request's commit runs before the response is sent (FastAPI's default would not).
+
+    The race is rare on a fast disk, so the configuration itself is checked as well.
+    """
+    from typing import get_args
+
+    from sqlalchemy import select
+
+    from lfd_study.api.deps import SessionDep
+
+    assert get_args(SessionDep)[1].scope == "function"
+
+    from lfd_study.db.engine import unit_of_work
+    from lfd_study.db.models import Label
+
+    c, rollout = to_label(server, server.tokens[0])
+    for t in range(min(20, len(rollout["frames"]) - 1)):
+        ack = c.put(label_url(rollout, t), json=GOOD)
+        assert ack.status_code == 200
+        with unit_of_work(server.factory) as db:
+            stored = db.scalars(
+                select(Label.t).where(Label.trajectory_id == rollout["trajectory_id"], Label.t == t)
+            ).all()
+        assert list(stored) == [t]

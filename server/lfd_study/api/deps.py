@@ -33,8 +33,9 @@ def get_engine(request: Request) -> WebServices:
 def get_session(request: Request) -> Iterator[Session]:
     """One transaction per request: committed when the handler returns, rolled back on error.
 
-    Services never commit; a response is only sent after this commit succeeded, so what the
-    browser was told is durable.
+    Services never commit. The dependency has ``scope="function"``: its exit (the commit)
+    runs when the handler returns, *before* the response is sent — FastAPI's default would
+    commit after sending, acknowledging a write that might still fail.
     """
     session: Session = request.app.state.session_factory()
     try:
@@ -48,7 +49,7 @@ def get_session(request: Request) -> Iterator[Session]:
 
 
 SettingsDep = Annotated[ApiSettings, Depends(get_settings)]
-SessionDep = Annotated[Session, Depends(get_session)]
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 EngineDep = Annotated[WebServices, Depends(get_engine)]
 
 
