@@ -142,7 +142,9 @@ def bench_preset(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2, help="torch threads (2 cores here)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (1: the 2 cores are shared)"
+    )
     parser.add_argument("--demos", type=int, default=60)
     parser.add_argument("--presets", default="fast,paper")
     parser.add_argument("--json", action="store_true")
