@@ -51,7 +51,9 @@ class Episode:
     end: dict[str, Any] | None = None
 
 
-def receive_until(ws: ClientConnection, ep: Episode | None, want: str, timeout: float = 10.0) -> dict[str, Any]:
+def receive_until(
+    ws: ClientConnection, ep: Episode | None, want: str, timeout: float = 10.0
+) -> dict[str, Any]:
     """Read messages (recording frames and acks) until a JSON message with op `want`."""
     while True:
         msg = ws.recv(timeout=timeout)
@@ -75,7 +77,9 @@ def receive_until(ws: ClientConnection, ep: Episode | None, want: str, timeout: 
 def start(ws: ClientConnection, device: dict[str, Any] = KEYBOARD) -> Episode:
     ws.send(json.dumps({"op": "start", "v": 1, "input": device}))
     msg = receive_until(ws, None, "episode")
-    ep = Episode(msg["episode"], msg["trajectory_id"], msg["t"], msg["horizon"], acked=msg["acked_t"])
+    ep = Episode(
+        msg["episode"], msg["trajectory_id"], msg["t"], msg["horizon"], acked=msg["acked_t"]
+    )
     receive_until(ws, ep, "frame")
     return ep
 
@@ -83,7 +87,14 @@ def start(ws: ClientConnection, device: dict[str, Any] = KEYBOARD) -> Episode:
 def command(ws: ClientConnection, ep: Episode, u: tuple[float, float]) -> None:
     ws.send(
         json.dumps(
-            {"op": "command", "episode": ep.episode, "trajectory_id": ep.trajectory_id, "t": ep.t, "u": list(u), "raw": list(u)}
+            {
+                "op": "command",
+                "episode": ep.episode,
+                "trajectory_id": ep.trajectory_id,
+                "t": ep.t,
+                "u": list(u),
+                "raw": list(u),
+            }
         )
     )
     receive_until(ws, ep, "frame")

@@ -100,7 +100,11 @@ def live_server(
     try:
         with stack:
             yield LiveServer(
-                f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}/ws/teleop", tokens, factory, study_id
+                f"http://127.0.0.1:{port}",
+                f"ws://127.0.0.1:{port}/ws/teleop",
+                tokens,
+                factory,
+                study_id,
             )
     finally:
         server.should_exit = True

@@ -16,7 +16,10 @@ def to_label(server: LiveServer, token: str) -> tuple[Any, dict[str, Any]]:
 
     c = server.client(token)
     s = state(c)
-    c.post("/api/participant/consent", json={"phase_index": 0, "version": s["task"]["version"], "agree": True})
+    c.post(
+        "/api/participant/consent",
+        json={"phase_index": 0, "version": s["task"]["version"], "agree": True},
+    )
     c.post("/api/participant/advance", json={"phase_index": 1}).raise_for_status()
     c.get("/api/participant/watch").raise_for_status()
     c.post("/api/participant/advance", json={"phase_index": 2}).raise_for_status()
@@ -65,7 +68,8 @@ def test_label_edge_cases_and_replays(server: LiveServer) -> None:
     before = snapshot(server)
     # The same label resent is a duplicate; the same revision with another value a conflict.
     again = c.put(label_url(rollout), json=GOOD)
-    assert again.status_code == 200 and again.json()["duplicate"] is True
+    assert again.status_code == 200
+    assert again.json()["duplicate"] is True
     clash = c.put(label_url(rollout), json={**GOOD, "rotation": -0.9})
     assert clash.status_code == 409, clash.text
     skipped = c.put(label_url(rollout), json={**GOOD, "revision": 5})
@@ -75,7 +79,10 @@ def test_label_edge_cases_and_replays(server: LiveServer) -> None:
     assert c.put(label_url(rollout, 10**30), json=GOOD).status_code == 422
     other = server.client(server.tokens[1])
     assert other.put(label_url(rollout), json=GOOD).status_code == 404
-    assert other.post(f"/api/participant/rollouts/{rollout['trajectory_id']}/finish").status_code == 404
+    assert (
+        other.post(f"/api/participant/rollouts/{rollout['trajectory_id']}/finish").status_code
+        == 404
+    )
     assert c.post("/api/participant/rollouts/99999/finish").status_code == 404
     # Finishing before the labelling rule is met.
     early = c.post(f"/api/participant/rollouts/{rollout['trajectory_id']}/finish")
@@ -83,7 +90,8 @@ def test_label_edge_cases_and_replays(server: LiveServer) -> None:
     assert snapshot(server) == before
     # An edit is a new revision; the first version stays in the history.
     edit = c.put(label_url(rollout), json={**GOOD, "rotation": -0.9, "revision": 2})
-    assert edit.status_code == 200 and edit.json()["revision"] == 2
+    assert edit.status_code == 200
+    assert edit.json()["revision"] == 2
     assert len(snapshot(server)[2]) == len(before[2]) + 1
 
 
@@ -113,9 +121,13 @@ def test_wrong_phase_and_stale_pages(server: LiveServer) -> None:
     assert r.status_code == 409, r.text
     assert c.get("/api/participant/rollout").status_code == 409
     assert c.get("/api/participant/watch").status_code == 409
-    bad_consent = c.post("/api/participant/consent", json={"phase_index": 0, "version": "other", "agree": True})
+    bad_consent = c.post(
+        "/api/participant/consent", json={"phase_index": 0, "version": "other", "agree": True}
+    )
     assert bad_consent.status_code == 422
-    refused = c.post("/api/participant/consent", json={"phase_index": 0, "version": "pilot-1", "agree": False})
+    refused = c.post(
+        "/api/participant/consent", json={"phase_index": 0, "version": "pilot-1", "agree": False}
+    )
     assert refused.status_code == 422
     assert snapshot(server) == before
     assert state(c)["task"]["kind"] == "consent"
@@ -124,7 +136,9 @@ def test_wrong_phase_and_stale_pages(server: LiveServer) -> None:
 def test_oversize_bodies_are_refused(server: LiveServer) -> None:
     c = server.client(server.tokens[0])
     big = json.dumps({"phase_index": 0, "answers": [{"item_id": "x", "text": "y" * 100_000}]})
-    r = c.post("/api/participant/questionnaire", content=big, headers={"Content-Type": "application/json"})
+    r = c.post(
+        "/api/participant/questionnaire", content=big, headers={"Content-Type": "application/json"}
+    )
     assert r.status_code == 413
 
 
@@ -133,10 +147,17 @@ def test_questionnaire_validation(server: LiveServer) -> None:
     before = snapshot(server)
     # JSON has no NaN; browsers' JSON.stringify writes null, Python's json writes the literal.
     raw = b'{"phase_index": 0, "answers": [{"item_id": "ease", "value": NaN}]}'
-    r = c.post("/api/participant/questionnaire", content=raw, headers={"Content-Type": "application/json"})
+    r = c.post(
+        "/api/participant/questionnaire", content=raw, headers={"Content-Type": "application/json"}
+    )
     assert r.status_code == 422
-    dup = b'{"phase_index": 0, "answers": [{"item_id": "ease", "value": 1}, {"item_id": "ease", "value": 2}]}'
-    r = c.post("/api/participant/questionnaire", content=dup, headers={"Content-Type": "application/json"})
+    dup = (
+        b'{"phase_index": 0, "answers": [{"item_id": "ease", "value": 1},'
+        b' {"item_id": "ease", "value": 2}]}'
+    )
+    r = c.post(
+        "/api/participant/questionnaire", content=dup, headers={"Content-Type": "application/json"}
+    )
     assert r.status_code in (409, 422)
     assert snapshot(server) == before
 

@@ -16,7 +16,10 @@ def test_bot_completes_the_pilot_and_everything_is_stored(server: LiveServer) ->
     c = server.client(server.tokens[0])
     s = state(c)
     assert s["task"]["kind"] == "consent"
-    s = c.post("/api/participant/consent", json={"phase_index": 0, "version": s["task"]["version"], "agree": True}).json()
+    s = c.post(
+        "/api/participant/consent",
+        json={"phase_index": 0, "version": s["task"]["version"], "agree": True},
+    ).json()
     assert s["task"]["kind"] == "instructions"
     s = c.post("/api/participant/advance", json={"phase_index": s["phase_index"]}).json()
     assert s["task"]["kind"] == "watch_robot"
@@ -37,13 +40,20 @@ def test_bot_completes_the_pilot_and_everything_is_stored(server: LiveServer) ->
         elif kind == "review":
             c.post(
                 "/api/participant/teleop/decision",
-                json={"phase_index": s["phase_index"], "trajectory_id": s["task"]["trajectory_id"], "redo": False},
+                json={
+                    "phase_index": s["phase_index"],
+                    "trajectory_id": s["task"]["trajectory_id"],
+                    "redo": False,
+                },
             ).raise_for_status()
         elif kind == "label":
             labelled.append(label_rollout(c))
         elif kind == "questionnaire":
             answers = [{"item_id": i["id"], "value": i["max"]} for i in s["task"]["items"]]
-            r = c.post("/api/participant/questionnaire", json={"phase_index": s["phase_index"], "answers": answers})
+            r = c.post(
+                "/api/participant/questionnaire",
+                json={"phase_index": s["phase_index"], "answers": answers},
+            )
             assert r.status_code == 200, r.text
         elif kind == "waiting":
             time.sleep(0.1)
@@ -56,14 +66,25 @@ def test_bot_completes_the_pilot_and_everything_is_stored(server: LiveServer) ->
     assert len(labelled) == 3
     with unit_of_work(server.factory) as db:
         for ep in episodes:
-            stored = db.scalars(select(Step.t).where(Step.trajectory_id == ep.trajectory_id).order_by(Step.t)).all()
+            stored = db.scalars(
+                select(Step.t).where(Step.trajectory_id == ep.trajectory_id).order_by(Step.t)
+            ).all()
             # Every executed step is stored exactly once, contiguously, and was acknowledged.
             assert list(stored) == list(range(ep.t))
             assert ep.acked == ep.t - 1
             traj = db.get(Trajectory, ep.trajectory_id)
-            assert traj is not None and traj.status.value == "complete"
-            raw = db.scalars(select(Step.raw_input).where(Step.trajectory_id == ep.trajectory_id)).first()
-            assert raw is not None and raw["device"] == "keyboard" and raw["mapping"]["dead_zone"] == 0.0
-        for r in labelled:
-            n = db.scalar(select(func.count()).select_from(Label).where(Label.trajectory_id == r["trajectory_id"]))
-            assert n == len(r["frames"]) - 1
+            assert traj is not None
+            assert traj.status.value == "complete"
+            raw = db.scalars(
+                select(Step.raw_input).where(Step.trajectory_id == ep.trajectory_id)
+            ).first()
+            assert raw is not None
+            assert raw["device"] == "keyboard"
+            assert raw["mapping"]["dead_zone"] == 0.0
+        for rollout in labelled:
+            n = db.scalar(
+                select(func.count())
+                .select_from(Label)
+                .where(Label.trajectory_id == rollout["trajectory_id"])
+            )
+            assert n == len(rollout["frames"]) - 1

@@ -21,7 +21,10 @@ def to_teleop(server: LiveServer, token: str) -> None:
     """Walk a participant to their first demonstration."""
     c = server.client(token)
     s = state(c)
-    c.post("/api/participant/consent", json={"phase_index": 0, "version": s["task"]["version"], "agree": True})
+    c.post(
+        "/api/participant/consent",
+        json={"phase_index": 0, "version": s["task"]["version"], "agree": True},
+    )
     c.post("/api/participant/advance", json={"phase_index": 1}).raise_for_status()
     c.get("/api/participant/watch").raise_for_status()
     s = c.post("/api/participant/advance", json={"phase_index": 2}).json()
@@ -30,8 +33,12 @@ def to_teleop(server: LiveServer, token: str) -> None:
 
 def snapshot(server: LiveServer) -> list[Any]:
     with unit_of_work(server.factory) as db:
-        steps = db.execute(select(Step.trajectory_id, Step.t, Step.payload_sha256).order_by(Step.id)).all()
-        trajs = db.execute(select(Trajectory.id, Trajectory.status, Trajectory.kept).order_by(Trajectory.id)).all()
+        steps = db.execute(
+            select(Step.trajectory_id, Step.t, Step.payload_sha256).order_by(Step.id)
+        ).all()
+        trajs = db.execute(
+            select(Trajectory.id, Trajectory.status, Trajectory.kept).order_by(Trajectory.id)
+        ).all()
         labels = db.execute(select(Label.id, Label.payload_sha256).order_by(Label.id)).all()
     return [list(map(tuple, steps)), list(map(tuple, trajs)), list(map(tuple, labels))]
 
@@ -49,22 +56,36 @@ def expect_error(ws: ClientConnection, code: int, error: str) -> dict[str, Any]:
     while True:
         try:
             msg = ws.recv(timeout=10)
-        except ConnectionClosed as closed:
-            raise AssertionError(f"closed ({closed.rcvd}) before an error message") from None
+        except ConnectionClosed as early:
+            raise AssertionError(f"closed ({early.rcvd}) before an error message") from None
         if isinstance(msg, str):
             data = json.loads(msg)
             if data["op"] == "error":
                 break
-    assert data["code"] == code and data["error"] == error, data
+    assert (data["code"], data["error"]) == (code, error), data
     assert data["message"]
     with pytest.raises(ConnectionClosed) as closed:
         ws.recv(timeout=10)
-    assert closed.value.rcvd is not None and closed.value.rcvd.code == code
+    assert closed.value.rcvd is not None
+    assert closed.value.rcvd.code == code
     return dict(data)
 
 
+def drain(ws: ClientConnection) -> None:
+    """Read until the socket closes (raises ConnectionClosed)."""
+    while True:
+        ws.recv(timeout=10)
+
+
 def cmd(ep: Episode, **over: Any) -> str:
-    msg = {"op": "command", "episode": ep.episode, "trajectory_id": ep.trajectory_id, "t": ep.t, "u": [0, 0], "raw": []}
+    msg = {
+        "op": "command",
+        "episode": ep.episode,
+        "trajectory_id": ep.trajectory_id,
+        "t": ep.t,
+        "u": [0, 0],
+        "raw": [],
+    }
     msg.update(over)
     return json.dumps(msg)
 
@@ -133,9 +154,9 @@ def test_frames_beyond_the_transport_limit_close_the_socket(server: LiveServer) 
         before = snapshot(server)
         ws.send("x" * (2 << 20))
         with pytest.raises(ConnectionClosed) as closed:
-            while True:
-                ws.recv(timeout=10)
-        assert closed.value.rcvd is not None and closed.value.rcvd.code in (1009, 4004)
+            drain(ws)
+        assert closed.value.rcvd is not None
+        assert closed.value.rcvd.code in (1009, 4004)
     assert snapshot(server) == before
 
 
@@ -148,7 +169,9 @@ def test_frames_beyond_the_transport_limit_close_the_socket(server: LiveServer) 
     ],
     ids=["no_cookie", "unknown_token", "foreign_origin"],
 )
-def test_handshake_checks(server: LiveServer, token: str | None, origin: str | None, code: int, error: str) -> None:
+def test_handshake_checks(
+    server: LiveServer, token: str | None, origin: str | None, code: int, error: str
+) -> None:
     real = server.tokens[0] if token == "ok" else token
     with open_socket(server.ws_url, real, origin=origin) as ws:
         expect_error(ws, code, error)
@@ -162,7 +185,9 @@ def test_same_origin_is_accepted(server: LiveServer) -> None:
 
 def test_missing_subprotocol_is_refused(server: LiveServer) -> None:
     try:
-        ws = connect(server.ws_url, additional_headers={"Cookie": f"lfd_participant={server.tokens[0]}"})
+        ws = connect(
+            server.ws_url, additional_headers={"Cookie": f"lfd_participant={server.tokens[0]}"}
+        )
     except InvalidStatus:  # pragma: no cover - some clients refuse an unoffered subprotocol
         return
     with ws:

@@ -74,3 +74,21 @@ def test_binary_client_frames_are_refused() -> None:
     with pytest.raises(ProtocolError) as info:
         parse_client_message(b"\x00\x01")
     assert info.value.error == "binary_not_accepted"
+
+
+SERVER = json.loads((FIXTURES / "server_messages.json").read_text())
+
+
+def test_episode_fixture_scene_is_what_the_server_sends() -> None:
+    """The TS tests parse this fixture; it must be the shape `scene_spec` really produces."""
+    from lfd_study.api.ws.scene import scene_spec
+    from lfd_study.sim.config import WorldConfig
+    from lfd_study.sim.state import ObjectState, RobotState, SceneState
+
+    state = SceneState(
+        step=0,
+        robot=RobotState(0.0, 25.0, (60.0, 25.0)),
+        objects=(ObjectState(((0.0, 0.0), (4.0, 0.0), (0.0, 4.0)), (60.0, 55.0), 0.25),),
+    )
+    episode = next(m for m in SERVER["valid"] if m["op"] == "episode")
+    assert scene_spec(WorldConfig(), state).model_dump(mode="json") == episode["scene"]

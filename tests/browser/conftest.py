@@ -34,7 +34,9 @@ def browser() -> Iterator[Browser]:
 
 @pytest.fixture
 def browser_server(sqlite_template: Path, tmp_path: Path) -> Iterator[LiveServer]:
-    assert (DIST / "index.html").is_file(), "build the frontend first: cd frontend && npm ci && npm run build"
+    assert (DIST / "index.html").is_file(), (
+        "build the frontend first: cd frontend && npm ci && npm run build"
+    )
     db = tmp_path / "study.sqlite3"
     with sqlite3.connect(sqlite_template) as src, sqlite3.connect(db) as dst:
         src.backup(dst)

@@ -60,7 +60,9 @@ def set_pad(page: Page, axes: list[float] | None = None, button: bool | None = N
     page.evaluate(
         """([axes, button]) => {
           if (axes) window.__pad.axes = axes;
-          if (button !== null) window.__pad.buttons[0] = {pressed: button, touched: button, value: button ? 1 : 0};
+          if (button !== null) {
+            window.__pad.buttons[0] = {pressed: button, touched: button, value: button ? 1 : 0};
+          }
         }""",
         [axes, button],
     )
@@ -158,7 +160,9 @@ def label_by_dragging(page: Page, shot: bool) -> None:
     page.locator("#finish").click()
 
 
-def test_participant_completes_pilot_in_chromium(browser: Browser, browser_server: LiveServer) -> None:
+def test_participant_completes_pilot_in_chromium(
+    browser: Browser, browser_server: LiveServer
+) -> None:
     SHOTS.mkdir(parents=True, exist_ok=True)
     context = browser.new_context(viewport={"width": 1366, "height": 768})
     context.add_init_script(FAKE_GAMEPAD)
@@ -202,8 +206,11 @@ def test_participant_completes_pilot_in_chromium(browser: Browser, browser_serve
     assert data_int(page, "episode") == trajectory_id
     resumed = data_int(page, "step")
     with unit_of_work(browser_server.factory) as db:
-        stored = db.scalar(select(func.count()).select_from(Step).where(Step.trajectory_id == trajectory_id))
-    assert stored is not None and stored >= resumed - 1
+        stored = db.scalar(
+            select(func.count()).select_from(Step).where(Step.trajectory_id == trajectory_id)
+        )
+    assert stored is not None
+    assert stored >= resumed - 1
     assert 0 <= resumed - before <= 1, (before, resumed)
     set_pad(page, axes=[0.4, -1.0, 0, 0])
     finish_episode(page)
@@ -224,7 +231,9 @@ def test_participant_completes_pilot_in_chromium(browser: Browser, browser_serve
             for fieldset in page.locator("fieldset.question").all():
                 fieldset.locator("input[type=radio]").last.check()
             page.get_by_role("button", name="Submit answers").click()
-            page.wait_for_function("document.querySelector('#app').dataset.page !== 'questionnaire'")
+            page.wait_for_function(
+                "document.querySelector('#app').dataset.page !== 'questionnaire'"
+            )
         elif kind == "waiting":
             pass  # the waiting page turns into the next page by itself
         else:
@@ -234,19 +243,29 @@ def test_participant_completes_pilot_in_chromium(browser: Browser, browser_serve
 
     with unit_of_work(browser_server.factory) as db:
         trajectories = db.scalars(select(Trajectory)).all()
-        human = [t for t in trajectories if t.kind in (TrajectoryKind.PRACTICE_HC, TrajectoryKind.HC_DEMO)]
+        human = [
+            t
+            for t in trajectories
+            if t.kind in (TrajectoryKind.PRACTICE_HC, TrajectoryKind.HC_DEMO)
+        ]
         assert len([t for t in human if t.kept]) == 5
         for t in human:
             ts = db.scalars(select(Step.t).where(Step.trajectory_id == t.id).order_by(Step.t)).all()
-            assert list(ts) == list(range(len(ts))) and ts, t.id
+            assert ts, t.id
+            assert list(ts) == list(range(len(ts))), t.id
         devices = {
             d["device"]
             for d in db.scalars(select(Step.raw_input).where(Step.raw_input.is_not(None))).all()
             if d is not None
         }
         assert devices == {"keyboard", "gamepad"}
-        labelled = [t for t in trajectories if t.kind in (TrajectoryKind.PRACTICE_RC, TrajectoryKind.RC_ROLLOUT)]
+        labelled = [
+            t
+            for t in trajectories
+            if t.kind in (TrajectoryKind.PRACTICE_RC, TrajectoryKind.RC_ROLLOUT)
+        ]
         assert len([t for t in labelled if t.kept]) == 3
         edits = db.scalar(select(func.count()).select_from(Label).where(Label.revision > 1))
-        assert edits is not None and edits >= 1
+        assert edits is not None
+        assert edits >= 1
     context.close()

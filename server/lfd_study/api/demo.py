@@ -36,14 +36,12 @@ def seed_demo(
     protocol, source = load_protocol(protocol_path)
     with unit_of_work(factory) as s:
         existing = s.scalars(
-            select(Study).where(
-                Study.name == DEMO_NAME, Study.protocol_sha256 == protocol.sha256()
-            )
+            select(Study).where(Study.name == DEMO_NAME, Study.protocol_sha256 == protocol.sha256())
         ).first()
         if existing is not None and links_file.is_file():
             saved = json.loads(links_file.read_text())
             if saved.get("study_id") == existing.id:
-                return DemoStudy(existing.id, False, [tuple(x) for x in saved["links"]])  # type: ignore[misc]
+                return DemoStudy(existing.id, False, [(str(c), str(p)) for c, p in saved["links"]])
         created = existing is None
         study = existing or engine.create_study(s, protocol, source, name=DEMO_NAME)
         s.flush()

@@ -15,7 +15,7 @@ from lfd_study.db.models import Participant
 from lfd_study.study.errors import AppError, NotFound
 
 
-class NotAuthenticated(AppError):
+class NotAuthenticated(AppError):  # noqa: N818 - the HTTP vocabulary, as in study.errors
     status_code = 401
     code = "not_authenticated"
 

@@ -108,9 +108,7 @@ def _jobs(raw: list[dict[str, Any]]) -> list[JobProgressOut]:
                 fraction=float(fraction) if isinstance(fraction, int | float) else 0.0,
                 epoch=epoch if isinstance(epoch, int) else None,
                 epochs=epochs if isinstance(epochs, int) else None,
-                loss=float(loss)
-                if isinstance(loss, int | float) and math.isfinite(loss)
-                else None,
+                loss=float(loss) if isinstance(loss, int | float) and math.isfinite(loss) else None,
                 message=str(progress.get("stage") or progress.get("message") or status),
             )
         )
@@ -262,13 +260,17 @@ def _next_attempt(session: Session, participant: Participant, task: Any) -> int:
 # ---------------------------------------------------------------------------------- writes
 
 
-def consent(services: WebServices, session: Session, participant: Participant, body: ConsentIn) -> None:
+def consent(
+    services: WebServices, session: Session, participant: Participant, body: ConsentIn
+) -> None:
     if not body.agree:
         raise Conflict("consent is needed to take part; close the page to leave", 422)
     engine.give_consent(session, participant.id, body.phase_index, body.version)
 
 
-def advance(services: WebServices, session: Session, participant: Participant, body: AdvanceIn) -> None:
+def advance(
+    services: WebServices, session: Session, participant: Participant, body: AdvanceIn
+) -> None:
     engine.complete_phase(session, participant.id, body.phase_index)
 
 
@@ -316,9 +318,7 @@ def _frames(
     return frames
 
 
-def _rollout_out(
-    session: Session, protocol: Protocol, traj: Trajectory
-) -> RolloutOut:
+def _rollout_out(session: Session, protocol: Protocol, traj: Trajectory) -> RolloutOut:
     config = world_config(protocol.settings)
     steps = list(repo.trajectory_steps(session, traj.id))
     states = [SceneState.from_json(s.state) for s in steps]
@@ -369,7 +369,9 @@ def rollout(services: WebServices, session: Session, participant: Participant) -
     if info is not None:
         trajectory_id = info.trajectory_id
     elif task.phase_kind == "consistency_relabel":
-        trajectory_id = engine.start_relabel(session, participant.id, task.phase_index).trajectory_id
+        trajectory_id = engine.start_relabel(
+            session, participant.id, task.phase_index
+        ).trajectory_id
     else:
         # Leave the request's transaction before the (slow) rollout; see module docstring.
         session.commit()
@@ -434,4 +436,3 @@ def finish_labelling(
 ) -> None:
     traj = _own_trajectory(session, participant, trajectory_id)
     engine.finish_labelling(session, traj.id)
-

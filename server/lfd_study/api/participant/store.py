@@ -13,7 +13,7 @@ from lfd_study.db.models import Trajectory
 from lfd_study.sim.state import SceneState
 from lfd_study.study import engine
 from lfd_study.study import repository as repo
-from lfd_study.study.errors import NotFound
+from lfd_study.study.errors import NotFound, WrongPhase
 from lfd_study.study.world import world_config
 
 TELEOP_KINDS = ("teleop",)
@@ -42,7 +42,7 @@ class EngineTeleopStore:
         with unit_of_work(self.session_factory) as s:
             task = engine.get_current_task(s, participant_id)
             if task.kind != "teleop" or task.phase_index is None:
-                raise engine.WrongPhase("there is no demonstration to give now")
+                raise WrongPhase("there is no demonstration to give now")
             info = engine.start_trajectory(s, participant_id, task.phase_index)
             traj = repo.get_trajectory(s, info.trajectory_id)
             assert traj is not None

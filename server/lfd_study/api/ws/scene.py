@@ -11,7 +11,7 @@ from lfd_study.api.ws.protocol import Frame
 from lfd_study.sim import render
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.state import SceneState
-from lfd_study.sim.world import is_singulated_centers
+from lfd_study.sim.success import is_singulated
 
 #: `render_color` draws the link 2 cm wide and the base as a 3 cm disc.
 ARM_WIDTH_CM = 2.0
@@ -51,7 +51,7 @@ def body_poses(state: SceneState) -> tuple[tuple[float, float, float], ...]:
 
 
 def is_success(state: SceneState, config: WorldConfig) -> bool:
-    return is_singulated_centers(list(state.centers), config.success_distance_cm)
+    return is_singulated(state, config)
 
 
 def pose_frame(state: SceneState, config: WorldConfig) -> PoseFrameOut:
