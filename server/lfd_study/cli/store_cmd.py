@@ -225,6 +225,9 @@ def register(app: typer.Typer) -> None:
         db: DbOption = None,
         backend: Annotated[str, typer.Option(help="torch or feature_ridge")] = "torch",
         workers: Annotated[int, typer.Option(min=1, max=16, help="worker processes")] = 2,
+        drivers: Annotated[
+            int, typer.Option(min=1, max=16, help="processes driving the participants")
+        ] = 2,
         policy_dir: Annotated[Path, typer.Option()] = DEFAULT_POLICY_DIR,
         seed: Annotated[int, typer.Option()] = 0,
         export_dir: Annotated[
@@ -247,9 +250,7 @@ def register(app: typer.Typer) -> None:
         from lfd_study.db import migrate
         from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
         from lfd_study.study import engine as study_engine
-        from lfd_study.study.backends import load_backend
         from lfd_study.study.protocol import ProtocolError, load_protocol
-        from lfd_study.study.runtime import SimRuntime
         from lfd_study.study.simulate import simulate_study
 
         try:
@@ -309,7 +310,8 @@ def register(app: typer.Typer) -> None:
                     proto,
                     source,
                     n_participants=participants,
-                    runtime=SimRuntime(load_backend(backend)),
+                    backend=backend,
+                    drivers=drivers,
                     seed=seed,
                     progress=progress,
                     jobs_progress=jobs_progress,

@@ -242,17 +242,7 @@ class Simulation:
     # -- the whole study -----------------------------------------------------------------
 
     def _report_jobs(self) -> None:
-        if self.jobs_progress is None:
-            return
-        with unit_of_work(self.factory) as s:
-            rows = s.execute(select(Job.status, Job.kind, Job.progress)).all()
-        done = sum(1 for status, _, _ in rows if status == JobStatus.DONE)
-        running = [
-            f"{kind.value}: epoch {(prog or {}).get('epoch', '-')}"
-            for status, kind, prog in rows
-            if status == JobStatus.RUNNING
-        ]
-        self.jobs_progress(done, len(rows), "; ".join(running))
+        report_jobs(self.factory, self.jobs_progress)
 
     def run(
         self,
@@ -281,6 +271,21 @@ class Simulation:
                 time.sleep(poll_s)
 
 
+def report_jobs(factory: sessionmaker[Session], hook: JobsHook | None) -> None:
+    """Tell `hook` how many jobs are done, how many exist, and what the running ones do."""
+    if hook is None:
+        return
+    with unit_of_work(factory) as s:
+        rows = s.execute(select(Job.status, Job.kind, Job.progress)).all()
+    done = sum(1 for status, _, _ in rows if status == JobStatus.DONE)
+    running = [
+        f"{kind.value}: epoch {(prog or {}).get('epoch', '-')}"
+        for status, kind, prog in rows
+        if status == JobStatus.RUNNING
+    ]
+    hook(done, len(rows), "; ".join(running))
+
+
 def success_table(session: Session, study_id: int) -> dict[str, dict[str, dict[int, float]]]:
     """Success rate on the held-out set per participant code, condition and n_demos."""
     rows = session.execute(
@@ -298,19 +303,103 @@ def success_table(session: Session, study_id: int) -> dict[str, dict[str, dict[i
     return table
 
 
+def _driver_main(
+    url: str,
+    backend: str,
+    settings: dict[str, Any],
+    participants: list[SyntheticParticipant],
+    timeout_s: float,
+) -> None:
+    """Entry point of a driver process: run some of the participants to the end."""
+    from lfd_study.db.engine import make_engine, make_session_factory
+    from lfd_study.study.backends import load_backend
+
+    eng = make_engine(url)
+    try:
+        sim = Simulation(
+            make_session_factory(eng), SimRuntime(load_backend(backend)),
+            Settings.model_validate(settings),
+        )  # fmt: skip
+        sim.run(participants, timeout_s=timeout_s)
+    finally:
+        eng.dispose()
+
+
+def _run_in_processes(
+    factory: sessionmaker[Session],
+    protocol: Protocol,
+    participants: list[SyntheticParticipant],
+    *,
+    drivers: int,
+    backend: str,
+    progress: ProgressHook | None,
+    jobs_progress: JobsHook | None,
+    timeout_s: float,
+) -> None:
+    """Participants split over `drivers` processes; progress is read back from the database."""
+    import multiprocessing
+
+    bind = factory.kw["bind"]
+    url = bind.url.render_as_string(hide_password=False)
+    context = multiprocessing.get_context("spawn")
+    groups = [participants[i::drivers] for i in range(drivers)]
+    procs = [
+        context.Process(
+            target=_driver_main,
+            args=(url, backend, protocol.settings.model_dump(mode="json"), group, timeout_s),
+            daemon=True,
+        )
+        for group in groups
+        if group
+    ]
+    for proc in procs:
+        proc.start()
+    ids = {p.participant_id: p for p in participants}
+    try:
+        while any(proc.is_alive() for proc in procs):
+            with unit_of_work(factory) as s:
+                rows = s.execute(
+                    select(Participant.id, Participant.phase_index, Participant.status).where(
+                        Participant.id.in_(ids)
+                    )
+                ).all()
+            for pid, phase_index, status in rows:
+                p = ids[pid]
+                done = status.value in ("completed", "withdrawn")
+                if progress:
+                    progress(p.code, phase_index, "done" if done else f"phase {phase_index}")
+            report_jobs(factory, jobs_progress)
+            time.sleep(1.0)
+    finally:
+        for proc in procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+    failed = [proc.exitcode for proc in procs if proc.exitcode != 0]
+    if failed:
+        raise RuntimeError(f"{len(failed)} simulation driver process(es) failed: {failed}")
+
+
 def simulate_study(
     factory: sessionmaker[Session],
     protocol: Protocol,
     source: str,
     *,
     n_participants: int,
-    runtime: SimRuntime,
+    runtime: SimRuntime | None = None,
+    backend: str = "feature_ridge",
+    drivers: int = 1,
     seed: int = 0,
     progress: ProgressHook | None = None,
     jobs_progress: JobsHook | None = None,
     timeout_s: float = 3600.0,
 ) -> SimulationReport:
-    """Create a study, enrol `n_participants` and run them all to the end."""
+    """Create a study, enrol `n_participants` and run them all to the end.
+
+    With ``drivers > 1`` the participants are split over that many processes (each with
+    its own database connection and a `backend` runtime), since one Python process
+    stepping ten simulations and supervisors becomes the bottleneck on a multi-core machine.
+    """
     started = time.perf_counter()
     with unit_of_work(factory) as s:
         study = engine.create_study(
@@ -327,21 +416,37 @@ def simulate_study(
                 e.participant_id, e.code, e.block_order, NoiseProfile.draw(rng), rng
             )
         )
-    sim = Simulation(
-        factory, runtime, protocol.settings, progress=progress, jobs_progress=jobs_progress
-    )
-    sim.run(participants, timeout_s=timeout_s)
-    sim._report_jobs()
+    if drivers > 1:
+        _run_in_processes(
+            factory, protocol, participants, drivers=drivers, backend=backend,
+            progress=progress, jobs_progress=jobs_progress, timeout_s=timeout_s,
+        )  # fmt: skip
+    else:
+        from lfd_study.study.backends import load_backend
+
+        sim = Simulation(
+            factory,
+            runtime or SimRuntime(load_backend(backend)),
+            protocol.settings,
+            progress=progress,
+            jobs_progress=jobs_progress,
+        )
+        sim.run(participants, timeout_s=timeout_s)
+        sim._report_jobs()
     with unit_of_work(factory) as s:
         table = success_table(s, study_id)
         status = engine.study_status(s, study_id)
+        tasks = {
+            row.id: row.phase_index
+            for row in s.scalars(select(Participant).where(Participant.study_id == study_id))
+        }
     return SimulationReport(
         study_id=study_id,
         participants=[
             {
                 "code": p.code,
                 "block_order": p.block_order,
-                "tasks": p.tasks,
+                "phase_index": tasks[p.participant_id],
                 "profile": p.profile.__dict__,
             }
             for p in participants
