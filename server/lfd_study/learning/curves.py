@@ -48,7 +48,7 @@ from lfd_study.learning.singulation import (
     SupervisorLabeller,
     TrainingStateStream,
 )
-from lfd_study.learning.training import validation_split
+from lfd_study.learning.training import TrainingProgress, torch_threads, validation_split
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.state import SceneState
 from lfd_study.supervisors import (
@@ -179,8 +179,17 @@ def run_learning_curves(
     config: WorldConfig | None = None,
     on_event: EventCallback | None = None,
 ) -> list[CurvePoint]:
-    """All supervisors' HC and RC curves, in order of completion."""
-    config = WorldConfig() if config is None else config
+    """All supervisors' HC and RC curves, in order of completion.
+
+    Torch runs with `settings.threads` threads throughout (training and evaluation).
+    """
+    with torch_threads(settings.threads):
+        return _run(settings, WorldConfig() if config is None else config, on_event)
+
+
+def _run(
+    settings: CurveSettings, config: WorldConfig, on_event: EventCallback | None
+) -> list[CurvePoint]:
     counts = settings.demo_counts
     per_supervisor = 2 * len(counts)
     total = per_supervisor * settings.supervisors
@@ -195,8 +204,19 @@ def run_learning_curves(
         noise_seed = np.random.SeedSequence([settings.seed, s])
         hc_rng, rc_rng, loop_rng = (np.random.default_rng(q) for q in noise_seed.spawn(3))
         supervisor = ScriptedSupervisor(config)
+        phase = [""]
+
+        def training(p: TrainingProgress, phase: list[str] = phase) -> None:
+            event(f"{phase[0]} training, epoch {p.epoch}/{p.max_epochs}")
+
         fitter = _SharedFirstFit(
-            CnnFitter(config, settings.preset, seed=stream_seed, threads=settings.threads)
+            CnnFitter(
+                config,
+                settings.preset,
+                seed=stream_seed,
+                threads=settings.threads,
+                progress=training,
+            )
         )
 
         def record(
@@ -214,10 +234,12 @@ def run_learning_curves(
             TrainingStateStream(config, stream_seed),
             make_noise(settings.hc_noise, hc_rng),
         )
-        event(f"supervisor {s + 1}: HC demonstrations and training")
+        phase[0] = f"supervisor {s + 1}: HC"
+        event(f"{phase[0]} demonstrations")
         recording = _Recording(demonstrator)
         learn_hc(recording, fitter, counts, loop_rng, on_checkpoint=record)
-        event(f"supervisor {s + 1}: RC rollouts, labels and training")
+        phase[0] = f"supervisor {s + 1}: RC"
+        event(f"{phase[0]} rollouts and labels")
         initial = Aggregate(list(recording.demos[: settings.initial_demos]))
         learn_dagger(
             demonstrator,
