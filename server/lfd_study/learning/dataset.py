@@ -14,22 +14,25 @@ a `Dataset`.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Dataset:
-    """Labelled pairs; `world` is the `WorldConfig.to_dict()` the images were rendered for."""
+    """Labelled pairs; `world` is the `WorldConfig.to_dict()` the images were rendered for.
+
+    Identity equality (`eq=False`): comparing arrays field by field has no single answer.
+    """
 
     observations: NDArray[np.uint8]
     controls: NDArray[np.float32]
     trajectory_ids: NDArray[np.int64]
     n_trajectories: int
-    world: Mapping[str, Any] | None = field(default=None, compare=False)
+    world: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         obs, ctl, ids = self.observations, self.controls, self.trajectory_ids

@@ -28,7 +28,7 @@ BatchPolicy = Callable[[Sequence[SceneState]], NDArray[np.float64]]
 """Normalised controls (B, 2) for B states: `StatePolicy.act_batch` or a stand-in."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Rollout:
     """The states a policy visited from one initial state and the controls it executed.
 
