@@ -6,7 +6,9 @@ preset it claims to come from. Two CNN presets matter:
 
 - `paper`: the study's network exactly as published (vision-amt `net6`, 250×250 input,
   SGD lr 0.003 momentum 0.9, N(0, 0.005) weights, minibatch 200). It is meant for a GPU:
-  on this project's 2-core CPU one 60-demo policy takes many minutes.
+  on this project's 2-core CPU one 60-demo policy takes ~25 minutes (bench_learning,
+  extrapolated). The paper does not say how long it trained; its epochs and early
+  stopping (50, patience 5) are ours, as is float32 inference (see `batch_invariant`).
 - `fast`: the same architecture at a small input resolution, picked by measurement on the
   2-core CPU (see `FAST_PRESET_NOTES`). Its deviations from the paper are listed there.
 
