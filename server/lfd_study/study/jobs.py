@@ -416,7 +416,11 @@ def _settings_for(session: Session, participant_id: int) -> Settings:
 def write_atomically(
     directory: Path, suffix: str, writer: Callable[[Path], None]
 ) -> tuple[Path, str]:
-    """Write via `writer` to a temp file, fsync, rename to ``<sha256><suffix>``; fsync the dir."""
+    """Write via `writer` to a temp file, fsync, rename to ``<sha256><suffix>``; fsync the dir.
+
+    The returned path is absolute: rows outlive the working directory of the worker.
+    """
+    directory = directory.resolve()
     directory.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=suffix)
     os.close(fd)
