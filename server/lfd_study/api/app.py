@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
+import gc
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar
@@ -57,6 +58,11 @@ def create_app(settings: ApiSettings) -> FastAPI:
         app.state.hub = Hub()
         app.state.teleop_store = EngineTeleopStore(session_factory)
         app.state.participant_id_for_token = functools.partial(token_lookup, session_factory)
+        # Everything imported so far (torch, numpy, SQLAlchemy...) lives for the whole
+        # process; keeping it out of the cyclic collector's scans avoids full collections
+        # of hundreds of milliseconds that would stall every live teleoperation socket.
+        gc.collect()
+        gc.freeze()
         try:
             yield
         finally:

@@ -23,6 +23,10 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
 
     assert isinstance(settings, ApiSettings)
     configure_logging(settings.log_level)
+    # Database commits run on worker threads; a short GIL switch interval lets the event
+    # loop (the per-step path) take the interpreter back within a fraction of a millisecond
+    # instead of the default 5 ms.
+    sys.setswitchinterval(0.0005)
     config = uvicorn.Config(
         create_app(settings),
         host=host,
