@@ -7,7 +7,7 @@ import contextlib
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +34,7 @@ class LiveServer:
     tokens: list[str]
     factory: sessionmaker[Session]
     study_id: int
+    stop: Callable[[], None]
 
     def client(self, token: str | None = None) -> httpx.Client:
         """An HTTP client that opened participant link `token` (cookie set), or none."""
@@ -97,6 +98,12 @@ def live_server(
     stack = contextlib.ExitStack()
     if worker:
         stack.enter_context(background_worker(ctx, poll_s=0.05))
+
+    def stop() -> None:
+        """Shut the server down as SIGTERM would (graceful: in-flight work is committed)."""
+        server.should_exit = True
+        thread.join(timeout=15)
+
     try:
         with stack:
             yield LiveServer(
@@ -105,8 +112,8 @@ def live_server(
                 tokens,
                 factory,
                 study_id,
+                stop,
             )
     finally:
-        server.should_exit = True
-        thread.join(timeout=15)
+        stop()
         eng.dispose()
