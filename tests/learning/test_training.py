@@ -155,3 +155,20 @@ def test_training_in_a_subprocess_matches_in_process(blob_dataset: Blobs) -> Non
     assert np.array_equal(remote.predict(data.observations), local.predict(data.observations))
     with pytest.raises(TrainingFailedError, match="expects 64 px"):
         train_in_subprocess(data, FAST.__class__(**{**FAST.to_dict(), "resolution": 64}))
+
+
+def test_early_stopping_waits_for_min_epochs(blob_dataset: Blobs) -> None:
+    data = blob_dataset(10, 8, 24, np.random.default_rng(2))
+    config = CnnConfig(
+        name="floor",
+        resolution=24,
+        max_epochs=200,
+        min_epochs=12,
+        patience=1,
+        input_scale=10.0,
+        validation_fraction=0.3,
+        learning_rate=0.05,
+    )
+    meta = train_policy(data, config, seed=0).metadata
+    assert 12 <= meta.epochs < 200
+    assert meta.best_epoch <= meta.epochs

@@ -8,7 +8,8 @@ preset it claims to come from. Two CNN presets matter:
   SGD lr 0.003 momentum 0.9, N(0, 0.005) weights, minibatch 200). It is meant for a GPU:
   on this project's 2-core CPU one 60-demo policy takes ~25 minutes (bench_learning,
   extrapolated). The paper does not say how long it trained; its epochs and early
-  stopping (50, patience 5) are ours, as is float32 inference (see `batch_invariant`).
+  stopping (at most 50, at least 25, patience 5) are ours, as is float32 inference
+  (see `batch_invariant`).
 - `fast`: the same architecture at a small input resolution, picked by measurement on the
   2-core CPU (see `FAST_PRESET_NOTES`). Its deviations from the paper are listed there.
 
@@ -31,7 +32,10 @@ class CnnConfig:
 
     `input_scale` multiplies the binary {0, 1} image before the convolution; the paper
     feeds {0, 1}. `max_steps` caps SGD steps (the original trained for a fixed number of
-    iterations); `patience` epochs without validation improvement stop early.
+    iterations); `patience` epochs without validation improvement stop early, but never
+    before `min_epochs` (validation loss on RC aggregates is not monotonic: it rises for a
+    few dozen epochs before it falls below its early value). The weights of the epoch
+    with the best validation loss are kept.
     `batch_invariant` runs inference's dense layers in float64 (see `Float64Head`) so that
     batched and one-by-one rollouts agree exactly; at 250 px that head would weigh 320 MB,
     so the paper preset infers in float32.
@@ -48,6 +52,7 @@ class CnnConfig:
     bias_std: float = 0.01
     batch_size: int = 200
     max_epochs: int = 50
+    min_epochs: int = 0
     max_steps: int | None = None
     patience: int = 5
     validation_fraction: float = 0.1
@@ -64,6 +69,8 @@ class CnnConfig:
             raise ValueError("validation_fraction must be in [0, 1)")
         if self.batch_size < 1 or self.max_epochs < 1 or self.patience < 1:
             raise ValueError("batch_size, max_epochs and patience must be ≥ 1")
+        if not 0 <= self.min_epochs <= self.max_epochs:
+            raise ValueError("min_epochs must be in [0, max_epochs]")
 
     def architecture(self) -> dict[str, Any]:
         """The fields that decide the network's shape (what a state dict must match)."""
@@ -152,7 +159,12 @@ PAPER_RESOLUTION = 250
 
 PAPER = register_preset(
     CnnConfig(
-        name="paper", resolution=PAPER_RESOLUTION, max_epochs=50, patience=5, batch_invariant=False
+        name="paper",
+        resolution=PAPER_RESOLUTION,
+        max_epochs=50,
+        min_epochs=25,
+        patience=5,
+        batch_invariant=False,
     )
 )
 
@@ -177,11 +189,14 @@ Deviations from the paper: (1) 32 px; (2) the binary input is scaled by 250/32 s
 the activations entering the dense layer have the size they have at 250 px under the
 paper's N(0, 0.005) initialisation (without it SGD at lr 0.003 barely moves in the first
 hundreds of steps at small resolution: on a synthetic task 300 steps left the loss at
-the constant predictor's, against 1 % of it with the scaling); (3) up to 100 epochs with
-patience 20 on a 10 % trajectory-level validation split (the original trained a fixed
-number of iterations). Everything else - 5 11x11 filters, FC 128, tanh, 0.5*MSE, SGD lr
-0.003 momentum 0.9, minibatch 200, N(0, 0.005) / N(0, 0.01) initialisation - is the
-paper's.
+the constant predictor's, against 1 % of it with the scaling); (3) 50 to 100 epochs,
+stopping after 20 without improvement on a 10 % trajectory-level validation split and
+keeping the best epoch's weights (the original trained a fixed number of iterations).
+Without the 50-epoch floor, patience alone stopped an RC policy (supervisor 0, 40 demos)
+at epoch 25, in the rise of its non-monotonic validation loss: 0.10 success, against 0.53
+when trained through to its best epoch (53). Everything else - 5 11x11 filters, FC 128,
+tanh, 0.5*MSE, SGD lr 0.003 momentum 0.9, minibatch 200, N(0, 0.005) / N(0, 0.01)
+initialisation - is the paper's.
 """
 
 FAST = register_preset(
@@ -190,6 +205,7 @@ FAST = register_preset(
         resolution=32,
         input_scale=PAPER_RESOLUTION / 32,
         max_epochs=100,
+        min_epochs=50,
         patience=20,
     )
 )

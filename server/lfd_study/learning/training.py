@@ -181,7 +181,7 @@ def _train_cnn(
             else:
                 epochs_since_best += 1
         report(epoch, step, train_loss, val_loss)
-        if epochs_since_best >= config.patience:
+        if epochs_since_best >= config.patience and epoch >= config.min_epochs:
             stopped_early = True
             break
         if config.max_steps is not None and step >= config.max_steps:
