@@ -52,7 +52,22 @@ def run_migrations_online() -> None:
     engine = make_engine(_url())
     try:
         with engine.connect() as conn:
-            _run(conn)
+            if conn.dialect.name != "sqlite":
+                _run(conn)
+                return
+            # Batch migrations rebuild tables; with foreign keys on, dropping the old copy
+            # would cascade or fail. SQLite's documented procedure: switch them off outside
+            # the transaction, migrate, check, switch them back on.
+            raw = conn.connection.driver_connection
+            assert raw is not None
+            raw.execute("PRAGMA foreign_keys = OFF")
+            try:
+                _run(conn)
+                problems = raw.execute("PRAGMA foreign_key_check").fetchall()
+                if problems:
+                    raise RuntimeError(f"foreign key violations after migrating: {problems[:5]}")
+            finally:
+                raw.execute("PRAGMA foreign_keys = ON")
     finally:
         engine.dispose()
 
