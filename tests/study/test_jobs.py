@@ -99,6 +99,14 @@ def test_failures_retry_then_give_up(factory: sessionmaker[Session]) -> None:
         assert job.status == JobStatus.FAILED
         assert "boom 3" in (job.error or "")
         assert jobqueue.claim_next(s, "w") is None
+        with pytest.raises(engine.NotFound):
+            jobqueue.retry_job(s, job_id + 1000, actor="admin:a", reason="x")
+    with unit_of_work(factory) as s:
+        jobqueue.retry_job(s, job_id, actor="admin:a", reason="fixed the disk")
+    with unit_of_work(factory) as s:
+        claim = jobqueue.claim_next(s, "w")
+        assert claim is not None
+        assert claim.attempt == 1
 
 
 def test_worker_trains_writes_weights_atomically_and_evaluates(

@@ -368,6 +368,33 @@ def fail(session: Session, claim: ClaimedJob, error: str) -> bool:
     return True
 
 
+def retry_job(session: Session, job_id: int, *, actor: str, reason: str) -> Job:
+    """An experimenter requeues a job that failed for good (audited; attempts start again)."""
+    from lfd_study.study.engine import audit
+    from lfd_study.study.errors import Conflict, NotFound
+
+    job = session.get(Job, job_id)
+    if job is None:
+        raise NotFound(f"job {job_id} does not exist")
+    if job.status != JobStatus.FAILED:
+        raise Conflict(f"job {job_id} is {job.status.value}, not failed")
+    job.status = JobStatus.QUEUED
+    job.attempts = 0
+    job.finished_at = None
+    audit(
+        session,
+        actor,
+        "job.retry",
+        study_id=job.study_id,
+        participant_id=job.participant_id,
+        job_id=job_id,
+        reason=reason,
+        previous_error=(job.error or "")[-500:],
+    )
+    session.flush()
+    return job
+
+
 def job_progress(session: Session, job_id: int) -> dict[str, Any] | None:
     job = session.get(Job, job_id)
     return (
