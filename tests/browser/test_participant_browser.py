@@ -47,8 +47,11 @@ def wait_page(page: Page, kinds: tuple[str, ...], timeout_s: float = 60) -> str:
     """Wait for a freshly rendered page of one of `kinds` (not the one already shown)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        k = page_kind(page)
-        render = data_int(page, "render")
+        # One read of both attributes: the page may change between two separate reads.
+        k, render = page.evaluate(
+            "() => { const d = document.querySelector('#app').dataset;"
+            " return [d.page || '', Number(d.render || 0)]; }"
+        )
         if k in kinds and render != _seen["render"]:
             _seen["render"] = render
             return k
@@ -226,7 +229,7 @@ def test_participant_completes_pilot_in_chromium(
         elif kind == "review":
             finish_episode(page)
         elif kind == "label":
-            label_by_dragging(page, shot=not (SHOTS / "labelling.png").exists() or True)
+            label_by_dragging(page, shot=True)
         elif kind == "questionnaire":
             for fieldset in page.locator("fieldset.question").all():
                 fieldset.locator("input[type=radio]").last.check()

@@ -18,7 +18,6 @@ import {
   type Pt,
   type View,
 } from "../render/geometry.js";
-import { drawArm } from "../render/scene.js";
 import { CanvasStack, canvasSize } from "./player.js";
 
 /** A drag of this many table centimetres is a full-bound correction. */
@@ -100,8 +99,9 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     if (f !== undefined) stack.show(f);
     stack.refreshOverlay();
     drawStrip();
-    layout.dataset["labelled"] = String(labelledCount());
-    layout.dataset["frame"] = String(index);
+    const host = layout.parentElement ?? layout;
+    host.dataset["labelled"] = String(labelledCount());
+    host.dataset["frame"] = String(index);
   };
 
   const drawStrip = (): void => {
@@ -252,7 +252,24 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     // The virtual overlay: where this correction would put the gripper after one step.
     const [rot, ext] = jointsAfter(arm[0], arm[1], shown, r.bounds);
     const ghost = forwardKinematics(r.scene.arm_base, rot, ext);
-    drawArm(g, view, r.scene, ghost, { link: "#1e88e5", gripper: "#0d47a1" }, 0.45);
+    // Drawn as an outline: one step moves the gripper about a centimetre, so a solid ghost
+    // would hide the real arm underneath it.
+    const base = toPx(view, r.scene.arm_base);
+    const ghostPx = toPx(view, ghost);
+    g.save();
+    g.setLineDash([6, 4]);
+    g.strokeStyle = "rgba(13,71,161,0.8)";
+    g.lineWidth = 1.5;
+    g.beginPath();
+    g.moveTo(base[0], base[1]);
+    g.lineTo(ghostPx[0], ghostPx[1]);
+    g.stroke();
+    g.setLineDash([]);
+    g.lineWidth = 2;
+    g.beginPath();
+    g.arc(ghostPx[0], ghostPx[1], Math.max(r.scene.gripper_radius * view.scale, 3) + 2, 0, 2 * Math.PI);
+    g.stroke();
+    g.restore();
     const active = drag !== null || keyLabel !== null;
     arrow(g, tipPx, toPx(view, add(tip, controlToDrag(shown, arm[0], FULL_SCALE_CM))), active ? "#f57c00" : "#1565c0", 4);
     // The bound: a full-scale correction lies on this square (each component clamped).
