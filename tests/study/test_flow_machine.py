@@ -82,8 +82,15 @@ class StudyFlow(RuleBasedStateMachine):
     def well_behaved_consent(self) -> None:
         self._call(engine.give_consent, self.pid, self._index("current"), "t1")
 
-    @rule(success=st.booleans())
-    def well_behaved_demo(self, success: bool) -> None:
+    @rule()
+    def well_behaved_demo(self) -> None:
+        self._demo(success=True)
+
+    @rule()
+    def failed_demo(self) -> None:
+        self._demo(success=False)
+
+    def _demo(self, success: bool) -> None:
         """What a browser does: start, a few steps, finish — on the current phase."""
         info = self._call(engine.start_trajectory, self.pid, self._index("current"))
         if not isinstance(info, engine.TrajectoryInfo):
@@ -147,8 +154,10 @@ def test_study_flow_machine(tmp_path: Path, sqlite_template: Path) -> None:
         runner = StudyFlow.TestCase
         runner.settings = settings(
             max_examples=20,
-            stateful_step_count=30,
+            stateful_step_count=40,
             deadline=None,
+            derandomize=True,  # a fixed exploration, so the coverage check below is stable
+            database=None,
             suppress_health_check=[HealthCheck.too_slow],
         )
         runner().runTest()
