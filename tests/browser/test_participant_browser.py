@@ -144,6 +144,15 @@ def label_by_dragging(page: Page, shot: bool) -> None:
         page.get_by_role("button", name="Step ▶").click()
         i = int(page.locator("#scrub").input_value())
         drag(i, -20, -20)
+    # Keyboard only: focus the canvas, nudge the correction with the arrows, Enter saves it.
+    page.get_by_role("button", name="Step ▶").click()
+    labelled = data_int(page, "labelled")
+    canvas.focus()
+    page.keyboard.press("ArrowUp")
+    page.keyboard.press("ArrowLeft")
+    page.keyboard.press("Enter")
+    expect(page.locator("#frame-info")).to_contain_text("rotation 0.25, extension 0.25")
+    assert data_int(page, "labelled") == labelled + 1
     # Then hold a drag while playing: every frame shown gets the held vector.
     page.locator("#play").click()
     i = int(page.locator("#scrub").input_value())

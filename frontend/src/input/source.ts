@@ -86,6 +86,11 @@ export class GamepadSource implements InputSource {
     return { ...this.current };
   }
 
+  /** Every axis of this pad as it reads now (for the live axis check). */
+  rawAxes(): number[] {
+    return Array.from(this.pad()?.axes ?? []);
+  }
+
   setMapping(m: InputMapping): void {
     this.current = { ...m };
   }

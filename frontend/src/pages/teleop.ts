@@ -173,7 +173,7 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
       status.textContent = pressed
         ? `Gamepad: ${pad.id()}. Now move the stick fully in each direction.`
         : `Gamepad found (${pad.id()}). Press any button on it.`;
-      const raw = navigator.getGamepads()[0]?.axes ?? [];
+      const raw = pad.rawAxes();
       axes.replaceChildren(
         ...Array.from(raw).map((v, i) =>
           h(
@@ -331,10 +331,9 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
     const r = 38 * (view.size / 600);
     const cx = view.size - r - 12;
     const cy = view.size - r - 12;
+    // Each axis is bounded separately, so the command space is a square.
     g.fillStyle = "rgba(20,24,30,0.65)";
-    g.beginPath();
-    g.arc(cx, cy, r, 0, 2 * Math.PI);
-    g.fill();
+    g.fillRect(cx - r, cy - r, 2 * r, 2 * r);
     g.strokeStyle = "#fff";
     g.lineWidth = 1;
     g.beginPath();
