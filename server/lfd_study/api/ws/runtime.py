@@ -396,3 +396,8 @@ class TeleopConnection:
             except AppError as exc:
                 await self.shutdown(ProtocolError(CloseCode.STUDY_ERROR, exc.code, exc.message))
                 return
+            except Exception:
+                # A transient database error (a lock held too long, a dropped connection):
+                # the steps stay pending, unacknowledged, and are retried on the next tick.
+                log.warning("step commit failed; retrying", exc_info=True)
+                self._wake.set()
