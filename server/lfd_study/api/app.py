@@ -39,8 +39,10 @@ def create_app(settings: ApiSettings) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db_engine = make_engine(settings.database_url)
         session_factory = make_session_factory(db_engine)
-        # Database work runs off the event loop, on a few threads (SQLite has one writer).
-        executor = ThreadPoolExecutor(max_workers=4, thread_name_prefix="lfd-db")
+        # The sockets' database work (step batches, episode start and end) runs off the
+        # event loop on one thread: writes are serialised by the database anyway, and one
+        # writer thread competes less with the loop for the interpreter than several would.
+        executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lfd-db")
         loop = asyncio.get_running_loop()
 
         async def run_sync(fn: Callable[..., T], *args: Any) -> T:
