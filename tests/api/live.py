@@ -35,6 +35,7 @@ class LiveServer:
     factory: sessionmaker[Session]
     study_id: int
     stop: Callable[[], None]
+    restart: Callable[[], None]
 
     def client(self, token: str | None = None) -> httpx.Client:
         """An HTTP client that opened participant link `token` (cookie set), or none."""
@@ -78,22 +79,28 @@ def live_server(
         frontend_dist=frontend_dist or (REPO_ROOT / "frontend" / "dist"),
         commit_interval_s=0.1,
     )
-    config = uvicorn.Config(
-        create_app(settings),
-        host="127.0.0.1",
-        port=port,
-        log_level="warning",
-        ws_max_size=1 << 20,
-        lifespan="on",
-    )
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            raise RuntimeError("the test server did not start")
-        time.sleep(0.02)
+    running: dict[str, tuple[uvicorn.Server, threading.Thread]] = {}
+
+    def start() -> None:
+        config = uvicorn.Config(
+            create_app(settings),
+            host="127.0.0.1",
+            port=port,
+            log_level="warning",
+            ws_max_size=1 << 20,
+            lifespan="on",
+        )
+        server = uvicorn.Server(config)
+        thread = threading.Thread(target=server.run, daemon=True)
+        thread.start()
+        deadline = time.monotonic() + 20
+        while not server.started:
+            if time.monotonic() > deadline or not thread.is_alive():
+                raise RuntimeError("the test server did not start")
+            time.sleep(0.02)
+        running["server"] = (server, thread)
+
+    start()
     ctx = WorkerContext(factory, load_backend("feature_ridge"), policy_dir)
     stack = contextlib.ExitStack()
     if worker:
@@ -101,8 +108,15 @@ def live_server(
 
     def stop() -> None:
         """Shut the server down as SIGTERM would (graceful: in-flight work is committed)."""
-        server.should_exit = True
-        thread.join(timeout=15)
+        if "server" in running:
+            server, thread = running.pop("server")
+            server.should_exit = True
+            thread.join(timeout=15)
+
+    def restart() -> None:
+        """A server restart on the same port and database (clients reconnect by themselves)."""
+        stop()
+        start()
 
     try:
         with stack:
@@ -113,6 +127,7 @@ def live_server(
                 factory,
                 study_id,
                 stop,
+                restart,
             )
     finally:
         stop()

@@ -281,3 +281,51 @@ def test_participant_completes_pilot_in_chromium(
         assert edits is not None
         assert edits >= 1
     context.close()
+
+
+def test_server_restart_mid_demo_reconnects_without_replaying(
+    browser: Browser, browser_server: LiveServer
+) -> None:
+    """The page reconnects by itself (backoff) after a restart; commands held while offline
+    are never sent: the interrupted demo keeps exactly its acknowledged steps and the slot
+    restarts as a new attempt (the engine's rule for a crash or restart)."""
+    context = browser.new_context(viewport={"width": 1366, "height": 768})
+    page = context.new_page()
+    _seen["render"] = 0
+    page.goto(f"{browser_server.base_url}/p/{browser_server.tokens[1]}")
+    wait_page(page, ("consent",))
+    page.get_by_label("I have read the above and agree to take part.").check()
+    page.get_by_role("button", name="Continue").click()
+    wait_page(page, ("instructions",))
+    page.get_by_role("button", name="Continue").click()
+    wait_page(page, ("watch_robot",))
+    expect(page.get_by_role("button", name="Continue")).to_be_enabled(timeout=30_000)
+    page.get_by_role("button", name="Continue").click()
+    wait_page(page, ("teleop",))
+    page.locator("#use-keyboard").click()
+    page.locator("#begin").click()
+    page.keyboard.down("ArrowUp")
+    page.wait_for_function("Number(document.querySelector('#app').dataset.step || 0) >= 6")
+    first = data_int(page, "episode")
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    browser_server.restart()  # the key stays held: the page must not send while offline
+    expect(page.locator("#conn")).to_contain_text("Connected.", timeout=30_000)
+    page.wait_for_function(
+        f"document.querySelector('#app').dataset.episode !== '{first}'", timeout=30_000
+    )
+    page.wait_for_function("Number(document.querySelector('#app').dataset.step || 0) >= 3")
+    page.keyboard.up("ArrowUp")
+    assert errors == []
+    second = data_int(page, "episode")
+    with unit_of_work(browser_server.factory) as db:
+        old = db.get(Trajectory, first)
+        new = db.get(Trajectory, second)
+        assert old is not None
+        assert new is not None
+        assert old.status.value == "incomplete"
+        assert (new.slot, new.attempt) == (old.slot, old.attempt + 1)
+        for t in (old, new):
+            ts = db.scalars(select(Step.t).where(Step.trajectory_id == t.id).order_by(Step.t)).all()
+            assert list(ts) == list(range(len(ts)))
+    context.close()

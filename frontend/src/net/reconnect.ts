@@ -62,7 +62,9 @@ export class ReconnectingSocket {
     private readonly factory: SocketFactory,
     private readonly handlers: ReconnectingHandlers,
     private readonly options: BackoffOptions = DEFAULT_BACKOFF,
-    private readonly schedule: (fn: () => void, ms: number) => ReturnType<typeof setTimeout> = setTimeout,
+    // Wrapped: a bare `setTimeout` called as a method throws "Illegal invocation" in browsers.
+    private readonly schedule: (fn: () => void, ms: number) => ReturnType<typeof setTimeout> = (fn, ms) =>
+      setTimeout(fn, ms),
   ) {}
 
   start(): void {
