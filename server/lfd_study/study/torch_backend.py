@@ -17,11 +17,13 @@ from typing import Any
 import numpy as np
 
 import lfd_study
-from lfd_study.learning.evaluation import evaluate_policy
+from lfd_study.learning.dataset import Dataset
+from lfd_study.learning.evaluation import evaluate_policy, surrogate_loss_physical
 from lfd_study.learning.observations import StatePolicy, dataset_from_states
 from lfd_study.learning.policies import CnnPolicy, LinearPolicy, jsonable, load_policy
-from lfd_study.learning.presets import get_preset
-from lfd_study.learning.training import TrainingProgress, train_policy
+from lfd_study.learning.presets import PolicyConfig, get_preset
+from lfd_study.learning.training import TrainingProgress, train_policy, validation_split
+from lfd_study.sim.config import ControlBounds
 from lfd_study.sim.state import SceneState
 from lfd_study.study.backends import (
     Control,
@@ -33,6 +35,24 @@ from lfd_study.study.backends import (
 )
 from lfd_study.study.protocol import Settings
 from lfd_study.study.world import world_config
+
+#: `Policy.training_metrics` key of the surrogate loss on the policy's held-out demos
+#: (the trajectories its training held out for validation), read by `lfd_study.analysis`.
+HOLDOUT_SURROGATE_KEY = "holdout_surrogate"
+
+
+def _holdout_surrogate(
+    policy: CnnPolicy | LinearPolicy,
+    dataset: Dataset,
+    preset: PolicyConfig,
+    seed: int,
+    bounds: ControlBounds,
+) -> dict[str, float | int] | None:
+    """Table I's surrogate loss (mm, rad) on the trajectories held out from training."""
+    _, held_out = validation_split(dataset, preset, seed)
+    if held_out is None or len(held_out) == 0:
+        return None
+    return surrogate_loss_physical(policy, held_out, bounds).to_dict()
 
 
 @functools.cache
@@ -86,6 +106,9 @@ class TorchBackend:
             dataset, policy_config, seed=seed, progress=report, threads=self.threads
         )
         metrics: dict[str, Any] = jsonable(policy.metadata.to_dict())
+        metrics[HOLDOUT_SURROGATE_KEY] = _holdout_surrogate(
+            policy, dataset, policy_config, seed, config.bounds
+        )
         return TrainOutcome(policy, metrics)
 
     def save(self, model: Any, path: Path) -> None:
