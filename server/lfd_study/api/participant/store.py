@@ -79,7 +79,7 @@ class EngineTeleopStore:
                 [
                     engine.StepIn(
                         t=r.t,
-                        state=r.state_json,
+                        state=r.state.to_json(),
                         control=r.control,
                         raw_input=r.raw_input,
                         server_time=r.server_time,

@@ -68,8 +68,10 @@ class EpisodeStart:
 
 @dataclass(frozen=True)
 class StepRecord:
+    """One executed step; the state is serialised by the store, off the event loop."""
+
     t: int
-    state_json: str
+    state: SceneState
     control: tuple[float, float]
     raw_input: dict[str, Any]
     server_time: dt.datetime
@@ -110,6 +112,8 @@ class LiveEpisode:
     t: int
     done: bool = False
     success: bool = False
+    #: Snapshot of the world at step `t` (None until taken).
+    state: SceneState | None = None
 
 
 @dataclass
@@ -305,10 +309,12 @@ class TeleopConnection:
         if wait > 0:
             await asyncio.sleep(wait)
             received = time.perf_counter()
-        before = live.world.state()
+        # The state the last step led to is the state before this one: snapshot once.
+        before = live.state if live.state is not None else live.world.state()
         control = (float(msg.u[0]), float(msg.u[1]))
         live.world.step(np.array(control))
         after = live.world.state()
+        live.state = after
         live.t += 1
         live.success = live.world.is_success()
         live.done = live.success or live.t >= live.config.horizon
@@ -316,7 +322,7 @@ class TeleopConnection:
         self._pending.append(
             StepRecord(
                 t=msg.t,
-                state_json=before.to_json(),
+                state=before,
                 control=control,
                 raw_input={
                     "device": self._input.device,
