@@ -216,14 +216,17 @@ def test_participant_completes_pilot_in_chromium(
     wait_page(page, ("teleop",))
     page.wait_for_function("document.querySelector('#app').dataset.episode !== undefined")
     assert data_int(page, "episode") == trajectory_id
-    resumed = data_int(page, "step")
+    # The step the server resumed the episode at.
+    resumed = data_int(page, "episode-start")
     with unit_of_work(browser_server.factory) as db:
-        stored = db.scalar(
-            select(func.count()).select_from(Step).where(Step.trajectory_id == trajectory_id)
-        )
-    assert stored is not None
-    assert stored >= resumed - 1
-    assert 0 <= resumed - before <= 1, (before, resumed)
+        stored = db.scalars(
+            select(Step.t).where(Step.trajectory_id == trajectory_id, Step.t < resumed)
+        ).all()
+    # Every step executed before the reload is stored once, and the episode continues right
+    # after the last of them: at the step the page showed, or one or two later when
+    # commands were still in flight while the page unloaded.
+    assert list(stored) == list(range(resumed))
+    assert before <= resumed <= before + 2, (before, resumed)
     set_pad(page, axes=[0.4, -1.0, 0, 0])
     finish_episode(page)
 

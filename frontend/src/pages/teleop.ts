@@ -280,6 +280,7 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
         } else stack.setScene(ep.scene);
         begin.remove();
         root.dataset["episode"] = String(ep.trajectory_id);
+        root.dataset["episodeStart"] = String(ep.t);
         hud();
       },
       frame: (f, r) => {
