@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 FRONTEND_STAMP := frontend/dist/index.html
 
-.PHONY: run test lint format frontend venv bench clean
+.PHONY: run test lint format frontend venv bench screenshots clean
 
 venv: $(STAMP)
 
@@ -41,6 +41,10 @@ format: venv
 bench: venv
 	$(BIN)/python benchmarks/bench_sim.py
 	$(BIN)/python benchmarks/bench_learning.py
+	$(BIN)/python benchmarks/bench_ws.py
+
+screenshots: venv frontend
+	LFD_UPDATE_SCREENSHOTS=1 $(BIN)/python -m pytest -q tests/browser/test_participant_browser.py
 
 clean:
 	rm -rf $(VENV) frontend/dist frontend/node_modules .mypy_cache .ruff_cache .pytest_cache

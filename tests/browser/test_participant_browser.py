@@ -8,7 +8,10 @@ demonstration, the questionnaire; then the database must hold every step and lab
 
 from __future__ import annotations
 
+import os
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -33,7 +36,13 @@ FAKE_GAMEPAD = """
   }];
 })();
 """
-SHOTS = REPO_ROOT / "docs" / "img"
+# The README's screenshots are refreshed only on request (LFD_UPDATE_SCREENSHOTS=1), so
+# that `make test` leaves the working tree clean; otherwise they go to a scratch folder.
+SHOTS = (
+    REPO_ROOT / "docs" / "img"
+    if os.environ.get("LFD_UPDATE_SCREENSHOTS") == "1"
+    else Path(tempfile.gettempdir()) / "lfd-study-screenshots"
+)
 
 
 def page_kind(page: Page) -> str:
