@@ -118,6 +118,12 @@ def register(app: typer.Typer) -> None:
         )
         for code, path in seeded.links:
             typer.echo(f"  {code}: http://{host}:{port}{path}")
+        typer.echo(f"Experimenter dashboard: http://{host}:{port}/admin")
+        if seeded.experimenter is not None:
+            username, password = seeded.experimenter
+            typer.echo(f"  log in as {username!r} with password {password!r}")
+        else:
+            typer.echo("  (create an account with `lfd-study admin create-user NAME`)")
         settings = settings.model_copy(update={"database_url": url})
         with _worker(url, settings.learning_backend, settings.policy_dir):
             _uvicorn(settings, host, port)
