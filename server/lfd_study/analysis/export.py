@@ -463,19 +463,16 @@ def _scrub(conn: sqlite3.Connection, study_id: int) -> None:
     conn.execute("VACUUM")
 
 
-def _sqlite_backup_copy(source: Path, study_id: int, dest: Path) -> None:
+@contextlib.contextmanager
+def _atomic_file(dest: Path) -> Iterator[str]:
+    """A temporary path next to `dest`, fsynced and renamed onto it if the block succeeds.
+
+    A reader therefore sees the old file or the complete new one, never a partial copy.
+    """
     fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        src = sqlite3.connect(source)
-        dst = sqlite3.connect(tmp)
-        try:
-            src.backup(dst)
-            dst.execute("PRAGMA journal_mode = DELETE")
-            _scrub(dst, study_id)
-        finally:
-            dst.close()
-            src.close()
+        yield tmp
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, dest)
@@ -485,10 +482,21 @@ def _sqlite_backup_copy(source: Path, study_id: int, dest: Path) -> None:
         raise
 
 
+def _sqlite_backup_copy(source: Path, study_id: int, dest: Path) -> None:
+    with _atomic_file(dest) as tmp:
+        src = sqlite3.connect(source)
+        dst = sqlite3.connect(tmp)
+        try:
+            src.backup(dst)
+            dst.execute("PRAGMA journal_mode = DELETE")
+            _scrub(dst, study_id)
+        finally:
+            dst.close()
+            src.close()
+
+
 def _sqlite_rebuilt_copy(factory: sessionmaker[Session], study_id: int, dest: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with _atomic_file(dest) as tmp:
         target = create_engine(f"sqlite:///{tmp}")
         tables = [t.model.__table__ for t in TABLES]
         Base.metadata.create_all(target, tables=tables)
@@ -510,10 +518,3 @@ def _sqlite_rebuilt_copy(factory: sessionmaker[Session], study_id: int, dest: Pa
                 "client_info = '{}'"
             )
         target.dispose()
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, dest)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
