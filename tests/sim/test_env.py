@@ -11,8 +11,11 @@ from lfd_study.sim.env import SingulationEnv
 from lfd_study.sim.state import SceneState
 
 
-def test_check_env_passes() -> None:
-    check_env(SingulationEnv(render_mode="rgb_array"), skip_render_check=False)
+def test_check_env_passes_with_every_render_mode() -> None:
+    # Made through the registry, the env has a spec, so check_env also tries the other
+    # render modes it declares.
+    env = gym.make(lfd_study.sim.ENV_ID, render_mode="rgb_array")
+    check_env(env.unwrapped, skip_render_check=False)
 
 
 def test_registered_id_makes_the_env() -> None:
