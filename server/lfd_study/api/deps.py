@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 
 from lfd_study.api.participant.store import WebServices
 from lfd_study.api.settings import ApiSettings
+from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant
 from lfd_study.study.errors import AppError, NotFound
 
@@ -37,15 +38,8 @@ def get_session(request: Request) -> Iterator[Session]:
     runs when the handler returns, *before* the response is sent — FastAPI's default would
     commit after sending, acknowledging a write that might still fail.
     """
-    session: Session = request.app.state.session_factory()
-    try:
+    with unit_of_work(request.app.state.session_factory) as session:
         yield session
-        session.commit()
-    except BaseException:
-        session.rollback()
-        raise
-    finally:
-        session.close()
 
 
 SettingsDep = Annotated[ApiSettings, Depends(get_settings)]
