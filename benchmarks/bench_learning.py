@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from lfd_study.learning.dataset import Dataset
-from lfd_study.learning.evaluation import evaluate
+from lfd_study.learning.evaluation import evaluate, rollout_batch
 from lfd_study.learning.loops import Aggregate
 from lfd_study.learning.network import Net6, init_net6, surrogate_loss
 from lfd_study.learning.observations import StatePolicy, render_observations
@@ -136,6 +136,28 @@ def bench_preset(
     out["eval_identical"] = results["batched"] == results["one_by_one"]
     out["eval_success_rate"] = results["batched"].success_rate
     out["eval_steps"] = sum(r.steps for r in results["batched"].results)
+    # The worst case: every state rolled out for the whole horizon (no stop at success),
+    # so the batch stays full and each mode runs 30 x horizon world steps.
+    full = {}
+    for mode in ("batched", "one_by_one"):
+        t = time.perf_counter()
+        if mode == "batched":
+            rollouts = rollout_batch(
+                state_policy.act_batch, config, states, horizon=horizon, stop_on_success=False
+            )
+        else:
+            rollouts = [
+                rollout_batch(
+                    state_policy.act_batch, config, [s], horizon=horizon, stop_on_success=False
+                )[0]
+                for s in states
+            ]
+        timings[f"full_{mode}"] = time.perf_counter() - t
+        full[mode] = [(r.success_step, r.controls.tobytes()) for r in rollouts]
+    out["eval_full_horizon_batched_seconds"] = timings["full_batched"]
+    out["eval_full_horizon_one_by_one_seconds"] = timings["full_one_by_one"]
+    out["eval_full_horizon_speedup"] = timings["full_one_by_one"] / timings["full_batched"]
+    out["eval_full_horizon_identical"] = full["batched"] == full["one_by_one"]
     out.update(latency_ms(state_policy, states, 200 if name == "fast" else 20))
     return out
 
@@ -205,6 +227,13 @@ def _print_preset(row: dict[str, Any]) -> None:
         f"  evaluate 30 held-out       {row['eval_batched_seconds']:9.2f} s batched, "
         f"{row['eval_one_by_one_seconds']:.2f} s one by one -> {row['eval_speedup']:.2f}x, "
         f"identical: {row['eval_identical']}, {row['eval_steps']} steps{note}"
+    )
+    print(
+        f"  ... all {row['eval_horizon']} steps each "
+        f"{row['eval_full_horizon_batched_seconds']:6.2f} s batched, "
+        f"{row['eval_full_horizon_one_by_one_seconds']:.2f} s one by one -> "
+        f"{row['eval_full_horizon_speedup']:.2f}x, "
+        f"identical: {row['eval_full_horizon_identical']} (no stop at success)"
     )
     print(
         f"  batch-1 inference          {row['act_median_ms']:9.2f} ms render+forward, "

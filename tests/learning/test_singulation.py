@@ -84,8 +84,12 @@ def test_labeller_drops_missing_labels_and_matches_the_supervisor(
     assert after.n_trajectories == 2
 
 
-def test_batched_evaluation_equals_one_by_one(world_config: Any) -> None:
-    policy = StatePolicy(_random_cnn(3), world_config)
+def test_batched_evaluation_equals_one_by_one(
+    world_config: Any, fast_policy_60: StatePolicy
+) -> None:
+    # The trained policy: on states v2 random CNNs singulate nothing, and the lockstep
+    # bookkeeping needs rollouts that end at different steps, some early by success.
+    policy = fast_policy_60
     states = held_out_states(world_config)
     batched = evaluate(policy.act_batch, world_config, states, batched=True)
     single = evaluate(policy.act_batch, world_config, states, batched=False)
@@ -129,15 +133,26 @@ def test_fast_policy_from_60_demos_singulates(
     random = evaluate(lambda s: rng.uniform(-1, 1, (len(s), 2)), world_config, states)
     still = evaluate(lambda s: np.zeros((len(s), 2)), world_config, states)
     mean_control = np.mean(np.concatenate([np.array(d.controls) for d in supervisor_demos]), 0)
-    constant = evaluate(lambda s: np.tile(mean_control, (len(s), 1)), world_config, states)
-    # Not asserted: on this world a constant forward push already singulates most piles.
+    # Constant policies: the supervisor's mean control and a grid of pushes (straight,
+    # and swept to either side, at full and half speed); the best of them is the bar.
+    constants = [mean_control] + [
+        np.array([rotation, extension])
+        for rotation in (-0.6, -0.3, 0.0, 0.3, 0.6)
+        for extension in (1.0, 0.5)
+    ]
+    best_constant = max(
+        evaluate(lambda s, u=u: np.tile(u, (len(s), 1)), world_config, states).success_rate
+        for u in constants
+    )
     print(
         f"learned {learned.success_rate:.2f} random {random.success_rate:.2f} "
-        f"zero {still.success_rate:.2f} mean-control constant {constant.success_rate:.2f}"
+        f"zero {still.success_rate:.2f} best constant {best_constant:.2f}"
     )
     assert learned.success_rate >= 0.5
     assert learned.success_rate >= random.success_rate + 0.4
     assert learned.success_rate >= still.success_rate + 0.4
+    # Measured on states v2: learned 0.73 (seed 1: 0.77), best constant 0.33.
+    assert learned.success_rate >= best_constant + 0.25
 
     # It learned the state-dependent part of the supervisor, not just its mean control.
     fitter = CnnFitter(world_config, FAST)

@@ -58,11 +58,16 @@ def test_a_thousand_initial_piles_are_connected_unsingulated_and_valid(
             tip = np.asarray(state.robot.gripper_position)
             assert point_polygon_distance(tip, polygon) > config.gripper_radius_cm
         tip_offsets.append(np.mean(state.centers, axis=0) - config.cluster_center_cm)
-    # The pile's centroid spreads with the configured standard deviation (up to the
-    # spread of relative layouts, which adds a little).
-    spread = np.std(np.asarray(tip_offsets), axis=0)
-    assert np.all(spread > 0.8 * config.cluster_spread_cm)
-    assert np.all(spread < 1.6 * config.cluster_spread_cm)
+    # The pile's centroid is the truncated Gaussian's draw: within the truncation disc,
+    # and with the per-axis standard deviation of a Gaussian truncated at radius c·σ,
+    # σ·sqrt(1 − a·e^−a / (1 − e^−a)) with a = c²/2 (0.68 σ at c = 1.5).
+    offsets = np.asarray(tip_offsets)
+    limit = config.cluster_max_offset_sigmas * config.cluster_spread_cm
+    assert np.hypot(offsets[:, 0], offsets[:, 1]).max() <= limit + 1e-9
+    a = config.cluster_max_offset_sigmas**2 / 2.0
+    expected = config.cluster_spread_cm * math.sqrt(1.0 - a * math.exp(-a) / (1.0 - math.exp(-a)))
+    spread = np.std(offsets, axis=0)
+    assert np.all(np.abs(spread - expected) < 0.12 * expected), (spread, expected)
 
 
 def test_object_sizes_are_about_ten_centimetres(config: WorldConfig) -> None:

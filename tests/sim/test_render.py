@@ -4,7 +4,14 @@ import numpy as np
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import polygon_area_centroid, world_vertices
-from lfd_study.sim.render import OBJECT_RGB, SUCCESS_RGB, render_color, render_policy_view
+from lfd_study.sim.initial_states import held_out_states
+from lfd_study.sim.render import (
+    OBJECT_RGB,
+    SUCCESS_RGB,
+    render_color,
+    render_policy_view,
+    render_policy_views,
+)
 from lfd_study.sim.state import ObjectState, RobotState, SceneState
 
 
@@ -76,3 +83,14 @@ def test_color_view_draws_red_objects_and_success_rings(config: WorldConfig) -> 
     assert np.all(image == SUCCESS_RGB, axis=2).sum() > 50
     plain = render_color(apart, config, size=256, show_success=False)
     assert np.all(plain == SUCCESS_RGB, axis=2).sum() == 0
+
+
+def test_batched_policy_views_equal_single_renders(config: WorldConfig) -> None:
+    states = held_out_states(config)
+    for resolution in (32, 64):
+        batch = render_policy_views(states, config, resolution)
+        ones = render_policy_views(states, config, resolution, value=1)
+        for image, state in zip(batch, states, strict=True):
+            assert np.array_equal(image, render_policy_view(state, config, resolution))
+        assert np.array_equal(ones, batch // 255)
+    assert render_policy_views([], config, 32).shape == (0, 32, 32)

@@ -5,7 +5,13 @@ import pytest
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.state import ObjectState, RobotState, SceneState
-from lfd_study.sim.success import is_singulated, min_clearances, singulated_objects
+from lfd_study.sim.success import (
+    is_singulated,
+    is_singulated_centers,
+    min_clearances,
+    singulated_batch,
+    singulated_objects,
+)
 
 SQUARE = ((-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0))
 
@@ -44,3 +50,15 @@ def test_success_distance_is_configurable() -> None:
     state = scene((50, 50), (59, 50), (50, 59), (59, 59))
     assert is_singulated(state, WorldConfig(success_distance_cm=8.0))
     assert np.all(min_clearances(state) < 10.0)
+
+
+def test_batched_predicate_agrees_with_the_scalar_one() -> None:
+    """Random scenes and scenes with a pair at exactly the threshold distance."""
+    rng = np.random.default_rng(3)
+    scenes = [rng.uniform(40.0, 70.0, (4, 2)) for _ in range(500)]
+    for centers in scenes[:50]:
+        centers[1] = centers[0] + np.array([10.0, 0.0])  # exactly 10 cm: counts as far
+    batch = singulated_batch(np.stack(scenes), 10.0)
+    expected = [is_singulated_centers([tuple(c) for c in s], 10.0) for s in scenes]
+    assert batch.tolist() == expected
+    assert 0 < sum(expected) < len(expected)

@@ -3,6 +3,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pymunk
 import pytest
 
 from lfd_study.sim.config import WorldConfig
@@ -96,6 +97,25 @@ def test_replay_from_a_stored_state_is_bit_identical(
     first = _run(config, middle, controls[50:])
     assert _run(config, middle, controls[50:]) == first
     assert first[-1].step == recorded[-1].step
+
+
+def test_direct_chipmunk_substeps_equal_space_step(
+    config: WorldConfig, initial_state: SceneState, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The sub-step fast path (chipmunk called directly) changes no bit of any state."""
+    rng = np.random.default_rng(5)
+    controls = np.concatenate([np.tile([0.0, 1.0], (40, 1)), rng.uniform(-1, 1, (60, 2))])
+    fast = _run(config, initial_state, controls)
+
+    def plain(space: pymunk.Space, dt: float, n: int) -> None:
+        for _ in range(n):
+            space.step(dt)
+
+    monkeypatch.setattr(SingulationWorld, "_substeps", staticmethod(plain))
+    reference = _run(config, initial_state, controls)
+    assert reference == fast
+    # The pile was touched, so contacts were part of the comparison.
+    assert reference[-1].objects != initial_state.objects
 
 
 def _deepest_overlap(config: WorldConfig, state: SceneState) -> float:

@@ -22,6 +22,7 @@ from lfd_study.learning.dataset import Dataset
 from lfd_study.learning.policies import ImagePolicy
 from lfd_study.sim.config import ControlBounds, WorldConfig
 from lfd_study.sim.state import SceneState
+from lfd_study.sim.success import singulated_batch
 from lfd_study.sim.world import SingulationWorld
 
 BatchPolicy = Callable[[Sequence[SceneState]], NDArray[np.float64]]
@@ -67,18 +68,21 @@ def rollout_batch(
     controls: list[list[NDArray[np.float64]]] = [[] for _ in worlds]
     success_step: list[int | None] = [0 if w.is_success() else None for w in worlds]
     active = [i for i in range(len(worlds)) if not (stop_on_success and success_step[i] == 0)]
+    limit = config.success_distance_cm
     for t in range(horizon):
         if not active:
             break
         batch = act([current[i] for i in active])
-        still_active = []
         for row, i in enumerate(active):
             control = np.asarray(batch[row], dtype=np.float64)
             visited[i].append(current[i])
             controls[i].append(control)
             worlds[i].step(control)
             current[i] = worlds[i].state()
-            if success_step[i] is None and worlds[i].is_success():
+        singulated = singulated_batch([current[i].centers for i in active], limit)
+        still_active = []
+        for i, done in zip(active, singulated.tolist(), strict=True):
+            if success_step[i] is None and done:
                 success_step[i] = t + 1
             if not (stop_on_success and success_step[i] is not None):
                 still_active.append(i)

@@ -38,30 +38,50 @@ class Net6(nn.Module):
         return torch.tanh(self.out(h))
 
 
-class Float64Head:
-    """The dense layers of a trained `Net6` in float64, for batch-invariant inference.
+#: Rows per GEMM tile of `TiledHead`: the best measured throughput for the 20–30 worlds of
+#: a batched rollout on this project's CPU (22 µs per row at 30 rows, against 58 µs for
+#: the float64 dense layers this replaced), at 0.3 ms for a single row.
+TILE_ROWS = 16
 
-    BLAS picks other kernels (other summation orders) for other batch sizes, so in float32
-    a row of a batch differs from the same image alone in the last bits, and the physics
-    amplifies that. The convolution is computed image by image; the dense layers in
-    float64 differ across batch sizes by ~1e-13, which rounding to float32 erases (except
-    with probability ~1e-6 per value). So a policy's control does not depend on which
-    other states were in the batch, and batched rollouts equal one-by-one rollouts.
+
+def _tiled_addmm(bias: torch.Tensor, x: torch.Tensor, weight_t: torch.Tensor) -> torch.Tensor:
+    """`bias + x @ weight_t`, one fixed-shape GEMM per tile of `TILE_ROWS` (zero-padded) rows."""
+    rows = x.shape[0]
+    tiles = -(-rows // TILE_ROWS)
+    padded = x.new_zeros((tiles * TILE_ROWS, x.shape[1]))
+    padded[:rows] = x
+    out = x.new_empty((tiles * TILE_ROWS, weight_t.shape[1]))
+    for k in range(0, tiles * TILE_ROWS, TILE_ROWS):
+        torch.addmm(bias, padded[k : k + TILE_ROWS], weight_t, out=out[k : k + TILE_ROWS])
+    return out[:rows]
+
+
+class TiledHead:
+    """The dense layers of a trained `Net6`, computed so that each row ignores its batch.
+
+    BLAS picks its kernel, and so the order of every sum, by the shapes of a product. With
+    one GEMM per batch a row of a 30-state batch differs in its last bits from the same
+    image alone, and the physics amplifies such bits into different rollouts. Here every
+    product has the same shape whatever the batch size: the rows are split into zero-padded
+    tiles of `TILE_ROWS`, one GEMM per tile. A GEMM's arithmetic depends on its shapes, not
+    on the values in it, so a row's output no longer depends on which other states shared
+    its batch, and batched rollouts equal one-by-one rollouts (a test checks it bit for
+    bit). The convolution is per image already. Inference stays in float32, as trained.
     """
 
     def __init__(self, net: Net6) -> None:
         assert net.fc.bias is not None
         assert net.out.bias is not None
         self.net = net
-        self.fc_weight = net.fc.weight.detach().double().T.contiguous()
-        self.fc_bias = net.fc.bias.detach().double()
-        self.out_weight = net.out.weight.detach().double().T.contiguous()
-        self.out_bias = net.out.bias.detach().double()
+        self.fc_weight = net.fc.weight.detach().T.contiguous()
+        self.fc_bias = net.fc.bias.detach()
+        self.out_weight = net.out.weight.detach().T.contiguous()
+        self.out_bias = net.out.bias.detach()
 
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
-        h = self.net.features(images).double()
-        z = torch.relu(torch.addmm(self.fc_bias, h, self.fc_weight))
-        return torch.tanh(torch.addmm(self.out_bias, z, self.out_weight)).float()
+        h = self.net.features(images)
+        z = torch.relu(_tiled_addmm(self.fc_bias, h, self.fc_weight))
+        return torch.tanh(_tiled_addmm(self.out_bias, z, self.out_weight))
 
 
 def init_net6(net: Net6, config: CnnConfig, generator: torch.Generator) -> None:

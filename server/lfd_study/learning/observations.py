@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from lfd_study.learning.dataset import Dataset
 from lfd_study.learning.policies import ImagePolicy
 from lfd_study.sim.config import WorldConfig
-from lfd_study.sim.render import render_policy_view
+from lfd_study.sim.render import render_policy_views
 from lfd_study.sim.state import SceneState
 
 Control = NDArray[np.float64]
@@ -24,10 +24,7 @@ def render_observations(
     states: Sequence[SceneState], config: WorldConfig, resolution: int
 ) -> NDArray[np.uint8]:
     """(len(states), R, R) uint8 in {0, 1} (the renderer draws {0, 255})."""
-    out = np.empty((len(states), resolution, resolution), np.uint8)
-    for i, state in enumerate(states):
-        np.greater(render_policy_view(state, config, resolution), 127, out=out[i])
-    return out
+    return render_policy_views(states, config, resolution, value=1)
 
 
 def labelled_arrays(

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from lfd_study.learning.network import Float64Head, Net6
+from lfd_study.learning.network import Net6, TiledHead
 from lfd_study.learning.presets import (
     CnnConfig,
     LinearConfig,
@@ -120,7 +120,7 @@ class CnnPolicy:
         self.net = net.eval()
         self._config = config
         self._metadata = metadata
-        self._head: Float64Head | None = None
+        self._head: TiledHead | None = None
 
     @property
     def config(self) -> CnnConfig:
@@ -140,7 +140,7 @@ class CnnPolicy:
             x = torch.from_numpy(np.ascontiguousarray(observations)).to(self.device)
             if self._config.batch_invariant:
                 if self._head is None:
-                    self._head = Float64Head(self.net)
+                    self._head = TiledHead(self.net)
                 y = self._head(x)
             else:
                 y = self.net(x)

@@ -8,8 +8,8 @@ preset it claims to come from. Two CNN presets matter:
   SGD lr 0.003 momentum 0.9, N(0, 0.005) weights, minibatch 200). It is meant for a GPU:
   on this project's 2-core CPU one 60-demo policy takes ~25 minutes (bench_learning,
   extrapolated). The paper does not say how long it trained; its epochs and early
-  stopping (at most 50, at least 25, patience 5) are ours, as is float32 inference
-  (see `batch_invariant`).
+  stopping (at most 50, at least 25, patience 5) are ours, as is its plain
+  (not batch-invariant) inference (see `batch_invariant`).
 - `fast`: the same architecture at a small input resolution, picked by measurement on the
   2-core CPU (see `FAST_PRESET_NOTES`). Its deviations from the paper are listed there.
 
@@ -36,9 +36,10 @@ class CnnConfig:
     before `min_epochs` (validation loss on RC aggregates is not monotonic: it rises for a
     few dozen epochs before it falls below its early value). The weights of the epoch
     with the best validation loss are kept.
-    `batch_invariant` runs inference's dense layers in float64 (see `Float64Head`) so that
-    batched and one-by-one rollouts agree exactly; at 250 px that head would weigh 320 MB,
-    so the paper preset infers in float32.
+    `batch_invariant` runs inference's dense layers in fixed-shape row tiles (see
+    `TiledHead`) so that batched and one-by-one rollouts agree exactly; at 250 px a
+    single-row inference would then cost a 16-row product of 160 MB of weights (about
+    10 ms on this CPU, over the teleop budget), so the paper preset infers plainly.
     """
 
     name: str

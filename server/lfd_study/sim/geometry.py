@@ -6,7 +6,10 @@ Polygons are (n, 2) float arrays, counter-clockwise. Kept free of pymunk so that
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
@@ -30,12 +33,43 @@ def inverse_kinematics(config: WorldConfig, point: Vec2) -> tuple[float, float]:
     return (math.atan2(-dx, dy), math.hypot(dx, dy))
 
 
+@lru_cache(maxsize=4096)
+def _local_vertices(vertices: tuple[Vec2, ...]) -> FloatArray:
+    """An object's body-frame polygon as a read-only array (shared by every state of it)."""
+    array = np.array(vertices, dtype=np.float64)
+    array.flags.writeable = False
+    return array
+
+
+def stacked_world_vertices(objects: Sequence[ObjectState]) -> tuple[FloatArray, list[int]]:
+    """All objects' polygons in table coordinates, stacked (N, 2), and where each ends.
+
+    One vectorised transform for the whole scene instead of one small matrix product per
+    object: renderers call this in the control loop, where the per-call overhead of
+    numpy on 4–7 points was most of the cost.
+    """
+    local = [_local_vertices(obj.vertices) for obj in objects]
+    counts = [len(v) for v in local]
+    points = np.concatenate(local)
+    angles = np.repeat(np.array([obj.angle for obj in objects]), counts)
+    offsets = np.repeat(np.array([obj.position for obj in objects], dtype=np.float64), counts, 0)
+    c, s = np.cos(angles), np.sin(angles)
+    x, y = points[:, 0], points[:, 1]
+    out = np.empty_like(points)
+    out[:, 0] = x * c - y * s + offsets[:, 0]
+    out[:, 1] = x * s + y * c + offsets[:, 1]
+    return out, list(itertools.accumulate(counts))
+
+
+def world_polygons(objects: Sequence[ObjectState]) -> list[FloatArray]:
+    """Every object's polygon in table coordinates (`stacked_world_vertices`, split)."""
+    points, ends = stacked_world_vertices(objects)
+    return np.split(points, ends[:-1])
+
+
 def world_vertices(obj: ObjectState) -> FloatArray:
     """The object's polygon in table coordinates."""
-    local = np.asarray(obj.vertices, dtype=np.float64)
-    c, s = math.cos(obj.angle), math.sin(obj.angle)
-    rotation = np.array([[c, -s], [s, c]])
-    return np.asarray(local @ rotation.T + np.asarray(obj.position))
+    return world_polygons([obj])[0]
 
 
 def _edge_normals(polygon: FloatArray) -> FloatArray:

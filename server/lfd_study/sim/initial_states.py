@@ -6,6 +6,8 @@ is rotated uniformly in ±`cluster_rotation_deg` and translated by an isotropic 
 for how we read the paper's "variance of 20 cm"; draws beyond `cluster_max_offset_sigmas`
 are redrawn so that the pile stays within reach).
 
+Versions: v1 used σ ≈ 4.47 cm truncated at 3σ; v2 (now) σ = 20 cm truncated at 1.5σ.
+
 A pile is built by dropping objects one at a time: each new object is slid along a random
 ray towards a random already placed object until it first touches the pile, so the pile is
 one connected, touching cluster by construction. Piles in which some object is already
@@ -39,7 +41,7 @@ from lfd_study.sim.world import home_robot_state
 
 FloatArray = npt.NDArray[np.float64]
 
-STATE_SET_VERSION = "singulation-states-v1"
+STATE_SET_VERSION = "singulation-states-v2"
 HELD_OUT_SIZE = 30
 BENCHMARK_SIZE = 200
 

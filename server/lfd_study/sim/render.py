@@ -13,13 +13,14 @@ its base to the tip, and optional green rings around singulated objects.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
 from lfd_study.sim.config import WorldConfig
-from lfd_study.sim.geometry import world_vertices
+from lfd_study.sim.geometry import stacked_world_vertices
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.success import singulated_objects
 
@@ -37,6 +38,12 @@ GRIPPER_RGB = (40, 40, 50)
 SUCCESS_RGB = (30, 170, 60)
 
 
+def _polygon_pixels(state: SceneState, scale: float, size: int) -> list[npt.NDArray[np.int32]]:
+    """Every object's polygon in fixed-point pixels, converted in one pass."""
+    points, ends = stacked_world_vertices(state.objects)
+    return np.split(_to_pixels(points, scale, size), ends[:-1])
+
+
 def _to_pixels(points: npt.NDArray[np.float64], scale: float, size: int) -> npt.NDArray[np.int32]:
     """Table cm -> fixed-point pixel coordinates (x right, y down from the far edge)."""
     pixels = np.empty_like(points)
@@ -49,16 +56,40 @@ def render_policy_view(
     state: SceneState, config: WorldConfig, resolution: int | None = None
 ) -> UInt8Array:
     """The binary overhead image the policy sees: (res, res) uint8 in {0, 255}."""
+    image: UInt8Array = render_policy_views([state], config, resolution)[0]
+    return image
+
+
+def render_policy_views(
+    states: Sequence[SceneState],
+    config: WorldConfig,
+    resolution: int | None = None,
+    value: int = 255,
+) -> UInt8Array:
+    """`render_policy_view` of many states at once: (B, res, res) uint8 in {0, `value`}.
+
+    Batched rollouts render every world each step, so the geometry of all their objects is
+    transformed to pixels in one vectorised pass; only the rasterisation is per image.
+    `value=1` gives the {0, 1} arrays the learner stores, without a thresholding pass.
+    """
     res = config.policy_resolution if resolution is None else resolution
     scale = res / config.table_size_cm
-    image = np.zeros((res, res), dtype=np.uint8)
-    polygons = [_to_pixels(world_vertices(obj), scale, res) for obj in state.objects]
-    cv2.fillPoly(image, polygons, 255, lineType=cv2.LINE_8, shift=_SHIFT)
-    gx, gy = state.robot.gripper_position
-    radius = max(config.gripper_radius_cm * scale, _MIN_GRIPPER_PIXELS)
-    center = (round(gx * scale * _ONE), round((res - gy * scale) * _ONE))
-    cv2.circle(image, center, round(radius * _ONE), 255, -1, cv2.LINE_8, _SHIFT)
-    return image
+    images = np.zeros((len(states), res, res), dtype=np.uint8)
+    if not states:
+        return images
+    objects = [obj for state in states for obj in state.objects]
+    points, ends = stacked_world_vertices(objects)
+    polygons = np.split(_to_pixels(points, scale, res), ends[:-1])
+    tips = np.array([state.robot.gripper_position for state in states], dtype=np.float64)
+    tip_pixels = [(int(x), int(y)) for x, y in _to_pixels(tips, scale, res)]
+    radius = round(max(config.gripper_radius_cm * scale, _MIN_GRIPPER_PIXELS) * _ONE)
+    first = 0
+    for image, state, tip in zip(images, states, tip_pixels, strict=True):
+        last = first + len(state.objects)
+        cv2.fillPoly(image, polygons[first:last], value, lineType=cv2.LINE_8, shift=_SHIFT)
+        cv2.circle(image, tip, radius, value, -1, cv2.LINE_8, _SHIFT)
+        first = last
+    return images
 
 
 def render_color(
@@ -69,7 +100,7 @@ def render_color(
     image = np.empty((size, size, 3), dtype=np.uint8)
     image[:] = TABLE_RGB
     aa = cv2.LINE_AA
-    polygons = [_to_pixels(world_vertices(obj), scale, size) for obj in state.objects]
+    polygons = _polygon_pixels(state, scale, size)
     cv2.fillPoly(image, polygons, OBJECT_RGB, lineType=aa, shift=_SHIFT)
     cv2.polylines(image, polygons, True, OBJECT_EDGE_RGB, max(1, size // 256), aa, _SHIFT)
 

@@ -38,6 +38,21 @@ def is_singulated_centers(centers: Sequence[tuple[float, float]], distance: floa
     return False
 
 
+def singulated_batch(centers: npt.ArrayLike, distance: float) -> npt.NDArray[np.bool_]:
+    """The predicate for many scenes at once: `centers` (B, N, 2) -> (B,) bool.
+
+    The same squared distances as `is_singulated_centers`, elementwise in float64, so the
+    two agree exactly; batched rollouts use this one.
+    """
+    c: npt.NDArray[np.float64] = np.asarray(centers, dtype=np.float64)
+    dx = c[:, :, None, 0] - c[:, None, :, 0]
+    dy = c[:, :, None, 1] - c[:, None, :, 1]
+    far: npt.NDArray[np.bool_] = dx**2 + dy**2 >= distance * distance
+    n = c.shape[1]
+    far[:, np.arange(n), np.arange(n)] = True
+    return np.asarray(np.any(np.all(far, axis=2), axis=1))
+
+
 def is_singulated(state: SceneState, config: WorldConfig) -> bool:
     """Whether at least one object is singulated."""
     return is_singulated_centers(state.centers, config.success_distance_cm)

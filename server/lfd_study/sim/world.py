@@ -27,6 +27,12 @@ Design notes (why it is built this way):
   original run may differ from it in the last bits because pymunk warm-starts its solver
   from impulses that a `SceneState` does not hold. Replays start from the stored initial
   state and are exact.
+* Sub-steps: `Space.step` wraps chipmunk's `cpSpaceStep` in Python bookkeeping (a mass
+  check of new bodies, deferred adds and removes, post-step callbacks) that costs about as
+  much as the physics of this small scene. The world uses none of those, so a control
+  step calls `Space.step` once, which settles the bookkeeping, and chipmunk directly for
+  its other sub-steps: the same C calls in the same order, hence the same states bit for
+  bit (a test compares the two paths).
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 import pymunk
+from pymunk._chipmunk import lib as _chipmunk
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import forward_kinematics, inverse_kinematics
@@ -181,8 +188,7 @@ class SingulationWorld:
         period = dt * cfg.substeps
         control.position = (x0, y0)
         control.velocity = ((x1 - x0) / period, (y1 - y0) / period)
-        for _ in range(cfg.substeps):
-            space.step(dt)
+        self._substeps(space, dt, cfg.substeps)
         control.velocity = (0.0, 0.0)
 
         gx, gy = self._gripper.position
@@ -192,6 +198,14 @@ class SingulationWorld:
             e1 = _clip(ext, cfg.extension_limits_cm)
         self._rotation, self._extension = r1, e1
         self._step += 1
+
+    @staticmethod
+    def _substeps(space: pymunk.Space, dt: float, n: int) -> None:
+        """`n` physics sub-steps: `Space.step` once, then chipmunk itself (module notes)."""
+        space.step(dt)
+        step_space, handle = _chipmunk.cpSpaceStep, space._space
+        for _ in range(n - 1):
+            step_space(handle, dt)
 
     # -- reading ------------------------------------------------------------------------
 
