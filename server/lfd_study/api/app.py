@@ -8,6 +8,8 @@ import asyncio
 import contextlib
 import functools
 import gc
+import os
+import threading
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar
@@ -16,6 +18,7 @@ from fastapi import FastAPI
 
 from lfd_study.api.admin import admin_router
 from lfd_study.api.errors import install_error_handlers
+from lfd_study.api.gc_pacing import GcPacer
 from lfd_study.api.limits import BodyLimit
 from lfd_study.api.participant import views
 from lfd_study.api.participant.store import (
@@ -34,6 +37,24 @@ from lfd_study.study import engine as study_engine_module
 T = TypeVar("T")
 
 
+#: How much nicer than the event loop the database thread runs (Linux: a per-thread nice).
+DB_THREAD_NICENESS = 5
+
+
+def _yield_to_the_event_loop() -> None:
+    """Lower the database thread's CPU priority below the event loop's.
+
+    On a machine with as few cores as this project's, the database thread, the event loop
+    and the participants' browsers (or a benchmark's clients) are often runnable at once,
+    and the scheduler then preempts one of them for a time slice of several milliseconds.
+    The event loop's work is the per-step path; the database thread's is a batch commit
+    that may as well finish a few milliseconds later. Best effort: where per-thread
+    priorities do not exist or may not be changed, nothing changes.
+    """
+    with contextlib.suppress(AttributeError, OSError):
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), DB_THREAD_NICENESS)
+
+
 def create_app(settings: ApiSettings) -> FastAPI:
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -42,7 +63,9 @@ def create_app(settings: ApiSettings) -> FastAPI:
         # The sockets' database work (step batches, episode start and end) runs off the
         # event loop on one thread: writes are serialised by the database anyway, and one
         # writer thread competes less with the loop for the interpreter than several would.
-        executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lfd-db")
+        executor = ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="lfd-db", initializer=_yield_to_the_event_loop
+        )
         loop = asyncio.get_running_loop()
 
         async def run_sync(fn: Callable[..., T], *args: Any) -> T:
@@ -65,10 +88,13 @@ def create_app(settings: ApiSettings) -> FastAPI:
         # of hundreds of milliseconds that would stall every live teleoperation socket.
         gc.collect()
         gc.freeze()
+        gc_pacer = GcPacer()
+        gc_pacer.start()
         try:
             yield
         finally:
             await app.state.hub.close_all(1012)
+            await gc_pacer.stop()
             executor.shutdown(wait=True)
             db_engine.dispose()
 

@@ -301,17 +301,41 @@ def canonical_json(value: Any) -> str:
 
 
 @lru_cache(maxsize=64)
-def _protocol_cached(sha: str, snapshot_json: str) -> Protocol:
+def _protocol_for(sha: str, snapshot_json: str) -> Protocol:
     return protocol_from_snapshot(json.loads(snapshot_json))
 
 
+#: Parsed protocols by the SHA-256 of their canonical snapshot. The snapshot of a study is
+#: written once, with its hash, so the hash alone names it; without this, every step batch
+#: re-serialised the whole snapshot just to look its parse up (on the database thread,
+#: competing with live sockets for the interpreter).
+_PROTOCOLS_BY_SHA: dict[str, Protocol] = {}
+_MAX_CACHED_PROTOCOLS = 64
+
+
 def study_protocol(study: Study) -> Protocol:
-    return _protocol_cached(study.protocol_sha256, canonical_json(study.protocol_snapshot))
+    """The study's protocol, parsed once per process (checked against its stored hash)."""
+    protocol = _PROTOCOLS_BY_SHA.get(study.protocol_sha256)
+    if protocol is None:
+        protocol = _protocol_for(study.protocol_sha256, canonical_json(study.protocol_snapshot))
+        if protocol.sha256() != study.protocol_sha256:
+            # A snapshot that does not match its hash is served, never cached by it.
+            return protocol
+        if len(_PROTOCOLS_BY_SHA) >= _MAX_CACHED_PROTOCOLS:
+            _PROTOCOLS_BY_SHA.pop(next(iter(_PROTOCOLS_BY_SHA)))
+        _PROTOCOLS_BY_SHA[study.protocol_sha256] = protocol
+    return protocol
 
 
 @lru_cache(maxsize=256)
-def _plan_cached(sha: str, snapshot_json: str, order: tuple[str, ...]) -> tuple[PlannedPhase, ...]:
-    return tuple(_protocol_cached(sha, snapshot_json).plan(order))
+def _plan_by_sha(sha: str, order: tuple[str, ...]) -> tuple[PlannedPhase, ...]:
+    return tuple(_PROTOCOLS_BY_SHA[sha].plan(order))
+
+
+def _plan(study: Study, protocol: Protocol, order: tuple[str, ...]) -> tuple[PlannedPhase, ...]:
+    if _PROTOCOLS_BY_SHA.get(study.protocol_sha256) is protocol:
+        return _plan_by_sha(study.protocol_sha256, order)
+    return tuple(protocol.plan(order))
 
 
 def audit(
@@ -383,9 +407,8 @@ def _ctx(session: Session, participant: Participant) -> _Ctx:
         raise NotFound(f"study {participant.study_id} does not exist")
     assignment = repo.current_order(session, participant.id)
     order = list(assignment.block_order) if assignment else []
-    snapshot = canonical_json(study.protocol_snapshot)
-    protocol = _protocol_cached(study.protocol_sha256, snapshot)
-    plan = _plan_cached(study.protocol_sha256, snapshot, tuple(order))
+    protocol = study_protocol(study)
+    plan = _plan(study, protocol, tuple(order))
     return _Ctx(study, participant, protocol, order, plan)
 
 
@@ -1248,8 +1271,9 @@ def record_steps(session: Session, trajectory_id: int, steps: Sequence[StepIn]) 
     if traj is None:
         raise NotFound(f"trajectory {trajectory_id} does not exist")
     participant = _participant(session, traj.participant_id)
-    ctx = _ctx(session, participant)
-    horizon = ctx.protocol.settings.horizon
+    study = repo.get_study(session, participant.study_id)
+    assert study is not None  # the foreign key guarantees it
+    horizon = study_protocol(study).settings.horizon
     cleaned = [_clean_step(s, horizon) for s in steps]
     for a, b in itertools.pairwise(cleaned):
         if b.t != a.t + 1:
