@@ -1,7 +1,9 @@
 """Simulator speed: the env against a bare pymunk loop with the same bodies and sub-steps.
 
 Prints steps/s on one core for (a) the bare pymunk loop — the lower bound: the same space,
-the control body set to the env run's velocity once per control step, nothing else; (b) the
+the control body set to the env run's velocity once per control step, nothing else, its
+sub-steps called as the world calls them (chipmunk directly; also shown through pymunk's
+`Space.step`, the slower public path); (b) the
 env core without the policy-view render (clip and scale the control, follow the joint path, read
 the `SceneState`, check success: everything `SingulationEnv.step` does but the image);
 (c) `SingulationEnv.step` itself, rendering the policy view. Each figure is the best of
@@ -21,6 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk import lib as _chipmunk
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.env import SingulationEnv
@@ -54,25 +57,30 @@ def _best_rate(run: Callable[[], int], repeats: int) -> float:
 
 
 def substep_velocities(config: WorldConfig, state: SceneState, controls: np.ndarray) -> list:
-    """The control body's velocity at every sub-step of an env run (recorded untimed),
-    so that the bare loop simulates the same motion and the same contacts."""
+    """The control body's velocity at every control step of an env run (recorded untimed),
+    so that the bare loops simulate the same motion and the same contacts."""
     world = SingulationWorld(config)
     world.reset_to(state)
     control = next(b for b in world.space.bodies if b.body_type == pymunk.Body.KINEMATIC)
     velocities = []
-    step = world.space.step
+    substeps = world._substeps
 
-    def recording_step(dt: float) -> None:
+    def recording_substeps(space: pymunk.Space, dt: float, n: int) -> None:
         velocities.append(tuple(control.velocity))
-        step(dt)
+        substeps(space, dt, n)
 
-    world.space.step = recording_step  # type: ignore[method-assign]
+    world._substeps = recording_substeps  # type: ignore[method-assign]
     for action in controls:
         world.step(action)
     return velocities
 
 
-def bare_pymunk(config: WorldConfig, state: SceneState, controls: np.ndarray) -> Callable[[], int]:
+def bare_pymunk(
+    config: WorldConfig, state: SceneState, controls: np.ndarray, *, direct: bool
+) -> Callable[[], int]:
+    """The same space stepped with nothing else: through `Space.step` (pymunk's public
+    API), or, with `direct`, through chipmunk's `cpSpaceStep` as the world itself does for
+    all but the first sub-step of a control step (the stricter lower bound)."""
     velocities = substep_velocities(config, state, controls)
 
     def run() -> int:
@@ -81,10 +89,16 @@ def bare_pymunk(config: WorldConfig, state: SceneState, controls: np.ndarray) ->
         space = world.space
         control = next(b for b in space.bodies if b.body_type == pymunk.Body.KINEMATIC)
         dt, substeps = config.physics_dt, config.substeps
-        for velocity in velocities[::substeps]:
+        step_space, handle = _chipmunk.cpSpaceStep, space._space
+        for velocity in velocities:
             control.velocity = velocity
-            for _ in range(substeps):
+            if direct:
                 space.step(dt)
+                for _ in range(substeps - 1):
+                    step_space(handle, dt)
+            else:
+                for _ in range(substeps):
+                    space.step(dt)
         return len(controls)
 
     return run
@@ -128,20 +142,22 @@ def main() -> None:
     state = held_out_states(config)[0]
     controls = _controls(args.steps)
     loops = [
-        bare_pymunk(config, state, controls),
+        bare_pymunk(config, state, controls, direct=False),
+        bare_pymunk(config, state, controls, direct=True),
         env_core(config, state, controls),
         env_with_render(config, state, controls),
     ]
-    best = [0.0, 0.0, 0.0]
-    for _ in range(args.repeats):  # interleaved, so a busy spell hurts all three alike
+    best = [0.0] * len(loops)
+    for _ in range(args.repeats):  # interleaved, so a busy spell hurts all loops alike
         for k, loop in enumerate(loops):
             best[k] = max(best[k], _best_rate(loop, 1))
-    bare, core, full = best
+    public, bare, core, full = best
     report = {
         "cpu": pinning,
         "substeps": config.substeps,
         "physics_dt": config.physics_dt,
         "policy_resolution": config.policy_resolution,
+        "bare_pymunk_space_step_steps_per_s": public,
         "bare_pymunk_steps_per_s": bare,
         "env_no_render_steps_per_s": core,
         "env_with_render_steps_per_s": full,
@@ -155,7 +171,8 @@ def main() -> None:
         return
     print(f"one core ({pinning}); {config.substeps} sub-steps of {config.physics_dt} s per step")
     print(f"{'loop':32s} {'steps/s':>10s} {'time vs bare':>14s}")
-    print(f"{'bare pymunk (lower bound)':32s} {bare:10.0f} {1.0:13.2f}x")
+    print(f"{'bare pymunk, Space.step':32s} {public:10.0f} {bare / public:13.2f}x")
+    print(f"{'bare pymunk, direct (bound)':32s} {bare:10.0f} {1.0:13.2f}x")
     print(f"{'env, no render':32s} {core:10.0f} {bare / core:13.2f}x   (target <= 1.5x)")
     res = config.policy_resolution
     label = f"env + {res}x{res} policy view"

@@ -51,13 +51,9 @@ def fast_hasher(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @pytest.fixture
-def admin_env(sqlite_template: Path, tmp_path: Path) -> Iterator[AdminEnv]:
-    path = tmp_path / "admin.sqlite3"
-    with sqlite3.connect(sqlite_template) as src, sqlite3.connect(path) as dst:
-        src.backup(dst)
-    src.close()
-    dst.close()
-    url = f"sqlite:///{path}"
+def admin_env(db_url: str, tmp_path: Path) -> Iterator[AdminEnv]:
+    """The dashboard over a migrated store of each backend (PostgreSQL when configured)."""
+    url = db_url
     db = make_engine(url)
     factory = make_session_factory(db)
     protocol, source = load_protocol(PILOT)
