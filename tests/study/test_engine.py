@@ -22,6 +22,7 @@ from lfd_study.db.models import (
     Trajectory,
     TrajectoryStatus,
 )
+from lfd_study.sim import STATE_SET_VERSION
 from lfd_study.study import engine
 from lfd_study.study import repository as repo
 from lfd_study.study.errors import (
@@ -116,6 +117,28 @@ def test_phases_must_be_done_in_order(factory: sessionmaker[Session]) -> None:
         assert engine.get_current_task(s, pid).kind == "instructions"
     with pytest.raises(NotFound), unit_of_work(factory) as s:
         engine.get_current_task(s, 9999)
+
+
+def test_a_study_keeps_to_the_initial_state_set_it_began_with(
+    factory: sessionmaker[Session],
+) -> None:
+    study_id, (e, _) = make_study(factory)
+    with unit_of_work(factory) as s:
+        study = repo.get_study(s, study_id)
+        assert study is not None
+        assert study.state_set_version == STATE_SET_VERSION
+    task = walk_to(factory, synthetic(e), "practice_hc")
+    with unit_of_work(factory) as s:
+        study = repo.get_study(s, study_id)
+        assert study is not None
+        study.state_set_version = "singulation-states-v1"  # as if begun by an older build
+    with unit_of_work(factory) as s:
+        before = _counts(s)
+    with pytest.raises(Conflict, match="singulation-states-v1"), unit_of_work(factory) as s:
+        engine.start_trajectory(s, e.participant_id, task.phase_index)  # type: ignore[arg-type]
+    with unit_of_work(factory) as s:
+        assert _counts(s) == before  # nothing drawn, nothing stored
+        assert engine.get_current_task(s, e.participant_id).kind == "teleop"  # still readable
 
 
 def test_teleop_steps_are_idempotent_and_validated(factory: sessionmaker[Session]) -> None:

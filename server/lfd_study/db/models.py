@@ -35,6 +35,7 @@ from sqlalchemy import (
     Text,
     TypeDecorator,
     UniqueConstraint,
+    text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -149,6 +150,11 @@ class Study(Base):
     protocol_sha256: Mapped[str] = mapped_column(String(64))
     protocol_source: Mapped[str] = mapped_column(Text)
     seed: Mapped[int] = mapped_column(Integer)
+    #: The simulator's initial-state set the study draws from (`sim.STATE_SET_VERSION` at
+    #: creation). Studies from before the column existed drew from v1.
+    state_set_version: Mapped[str] = mapped_column(
+        String(64), server_default=text("'singulation-states-v1'")
+    )
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
     participants: Mapped[list[Participant]] = relationship(back_populates="study", lazy="raise")

@@ -466,6 +466,7 @@ def create_study(
         protocol_sha256=protocol.sha256(),
         protocol_source=source,
         seed=protocol.settings.seed,
+        state_set_version=current_state_set_version(),
     )
     session.add(study)
     session.flush()
@@ -1146,8 +1147,9 @@ def _initial_state(ctx: _Ctx, phase_index: int, slot: int) -> tuple[str, int]:
     one initial state has every participant's paths. Other phases use the participant's
     own stream.
     """
-    from lfd_study.study.world import initial_state_json, world_config
+    from lfd_study.study.world import initial_state_json, require_state_set, world_config
 
+    require_state_set(ctx.study.id, ctx.study.state_set_version)
     config = world_config(ctx.protocol.settings)
     planned = ctx.phase(phase_index)
     if (
@@ -1160,6 +1162,13 @@ def _initial_state(ctx: _Ctx, phase_index: int, slot: int) -> tuple[str, int]:
         return initial_state_json(config, stream, index), index
     index = phase_index * 1000 + slot
     return initial_state_json(config, _stream(ctx), index), index
+
+
+def current_state_set_version() -> str:
+    """The initial-state set this build samples (recorded in every new study)."""
+    from lfd_study.study.world import sampled_state_set
+
+    return sampled_state_set()
 
 
 def start_trajectory(

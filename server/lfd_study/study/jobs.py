@@ -45,6 +45,7 @@ from lfd_study.db.models import (
     JobKind,
     JobStatus,
     Policy,
+    Study,
     Trajectory,
     TrajectoryKind,
     utcnow,
@@ -430,14 +431,18 @@ def load_demos(session: Session, trajectory_ids: list[int]) -> list[DemoTrajecto
     return demos
 
 
-def _settings_for(session: Session, participant_id: int) -> Settings:
-    from lfd_study.study.engine import study_protocol
-
+def _study_of(session: Session, participant_id: int) -> Study:
     participant = repo.get_participant(session, participant_id)
     assert participant is not None
     study = repo.get_study(session, participant.study_id)
     assert study is not None
-    return study_protocol(study).settings
+    return study
+
+
+def _settings_for(session: Session, participant_id: int) -> Settings:
+    from lfd_study.study.engine import study_protocol
+
+    return study_protocol(_study_of(session, participant_id)).settings
 
 
 def write_atomically(
@@ -572,11 +577,13 @@ def run_train_job(ctx: WorkerContext, claim: ClaimedJob, beat: _Heartbeat) -> No
 
 def run_evaluate_job(ctx: WorkerContext, claim: ClaimedJob, beat: _Heartbeat) -> None:
     from lfd_study.study.engine import on_evaluations_recorded
-    from lfd_study.study.world import held_out_state_jsons, world_config
+    from lfd_study.study.world import held_out_state_jsons, require_state_set, world_config
 
     payload = claim.payload
     with unit_of_work(ctx.factory) as session:
         settings = _settings_for(session, payload["participant_id"])
+        study = _study_of(session, payload["participant_id"])
+        require_state_set(study.id, study.state_set_version)
     beat.report({"stage": "evaluating", "states": EVALUATION_SET_SIZE})
     states = held_out_state_jsons(world_config(settings))
     results = ctx.backend.evaluate(

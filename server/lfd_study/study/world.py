@@ -9,9 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from lfd_study.sim.config import ControlBounds, WorldConfig
-from lfd_study.sim.initial_states import held_out_states, training_state
+from lfd_study.sim.initial_states import STATE_SET_VERSION, held_out_states, training_state
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
+from lfd_study.study.errors import Conflict
 from lfd_study.study.protocol import Settings
 
 Control = tuple[float, float]
@@ -32,6 +33,26 @@ def world_config(settings: Settings) -> WorldConfig:
             extension_cm=settings.control_bounds.extension_cm,
         ),
     )
+
+
+def sampled_state_set() -> str:
+    """The version of the initial-state sampler this build runs."""
+    return STATE_SET_VERSION
+
+
+def require_state_set(study_id: int, version: str) -> None:
+    """Refuse to draw states for a study begun on another initial-state set.
+
+    A study's HC and RC data, and its held-out evaluations, must all come from one
+    distribution: a study started by a build with another sampler is finished by that
+    build (its stored data stays readable, analysable and exportable by any).
+    """
+    if version != STATE_SET_VERSION:
+        raise Conflict(
+            f"study {study_id} draws its initial states from {version}, but this build "
+            f"samples {STATE_SET_VERSION}; continue it with the build that started it, or "
+            "start a new study"
+        )
 
 
 def initial_state_json(config: WorldConfig, stream: int, index: int) -> str:
