@@ -151,7 +151,8 @@ def test_fast_policy_from_60_demos_singulates(
     assert learned.success_rate >= 0.5
     assert learned.success_rate >= random.success_rate + 0.4
     assert learned.success_rate >= still.success_rate + 0.4
-    # Measured on states v2: learned 0.73 (seed 1: 0.77), best constant 0.33.
+    # Measured on states v2: learned 0.87, best constant 0.50 (the supervisor's mean
+    # control; the best of the grid alone: 0.33).
     assert learned.success_rate >= best_constant + 0.25
 
     # It learned the state-dependent part of the supervisor, not just its mean control.
