@@ -15,6 +15,7 @@ from lfd_study.sim.geometry import (
 )
 from lfd_study.sim.initial_states import held_out_states, training_states
 from lfd_study.sim.state import SceneState
+from lfd_study.sim.success import is_singulated
 from lfd_study.sim.world import SingulationWorld
 
 
@@ -116,6 +117,28 @@ def test_direct_chipmunk_substeps_equal_space_step(
     assert reference == fast
     # The pile was touched, so contacts were part of the comparison.
     assert reference[-1].objects != initial_state.objects
+
+
+def test_state_reads_equal_pymunk_properties(
+    config: WorldConfig, initial_state: SceneState
+) -> None:
+    """`state()` reads chipmunk directly; the values are pymunk's own, bit for bit."""
+    world = SingulationWorld(config)
+    world.reset_to(initial_state)
+    for control in np.random.default_rng(2).uniform(-1, 1, (30, 2)):
+        world.step(control)
+    state = world.state()
+    bodies = [b for b in world.space.bodies if b.body_type == pymunk.Body.DYNAMIC]
+    objects, gripper = bodies[:-1], bodies[-1]  # objects first, then the tip (reset_to)
+    assert len(objects) == len(state.objects)
+    for body, obj in zip(objects, state.objects, strict=True):
+        assert obj.position == tuple(body.position)
+        assert obj.velocity == tuple(body.velocity)
+        assert obj.angle == body.angle
+        assert obj.angular_velocity == body.angular_velocity
+    assert state.robot.gripper_position == tuple(gripper.position)
+    assert state.robot.gripper_velocity == tuple(gripper.velocity)
+    assert world.is_success() == is_singulated(state, config)
 
 
 def _deepest_overlap(config: WorldConfig, state: SceneState) -> float:

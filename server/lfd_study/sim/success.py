@@ -28,12 +28,15 @@ def singulated_objects(state: SceneState, config: WorldConfig) -> list[int]:
 
 
 def is_singulated_centers(centers: Sequence[tuple[float, float]], distance: float) -> bool:
-    """The predicate on bare centres (squared distances: no sqrt in the hot loop)."""
+    """The predicate on bare centres (squared distances, plain loops: the hot loop)."""
     limit = distance * distance
     for i, (xi, yi) in enumerate(centers):
-        if all(
-            (xi - xj) ** 2 + (yi - yj) ** 2 >= limit for j, (xj, yj) in enumerate(centers) if j != i
-        ):
+        for j, (xj, yj) in enumerate(centers):
+            if j != i:
+                dx, dy = xi - xj, yi - yj
+                if dx * dx + dy * dy < limit:
+                    break
+        else:
             return True
     return False
 

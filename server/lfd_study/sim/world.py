@@ -212,27 +212,24 @@ class SingulationWorld:
     def state(self) -> SceneState:
         """The current state (a fresh, immutable snapshot).
 
-        Positions and velocities are pymunk `Vec2d`s, which are `(x, y)` tuples: equal to
-        and serialised like the plain tuples a state read from JSON holds.
+        Poses and twists are read from chipmunk directly (`Body.position` and friends wrap
+        the same calls in a `Vec2d` each, a third of this method's cost at 4 objects); a
+        test compares them with the public properties.
         """
         self._require_ready()
-        objects = tuple(
-            ObjectState(
-                vertices=vertices,
-                position=body.position,
-                angle=body.angle,
-                velocity=body.velocity,
-                angular_velocity=body.angular_velocity,
+        position, velocity = _chipmunk.cpBodyGetPosition, _chipmunk.cpBodyGetVelocity
+        angle, spin = _chipmunk.cpBodyGetAngle, _chipmunk.cpBodyGetAngularVelocity
+        objects = []
+        for body, vertices in self._objects:
+            handle = body._body
+            p, v = position(handle), velocity(handle)
+            objects.append(
+                ObjectState(vertices, (p.x, p.y), angle(handle), (v.x, v.y), spin(handle))
             )
-            for body, vertices in self._objects
-        )
-        robot = RobotState(
-            rotation=self._rotation,
-            extension=self._extension,
-            gripper_position=self._gripper.position,
-            gripper_velocity=self._gripper.velocity,
-        )
-        return SceneState(step=self._step, robot=robot, objects=objects)
+        gripper = self._gripper._body
+        p, v = position(gripper), velocity(gripper)
+        robot = RobotState(self._rotation, self._extension, (p.x, p.y), (v.x, v.y))
+        return SceneState(step=self._step, robot=robot, objects=tuple(objects))
 
     @property
     def step_count(self) -> int:
@@ -251,7 +248,8 @@ class SingulationWorld:
 
     def is_success(self) -> bool:
         """Whether some object is singulated now."""
-        centers = [(body.position.x, body.position.y) for body, _ in self._objects]
+        position = _chipmunk.cpBodyGetPosition
+        centers = [(p.x, p.y) for p in (position(body._body) for body, _ in self._objects)]
         return is_singulated_centers(centers, self.config.success_distance_cm)
 
     @property
