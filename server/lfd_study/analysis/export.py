@@ -14,14 +14,11 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import datetime as dt
 import enum
 import json
-import os
 import sqlite3
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +27,7 @@ from typing import Any
 from sqlalchemy import Select, create_engine, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from lfd_study.analysis.atomic import atomic_open, atomic_path
 from lfd_study.db.models import (
     AuditEvent,
     Base,
@@ -269,25 +267,6 @@ COLUMN_NOTES = {
 }
 
 
-def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "w") -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(
-            fd,
-            mode,
-            newline="" if "b" not in mode else None,
-            encoding="utf-8" if "b" not in mode else None,
-        ) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def _rows(session: Session, table: TableExport, study_id: int) -> Iterator[dict[str, Any]]:
     result = session.execute(table.query(study_id).execution_options(yield_per=2000))
     for row in result:
@@ -350,7 +329,8 @@ def export_study(factory: sessionmaker[Session], study_id: int, out_dir: Path) -
                 for record in _rows(session, table, study_id):
                     writer.writerow({k: guard_cell(record.get(k)) for k in header})
 
-            _atomic_write(path, write)
+            with atomic_open(path) as fh:
+                write(fh)
             written.append(path)
             columns = {c.name: c for c in table.model.__table__.columns}
             for name in header:
@@ -383,7 +363,8 @@ def export_study(factory: sessionmaker[Session], study_id: int, out_dir: Path) -
                 writer.writerow({k: guard_cell(r[k]) for k in res_header})
 
         path = out_dir / "results.csv"
-        _atomic_write(path, write_results)
+        with atomic_open(path) as fh:
+            write_results(fh)
         written.append(path)
         for name in res_header:
             dictionary.append(
@@ -409,7 +390,8 @@ def export_study(factory: sessionmaker[Session], study_id: int, out_dir: Path) -
             writer.writerow({k: guard_cell(v) for k, v in entry.items()})
 
     path = out_dir / "data_dictionary.csv"
-    _atomic_write(path, write_dictionary)
+    with atomic_open(path) as fh:
+        write_dictionary(fh)
     written.append(path)
     copy = out_dir / "study.sqlite3"
     if bind_url.get_backend_name() == "sqlite" and bind_url.database:
@@ -463,27 +445,8 @@ def _scrub(conn: sqlite3.Connection, study_id: int) -> None:
     conn.execute("VACUUM")
 
 
-@contextlib.contextmanager
-def _atomic_file(dest: Path) -> Iterator[str]:
-    """A temporary path next to `dest`, fsynced and renamed onto it if the block succeeds.
-
-    A reader therefore sees the old file or the complete new one, never a partial copy.
-    """
-    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        yield tmp
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, dest)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def _sqlite_backup_copy(source: Path, study_id: int, dest: Path) -> None:
-    with _atomic_file(dest) as tmp:
+    with atomic_path(dest) as tmp:
         src = sqlite3.connect(source)
         dst = sqlite3.connect(tmp)
         try:
@@ -496,7 +459,7 @@ def _sqlite_backup_copy(source: Path, study_id: int, dest: Path) -> None:
 
 
 def _sqlite_rebuilt_copy(factory: sessionmaker[Session], study_id: int, dest: Path) -> None:
-    with _atomic_file(dest) as tmp:
+    with atomic_path(dest) as tmp:
         target = create_engine(f"sqlite:///{tmp}")
         tables = [t.model.__table__ for t in TABLES]
         Base.metadata.create_all(target, tables=tables)

@@ -9,7 +9,6 @@ image; SVG ids and dates are pinned so that the same study gives byte-identical 
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from lfd_study.analysis.atomic import atomic_open
 from lfd_study.analysis.compute import (
     NASA_TLX,
     AnalysisResult,
@@ -47,13 +47,9 @@ def save(figure: Figure, out_dir: Path, stem: str) -> list[Path]:
     with mpl.rc_context({"svg.hashsalt": "lfd-study", "svg.fonttype": "path"}):
         for fmt in FORMATS:
             target = out_dir / f"{stem}.{fmt}"
-            temporary = out_dir / f".{stem}.{fmt}.tmp"
             metadata = {"Date": None} if fmt == "svg" else {"Software": None}
-            with temporary.open("wb") as handle:
+            with atomic_open(target, "wb") as handle:
                 figure.savefig(handle, format=fmt, dpi=DPI, metadata=metadata)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(temporary, target)
             written.append(target)
     return written
 

@@ -14,7 +14,6 @@ import html
 import io
 import json
 import math
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from lfd_study.analysis import figures
+from lfd_study.analysis.atomic import atomic_open
 from lfd_study.analysis.compute import AnalysisResult, QuestionnaireItem, compute_analysis
 from lfd_study.analysis.inputs import AnalysisInput
 from lfd_study.analysis.statistics import PairedComparison, PearsonResult, Summary
@@ -61,12 +61,8 @@ class ReportFiles:
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    with temporary.open("w", encoding="utf-8", newline="") as handle:
+    with atomic_open(path) as handle:
         handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(temporary, path)
 
 
 def _csv_cell(value: Cell) -> str:
