@@ -66,7 +66,6 @@ import math
 import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 from typing import Protocol as TypingProtocol
 
@@ -300,42 +299,49 @@ def canonical_json(value: Any) -> str:
         raise InvalidInput(f"not JSON-serialisable without NaN/Infinity: {exc}") from exc
 
 
-@lru_cache(maxsize=64)
-def _protocol_for(sha: str, snapshot_json: str) -> Protocol:
-    return protocol_from_snapshot(json.loads(snapshot_json))
+@dataclass
+class _ParsedProtocol:
+    """A study's protocol parsed once, with the phase plan of every block order asked for."""
+
+    protocol: Protocol
+    plans: dict[tuple[str, ...], tuple[PlannedPhase, ...]] = field(default_factory=dict)
+
+    def plan(self, order: tuple[str, ...]) -> tuple[PlannedPhase, ...]:
+        plan = self.plans.get(order)
+        if plan is None:
+            plan = self.plans[order] = tuple(self.protocol.plan(order))
+        return plan
 
 
 #: Parsed protocols by the SHA-256 of their canonical snapshot. The snapshot of a study is
 #: written once, with its hash, so the hash alone names it; without this, every step batch
 #: re-serialised the whole snapshot just to look its parse up (on the database thread,
 #: competing with live sockets for the interpreter).
-_PROTOCOLS_BY_SHA: dict[str, Protocol] = {}
+_PARSED_BY_SHA: dict[str, _ParsedProtocol] = {}
 _MAX_CACHED_PROTOCOLS = 64
+
+
+def _parsed(study: Study) -> _ParsedProtocol:
+    parsed = _PARSED_BY_SHA.get(study.protocol_sha256)
+    if parsed is None:
+        parsed = _ParsedProtocol(protocol_from_snapshot(study.protocol_snapshot))
+        if parsed.protocol.sha256() != study.protocol_sha256:
+            # A snapshot that does not match its hash is served, never cached by it.
+            return parsed
+        if len(_PARSED_BY_SHA) >= _MAX_CACHED_PROTOCOLS:
+            _PARSED_BY_SHA.pop(next(iter(_PARSED_BY_SHA)))
+        _PARSED_BY_SHA[study.protocol_sha256] = parsed
+    return parsed
 
 
 def study_protocol(study: Study) -> Protocol:
     """The study's protocol, parsed once per process (checked against its stored hash)."""
-    protocol = _PROTOCOLS_BY_SHA.get(study.protocol_sha256)
-    if protocol is None:
-        protocol = _protocol_for(study.protocol_sha256, canonical_json(study.protocol_snapshot))
-        if protocol.sha256() != study.protocol_sha256:
-            # A snapshot that does not match its hash is served, never cached by it.
-            return protocol
-        if len(_PROTOCOLS_BY_SHA) >= _MAX_CACHED_PROTOCOLS:
-            _PROTOCOLS_BY_SHA.pop(next(iter(_PROTOCOLS_BY_SHA)))
-        _PROTOCOLS_BY_SHA[study.protocol_sha256] = protocol
-    return protocol
+    return _parsed(study).protocol
 
 
-@lru_cache(maxsize=256)
-def _plan_by_sha(sha: str, order: tuple[str, ...]) -> tuple[PlannedPhase, ...]:
-    return tuple(_PROTOCOLS_BY_SHA[sha].plan(order))
-
-
-def _plan(study: Study, protocol: Protocol, order: tuple[str, ...]) -> tuple[PlannedPhase, ...]:
-    if _PROTOCOLS_BY_SHA.get(study.protocol_sha256) is protocol:
-        return _plan_by_sha(study.protocol_sha256, order)
-    return tuple(protocol.plan(order))
+def study_plan(study: Study, order: Sequence[str]) -> tuple[PlannedPhase, ...]:
+    """The phases a participant with block order `order` goes through (cached)."""
+    return _parsed(study).plan(tuple(order))
 
 
 def audit(
@@ -407,9 +413,8 @@ def _ctx(session: Session, participant: Participant) -> _Ctx:
         raise NotFound(f"study {participant.study_id} does not exist")
     assignment = repo.current_order(session, participant.id)
     order = list(assignment.block_order) if assignment else []
-    protocol = study_protocol(study)
-    plan = _plan(study, protocol, tuple(order))
-    return _Ctx(study, participant, protocol, order, plan)
+    parsed = _parsed(study)
+    return _Ctx(study, participant, parsed.protocol, order, parsed.plan(tuple(order)))
 
 
 def _require_active(participant: Participant) -> None:
@@ -458,6 +463,8 @@ def create_study(
     actor: str = SYSTEM,
 ) -> Study:
     """Freeze `protocol` (validated snapshot + SHA-256 + source text) into a new study."""
+    from lfd_study.study.world import sampled_state_set
+
     study = Study(
         name=name or protocol.title,
         protocol_name=protocol.name,
@@ -466,7 +473,7 @@ def create_study(
         protocol_sha256=protocol.sha256(),
         protocol_source=source,
         seed=protocol.settings.seed,
-        state_set_version=current_state_set_version(),
+        state_set_version=sampled_state_set(),
     )
     session.add(study)
     session.flush()
@@ -1162,13 +1169,6 @@ def _initial_state(ctx: _Ctx, phase_index: int, slot: int) -> tuple[str, int]:
         return initial_state_json(config, stream, index), index
     index = phase_index * 1000 + slot
     return initial_state_json(config, _stream(ctx), index), index
-
-
-def current_state_set_version() -> str:
-    """The initial-state set this build samples (recorded in every new study)."""
-    from lfd_study.study.world import sampled_state_set
-
-    return sampled_state_set()
 
 
 def start_trajectory(

@@ -277,7 +277,7 @@ def _job_out(job: Job) -> JobOut:
 def _plan(session: Session, study: Study, participant_id: int) -> list[PlannedPhase]:
     order = study_repo.current_order(session, participant_id)
     blocks = [str(b) for b in order.block_order] if order else []
-    return engine.study_protocol(study).plan(blocks)
+    return list(engine.study_plan(study, blocks))
 
 
 def _progress(
