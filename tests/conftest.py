@@ -74,13 +74,20 @@ def _copy_sqlite(src: Path, dst: Path) -> None:
     target.close()
 
 
+@pytest.fixture
+def sqlite_url(sqlite_template: Path, tmp_path: Path) -> str:
+    """A migrated, empty SQLite store of this test's own (a copy of the session template)."""
+    path = tmp_path / "study.sqlite3"
+    _copy_sqlite(sqlite_template, path)
+    return f"sqlite:///{path}"
+
+
 @pytest.fixture(params=BACKENDS)
 def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
     """A migrated, empty database of each backend."""
     if request.param == "sqlite":
-        path = tmp_path / "study.sqlite3"
-        _copy_sqlite(request.getfixturevalue("sqlite_template"), path)
-        return f"sqlite:///{path}"
+        sqlite: str = request.getfixturevalue("sqlite_url")
+        return sqlite
     url: str = request.getfixturevalue("postgres_url")
     eng = create_engine(url)
     with eng.begin() as conn:

@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
 import uvicorn
@@ -25,6 +26,7 @@ from lfd_study.study.protocol import load_protocol
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PILOT = REPO_ROOT / "study_protocols" / "pilot.yaml"
+FRONTEND_DIST = REPO_ROOT / "frontend" / "dist"
 
 
 @dataclass
@@ -53,6 +55,28 @@ def free_port() -> int:
         return port
 
 
+def start_uvicorn(app: Any, port: int, **options: Any) -> tuple[uvicorn.Server, threading.Thread]:
+    """uvicorn serving `app` on 127.0.0.1:`port` from a daemon thread, once it is up."""
+    config = uvicorn.Config(
+        app, host="127.0.0.1", port=port, log_level="warning", lifespan="on", **options
+    )
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the test server did not start")
+        time.sleep(0.02)
+    return server, thread
+
+
+def stop_uvicorn(server: uvicorn.Server, thread: threading.Thread) -> None:
+    """Shut down as SIGTERM would (graceful: in-flight work is committed)."""
+    server.should_exit = True
+    thread.join(timeout=15)
+
+
 @contextlib.contextmanager
 def live_server(
     db_url: str,
@@ -76,29 +100,13 @@ def live_server(
         database_url=db_url,
         learning_backend="feature_ridge",
         policy_dir=policy_dir,
-        frontend_dist=frontend_dist or (REPO_ROOT / "frontend" / "dist"),
+        frontend_dist=frontend_dist or FRONTEND_DIST,
         commit_interval_s=0.1,
     )
     running: dict[str, tuple[uvicorn.Server, threading.Thread]] = {}
 
     def start() -> None:
-        config = uvicorn.Config(
-            create_app(settings),
-            host="127.0.0.1",
-            port=port,
-            log_level="warning",
-            ws_max_size=1 << 20,
-            lifespan="on",
-        )
-        server = uvicorn.Server(config)
-        thread = threading.Thread(target=server.run, daemon=True)
-        thread.start()
-        deadline = time.monotonic() + 20
-        while not server.started:
-            if time.monotonic() > deadline or not thread.is_alive():
-                raise RuntimeError("the test server did not start")
-            time.sleep(0.02)
-        running["server"] = (server, thread)
+        running["server"] = start_uvicorn(create_app(settings), port, ws_max_size=1 << 20)
 
     start()
     ctx = WorkerContext(factory, load_backend("feature_ridge"), policy_dir)
@@ -109,9 +117,7 @@ def live_server(
     def stop() -> None:
         """Shut the server down as SIGTERM would (graceful: in-flight work is committed)."""
         if "server" in running:
-            server, thread = running.pop("server")
-            server.should_exit = True
-            thread.join(timeout=15)
+            stop_uvicorn(*running.pop("server"))
 
     def restart() -> None:
         """A server restart on the same port and database (clients reconnect by themselves)."""

@@ -246,17 +246,13 @@ def test_disabled_account_loses_access(admin_env: AdminEnv) -> None:
         assert client.get("/api/admin/studies").status_code == 401
 
 
-def test_create_user_cli(sqlite_template: Path, tmp_path: Path) -> None:
+def test_create_user_cli(sqlite_url: str) -> None:
     from typer.testing import CliRunner
 
     from lfd_study.cli.main import app as cli
 
-    path = tmp_path / "cli.sqlite3"
-    with sqlite3.connect(sqlite_template) as src, sqlite3.connect(path) as dst:
-        src.backup(dst)
-    src.close()
-    dst.close()
-    url = f"sqlite:///{path}"
+    url = sqlite_url
+    path = url.removeprefix("sqlite:///")
     runner = CliRunner()
     args = ["admin", "create-user", "bob", "--password-stdin", "--database-url", url]
     r = runner.invoke(cli, args, input="a long enough password\n")

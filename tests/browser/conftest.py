@@ -1,14 +1,13 @@
 from __future__ import annotations
 
 import shutil
-import sqlite3
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from playwright.sync_api import Browser, sync_playwright
 
-from api.live import REPO_ROOT, LiveServer, live_server
+from api.live import FRONTEND_DIST, LiveServer, live_server
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -19,11 +18,13 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-DIST = REPO_ROOT / "frontend" / "dist"
+DIST = FRONTEND_DIST
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
+    """Chromium for one test module: Playwright's sync API keeps an event loop running
+    while it is open, which a later module's `asyncio.run` would trip over."""
     if not Path(CHROMIUM).exists() and shutil.which("chromium") is None:
         pytest.skip("Debian's chromium is not installed (.ci/run installs it)")
     with sync_playwright() as p:
@@ -33,14 +34,9 @@ def browser() -> Iterator[Browser]:
 
 
 @pytest.fixture
-def browser_server(sqlite_template: Path, tmp_path: Path) -> Iterator[LiveServer]:
+def browser_server(sqlite_url: str, policy_dir: Path) -> Iterator[LiveServer]:
     assert (DIST / "index.html").is_file(), (
         "build the frontend first: cd frontend && npm ci && npm run build"
     )
-    db = tmp_path / "study.sqlite3"
-    with sqlite3.connect(sqlite_template) as src, sqlite3.connect(db) as dst:
-        src.backup(dst)
-    policies = tmp_path / "policies"
-    policies.mkdir()
-    with live_server(f"sqlite:///{db}", policies, participants=2) as live:
+    with live_server(sqlite_url, policy_dir, participants=2) as live:
         yield live

@@ -9,8 +9,6 @@ downloads the CSV export, and the audit log records it.
 
 from __future__ import annotations
 
-import socket
-import sqlite3
 import threading
 import time
 import zipfile
@@ -20,10 +18,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import uvicorn
 from argon2 import PasswordHasher
+from playwright.sync_api import Browser, expect
 from sqlalchemy.orm import Session, sessionmaker
 
+from api.live import FRONTEND_DIST, free_port, start_uvicorn, stop_uvicorn
 from lfd_study.api.admin import auth
 from lfd_study.api.app import create_app
 from lfd_study.api.settings import ApiSettings
@@ -37,22 +36,9 @@ from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticip
 
 pytestmark = pytest.mark.browser
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DIST = REPO_ROOT / "frontend" / "dist"
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 PASSWORD = "correct horse battery staple"
 #: Tasks each synthetic participant does (~0.4 s each here): consent to the first HC demos.
 TASKS_PER_PARTICIPANT = 22
-
-playwright_sync = pytest.importorskip("playwright.sync_api")
 
 
 @dataclass
@@ -61,48 +47,22 @@ class Server:
     factory: sessionmaker[Session]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 @pytest.fixture
-def server(
-    sqlite_template: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> Iterator[Server]:
-    if not (DIST / "admin.html").is_file():
+def server(sqlite_url: str, monkeypatch: pytest.MonkeyPatch) -> Iterator[Server]:
+    if not (FRONTEND_DIST / "admin.html").is_file():
         pytest.skip("frontend not built (make frontend)")
-    if not CHROMIUM.exists():
-        pytest.skip("Debian chromium is not installed")
     monkeypatch.setattr(auth, "_hasher", PasswordHasher(time_cost=1, memory_cost=1024))
-    path = tmp_path / "dashboard.sqlite3"
-    with sqlite3.connect(sqlite_template) as src, sqlite3.connect(path) as dst:
-        src.backup(dst)
-    src.close()
-    dst.close()
-    url = f"sqlite:///{path}"
-    db = make_engine(url)
+    db = make_engine(sqlite_url)
     factory = make_session_factory(db)
     with unit_of_work(factory) as s:
         auth.create_account(s, "alice", PASSWORD)
-    port = _free_port()
-    app = create_app(ApiSettings(database_url=url, frontend_dist=DIST))
-    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
-    uv = uvicorn.Server(config)
-    thread = threading.Thread(target=uv.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not uv.started:
-        assert thread.is_alive(), "server thread died"
-        assert time.monotonic() < deadline, "server did not start"
-        time.sleep(0.02)
+    port = free_port()
+    app = create_app(ApiSettings(database_url=sqlite_url, frontend_dist=FRONTEND_DIST))
+    running = start_uvicorn(app, port)
     try:
         yield Server(f"http://127.0.0.1:{port}", factory)
     finally:
-        uv.should_exit = True
-        thread.join(timeout=15)
+        stop_uvicorn(*running)
         db.dispose()
 
 
@@ -132,121 +92,115 @@ def _demos(text: str) -> int:
     return int(text.split("HC")[1].split("·")[0])
 
 
-def test_experimenter_runs_a_study_from_the_dashboard(server: Server, tmp_path: Path) -> None:
-    sync_playwright = playwright_sync.sync_playwright
-    expect = playwright_sync.expect
+def test_experimenter_runs_a_study_from_the_dashboard(
+    server: Server, browser: Browser, tmp_path: Path
+) -> None:
     stop = threading.Event()
     driver: threading.Thread | None = None
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            context = browser.new_context(
-                accept_downloads=True, viewport={"width": 1366, "height": 900}
-            )
-            page = context.new_page()
-            errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
+    context = browser.new_context(accept_downloads=True, viewport={"width": 1366, "height": 900})
+    try:
+        page = context.new_page()
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
 
-            # Log in (a wrong password first: the error is shown in place).
-            page.goto(f"{server.base_url}/admin")
-            page.fill("#login-username", "alice")
-            page.fill("#login-password", "not the password")
-            page.click("button[type=submit]")
-            expect(page.get_by_test_id("login-error")).to_contain_text("wrong username or password")
-            page.fill("#login-password", PASSWORD)
-            page.click("button[type=submit]")
-            expect(page.get_by_test_id("username")).to_have_text("alice")
+        # Log in (a wrong password first: the error is shown in place).
+        page.goto(f"{server.base_url}/admin")
+        page.fill("#login-username", "alice")
+        page.fill("#login-password", "not the password")
+        page.click("button[type=submit]")
+        expect(page.get_by_test_id("login-error")).to_contain_text("wrong username or password")
+        page.fill("#login-password", PASSWORD)
+        page.click("button[type=submit]")
+        expect(page.get_by_test_id("username")).to_have_text("alice")
 
-            # An invalid upload: its problems are listed with file and field.
-            bad = tmp_path / "broken.yaml"
-            bad.write_text(
-                "name: broken\nversion: '1'\ntitle: t\nsettings: {horizon: 0}\nphases: []\n"
-            )
-            page.set_input_files("#protocol-upload", str(bad))
-            page.click("#create-from-upload")
-            problems = page.get_by_test_id("protocol-errors")
-            expect(problems).to_contain_text("broken.yaml")
-            expect(problems).to_contain_text("settings.horizon")
+        # An invalid upload: its problems are listed with file and field.
+        bad = tmp_path / "broken.yaml"
+        bad.write_text("name: broken\nversion: '1'\ntitle: t\nsettings: {horizon: 0}\nphases: []\n")
+        page.set_input_files("#protocol-upload", str(bad))
+        page.click("#create-from-upload")
+        problems = page.get_by_test_id("protocol-errors")
+        expect(problems).to_contain_text("broken.yaml")
+        expect(problems).to_contain_text("settings.horizon")
 
-            # Create the paper's study from the shipped protocol.
-            page.select_option("#protocol-file", "laskey2017_singulation.yaml")
-            page.click("#create-from-library")
-            expect(page.get_by_test_id("study-title")).to_contain_text("singulate")
-            study_id = int(page.url.split("#/study/")[1].split("/")[0])
+        # Create the paper's study from the shipped protocol.
+        page.select_option("#protocol-file", "laskey2017_singulation.yaml")
+        page.click("#create-from-library")
+        expect(page.get_by_test_id("study-title")).to_contain_text("singulate")
+        study_id = int(page.url.split("#/study/")[1].split("/")[0])
 
-            # Enrol two: links and QR codes to print.
-            page.click("[data-tab=enrol]")
-            page.fill("#enrol-n", "2")
-            page.click("#enrol-button")
-            tickets = page.get_by_test_id("ticket")
-            expect(tickets).to_have_count(2)
-            links = [t.inner_text() for t in page.get_by_test_id("link").all()]
-            assert all("/p/" in link for link in links)
-            assert page.locator("img.qr").count() == 2
+        # Enrol two: links and QR codes to print.
+        page.click("[data-tab=enrol]")
+        page.fill("#enrol-n", "2")
+        page.click("#enrol-button")
+        tickets = page.get_by_test_id("ticket")
+        expect(tickets).to_have_count(2)
+        links = [t.inner_text() for t in page.get_by_test_id("link").all()]
+        assert all("/p/" in link for link in links)
+        assert page.locator("img.qr").count() == 2
 
-            page.click("[data-tab=counterbalancing]")
-            cb = page.get_by_test_id("counterbalancing")
-            expect(cb).to_contain_text("hc_block → rc_block")
-            expect(cb).to_contain_text("rc_block → hc_block")
+        page.click("[data-tab=counterbalancing]")
+        cb = page.get_by_test_id("counterbalancing")
+        expect(cb).to_contain_text("hc_block → rc_block")
+        expect(cb).to_contain_text("rc_block → hc_block")
 
-            # Progress, then synthetic participants take part: the table follows by itself.
-            page.click("[data-tab=progress]")
-            expect(page.get_by_test_id("progress")).to_contain_text("P002")
-            expect(page.get_by_test_id("progress")).to_contain_text("consent")
-            driver = threading.Thread(target=_drive, args=(server.factory, study_id, stop))
-            driver.start()
-            p1 = page.get_by_test_id("demos-P001")
-            expect(p1).not_to_have_text("HC 0 · RC 0", timeout=60_000)
-            first = _demos(p1.inner_text())
-            deadline = time.monotonic() + 60
-            while _demos(p1.inner_text()) <= first and driver.is_alive():
-                assert time.monotonic() < deadline, "progress did not update"
-                time.sleep(0.3)
-            expect(page.get_by_test_id("progress")).to_contain_text("initial_hc")
+        # Progress, then synthetic participants take part: the table follows by itself.
+        page.click("[data-tab=progress]")
+        expect(page.get_by_test_id("progress")).to_contain_text("P002")
+        expect(page.get_by_test_id("progress")).to_contain_text("consent")
+        driver = threading.Thread(target=_drive, args=(server.factory, study_id, stop))
+        driver.start()
+        p1 = page.get_by_test_id("demos-P001")
+        expect(p1).not_to_have_text("HC 0 · RC 0", timeout=60_000)
+        first = _demos(p1.inner_text())
+        deadline = time.monotonic() + 60
+        while _demos(p1.inner_text()) <= first and driver.is_alive():
+            assert time.monotonic() < deadline, "progress did not update"
+            time.sleep(0.3)
+        expect(page.get_by_test_id("progress")).to_contain_text("initial_hc")
 
-            # A participant's page: the live view follows their committed steps.
-            page.click("text=P001")
-            expect(page.get_by_test_id("live-info")).to_contain_text("trajectory", timeout=20_000)
-            expect(page.get_by_test_id("trajectories")).to_contain_text("hc_demo")
-            demo_row = page.get_by_test_id("trajectories").locator("tr", has_text="hc_demo").first
-            demo_row.locator("[data-replay]").click()
-            expect(page.get_by_test_id("replay-info")).to_contain_text("t = 0")
-            page.get_by_test_id("replay").get_by_role("button", name="Play", exact=True).click()
-            expect(page.get_by_test_id("replay-info")).not_to_contain_text("t = 0 ")
+        # A participant's page: the live view follows their committed steps.
+        page.click("text=P001")
+        expect(page.get_by_test_id("live-info")).to_contain_text("trajectory", timeout=20_000)
+        expect(page.get_by_test_id("trajectories")).to_contain_text("hc_demo")
+        demo_row = page.get_by_test_id("trajectories").locator("tr", has_text="hc_demo").first
+        demo_row.locator("[data-replay]").click()
+        expect(page.get_by_test_id("replay-info")).to_contain_text("t = 0")
+        page.get_by_test_id("replay").get_by_role("button", name="Play", exact=True).click()
+        expect(page.get_by_test_id("replay-info")).not_to_contain_text("t = 0 ")
 
-            driver.join(timeout=120)
-            assert not driver.is_alive()
+        driver.join(timeout=120)
+        assert not driver.is_alive()
 
-            # The analysis, and the export download.
-            page.goto(f"{server.base_url}/admin#/study/{study_id}/analysis")
-            expect(page.get_by_test_id("analysis-participants")).to_contain_text("2 participants")
-            expect(
-                page.get_by_test_id("success-table").or_(page.get_by_test_id("no-success"))
-            ).to_be_visible()
-            figure = page.locator("img[data-figure=fig5_success_vs_demos]")
-            expect(figure).to_be_visible()
-            figure_loaded = "(img) => img.complete && img.naturalWidth > 0"
-            page.wait_for_function(
-                f"() => ({figure_loaded})(document.querySelector('img[data-figure]'))"
-            )
+        # The analysis, and the export download.
+        page.goto(f"{server.base_url}/admin#/study/{study_id}/analysis")
+        expect(page.get_by_test_id("analysis-participants")).to_contain_text("2 participants")
+        expect(
+            page.get_by_test_id("success-table").or_(page.get_by_test_id("no-success"))
+        ).to_be_visible()
+        figure = page.locator("img[data-figure=fig5_success_vs_demos]")
+        expect(figure).to_be_visible()
+        figure_loaded = "(img) => img.complete && img.naturalWidth > 0"
+        page.wait_for_function(
+            f"() => ({figure_loaded})(document.querySelector('img[data-figure]'))"
+        )
 
-            page.click("[data-tab=exports]")
-            with page.expect_download() as info:
-                page.get_by_test_id("export-csv").click()
-            saved = tmp_path / "export.zip"
-            info.value.save_as(saved)
-            with zipfile.ZipFile(saved) as zf:
-                names = {Path(n).name for n in zf.namelist()}
-            assert {"data_dictionary.csv", "trajectories.csv", "steps.csv"} <= names
+        page.click("[data-tab=exports]")
+        with page.expect_download() as info:
+            page.get_by_test_id("export-csv").click()
+        saved = tmp_path / "export.zip"
+        info.value.save_as(saved)
+        with zipfile.ZipFile(saved) as zf:
+            names = {Path(n).name for n in zf.namelist()}
+        assert {"data_dictionary.csv", "trajectories.csv", "steps.csv"} <= names
 
-            page.click("[data-tab=audit]")
-            expect(page.get_by_test_id("audit").first).to_contain_text("export.csv")
-            assert errors == []
-        finally:
-            stop.set()
-            if driver is not None:
-                driver.join(timeout=60)
-            browser.close()
+        page.click("[data-tab=audit]")
+        expect(page.get_by_test_id("audit").first).to_contain_text("export.csv")
+        assert errors == []
+    finally:
+        stop.set()
+        if driver is not None:
+            driver.join(timeout=60)
+        context.close()
     with server.factory() as s:
         actions = {a for (a,) in s.query(AuditEvent.action).filter_by(study_id=study_id)}
     assert {"study.create", "participant.enrol", "export.csv"} <= actions
