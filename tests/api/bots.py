@@ -10,6 +10,7 @@ from typing import Any
 import httpx
 from websockets.sync.client import ClientConnection, connect
 
+from api.live import LiveServer
 from lfd_study.api.ws.protocol import SUBPROTOCOL, Frame, decode_frame
 
 KEYBOARD = {
@@ -134,3 +135,18 @@ def label_rollout(c: httpx.Client) -> dict[str, Any]:
     done = c.post(f"/api/participant/rollouts/{rollout['trajectory_id']}/finish")
     assert done.status_code == 200, done.text
     return dict(rollout)
+
+
+def to_teleop(server: LiveServer, token: str) -> httpx.Client:
+    """Walk a participant to their first demonstration."""
+    c = server.client(token)
+    s = state(c)
+    c.post(
+        "/api/participant/consent",
+        json={"phase_index": 0, "version": s["task"]["version"], "agree": True},
+    )
+    c.post("/api/participant/advance", json={"phase_index": 1}).raise_for_status()
+    c.get("/api/participant/watch").raise_for_status()
+    s = c.post("/api/participant/advance", json={"phase_index": 2}).json()
+    assert s["task"]["kind"] == "teleop", s
+    return c

@@ -6,9 +6,9 @@ import pytest
 from sqlalchemy import select
 from websockets.exceptions import ConnectionClosed
 
-from api.bots import command, open_socket, start
+from api.bots import command, open_socket, start, to_teleop
 from api.live import LiveServer
-from api.test_ws_bad_input import drain, to_teleop
+from api.test_ws_bad_input import drain
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Step
 

@@ -12,17 +12,9 @@ from api.test_ws_bad_input import snapshot
 
 def to_label(server: LiveServer, token: str) -> tuple[Any, dict[str, Any]]:
     """Walk to the practice labelling phase with the bot and return the rollout."""
-    from api.bots import drive, open_socket, start
+    from api.bots import drive, open_socket, start, to_teleop
 
-    c = server.client(token)
-    s = state(c)
-    c.post(
-        "/api/participant/consent",
-        json={"phase_index": 0, "version": s["task"]["version"], "agree": True},
-    )
-    c.post("/api/participant/advance", json={"phase_index": 1}).raise_for_status()
-    c.get("/api/participant/watch").raise_for_status()
-    c.post("/api/participant/advance", json={"phase_index": 2}).raise_for_status()
+    c = to_teleop(server, token)
     with open_socket(server.ws_url, token) as ws:
         drive(ws, start(ws))
     s = state(c)

@@ -11,24 +11,10 @@ from sqlalchemy import select
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import ClientConnection, connect
 
-from api.bots import Episode, command, open_socket, receive_until, start, state
+from api.bots import Episode, command, open_socket, receive_until, start, to_teleop
 from api.live import LiveServer
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Label, Step, Trajectory
-
-
-def to_teleop(server: LiveServer, token: str) -> None:
-    """Walk a participant to their first demonstration."""
-    c = server.client(token)
-    s = state(c)
-    c.post(
-        "/api/participant/consent",
-        json={"phase_index": 0, "version": s["task"]["version"], "agree": True},
-    )
-    c.post("/api/participant/advance", json={"phase_index": 1}).raise_for_status()
-    c.get("/api/participant/watch").raise_for_status()
-    s = c.post("/api/participant/advance", json={"phase_index": 2}).json()
-    assert s["task"]["kind"] == "teleop", s
 
 
 def snapshot(server: LiveServer) -> list[Any]:
