@@ -68,6 +68,18 @@ def wait_page(page: Page, kinds: tuple[str, ...], timeout_s: float = 60) -> str:
     raise AssertionError(f"page stayed {page_kind(page)!r}, wanted {kinds}")
 
 
+def consent_to_first_demo(page: Page) -> None:
+    """Consent, instructions, and the trained robot watched to its end."""
+    wait_page(page, ("consent",))
+    page.get_by_label("I have read the above and agree to take part.").check()
+    page.get_by_role("button", name="Continue").click()
+    wait_page(page, ("instructions",))
+    page.get_by_role("button", name="Continue").click()
+    wait_page(page, ("watch_robot",))
+    expect(page.get_by_role("button", name="Continue")).to_be_enabled(timeout=30_000)
+    page.get_by_role("button", name="Continue").click()
+
+
 def set_pad(page: Page, axes: list[float] | None = None, button: bool | None = None) -> None:
     page.evaluate(
         """([axes, button]) => {
@@ -193,14 +205,7 @@ def test_participant_completes_pilot_in_chromium(
     page.goto(f"{browser_server.base_url}/p/{browser_server.tokens[0]}")
     assert "/p/" not in page.url, "the token must leave the address bar"
 
-    wait_page(page, ("consent",))
-    page.get_by_label("I have read the above and agree to take part.").check()
-    page.get_by_role("button", name="Continue").click()
-    wait_page(page, ("instructions",))
-    page.get_by_role("button", name="Continue").click()
-    wait_page(page, ("watch_robot",))
-    expect(page.get_by_role("button", name="Continue")).to_be_enabled(timeout=30_000)
-    page.get_by_role("button", name="Continue").click()
+    consent_to_first_demo(page)
 
     # practice_hc: the keyboard, after the device check offers it.
     wait_page(page, ("teleop",))
@@ -305,14 +310,7 @@ def test_server_restart_mid_demo_reconnects_without_replaying(
     page = context.new_page()
     _seen["render"] = 0
     page.goto(f"{browser_server.base_url}/p/{browser_server.tokens[1]}")
-    wait_page(page, ("consent",))
-    page.get_by_label("I have read the above and agree to take part.").check()
-    page.get_by_role("button", name="Continue").click()
-    wait_page(page, ("instructions",))
-    page.get_by_role("button", name="Continue").click()
-    wait_page(page, ("watch_robot",))
-    expect(page.get_by_role("button", name="Continue")).to_be_enabled(timeout=30_000)
-    page.get_by_role("button", name="Continue").click()
+    consent_to_first_demo(page)
     wait_page(page, ("teleop",))
     page.locator("#use-keyboard").click()
     page.locator("#begin").click()
