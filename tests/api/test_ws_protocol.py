@@ -81,7 +81,7 @@ SERVER = json.loads((FIXTURES / "server_messages.json").read_text())
 
 def test_episode_fixture_scene_is_what_the_server_sends() -> None:
     """The TS tests parse this fixture; it must be the shape `scene_spec` really produces."""
-    from lfd_study.api.ws.scene import scene_spec
+    from lfd_study.api.scene import scene_spec
     from lfd_study.sim.config import WorldConfig
     from lfd_study.sim.state import ObjectState, RobotState, SceneState
 

@@ -21,16 +21,12 @@ from lfd_study.api.errors import install_error_handlers
 from lfd_study.api.gc_pacing import GcPacer
 from lfd_study.api.limits import BodyLimit
 from lfd_study.api.participant import views
-from lfd_study.api.participant.store import (
-    EngineTeleopStore,
-    WebServices,
-    make_rollout_runtime,
-    token_lookup,
-)
+from lfd_study.api.services import WebServices, make_rollout_runtime
 from lfd_study.api.settings import ApiSettings
 from lfd_study.api.static import mount_frontend
 from lfd_study.api.ws import endpoint
 from lfd_study.api.ws.runtime import Hub
+from lfd_study.api.ws.step_store import StudyTeleopStore, participant_id_for_token
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.study import engine as study_engine_module
 
@@ -81,8 +77,10 @@ def create_app(settings: ApiSettings) -> FastAPI:
         app.state.study_engine = study_engine
         app.state.run_sync = run_sync
         app.state.hub = Hub()
-        app.state.teleop_store = EngineTeleopStore(session_factory)
-        app.state.participant_id_for_token = functools.partial(token_lookup, session_factory)
+        app.state.teleop_store = StudyTeleopStore(session_factory)
+        app.state.participant_id_for_token = functools.partial(
+            participant_id_for_token, session_factory
+        )
         # Everything imported so far (torch, numpy, SQLAlchemy...) lives for the whole
         # process; keeping it out of the cyclic collector's scans avoids full collections
         # of hundreds of milliseconds that would stall every live teleoperation socket.

@@ -9,7 +9,7 @@ from typing import Annotated
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
-from lfd_study.api.participant.store import WebServices
+from lfd_study.api.services import WebServices
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant

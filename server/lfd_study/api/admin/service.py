@@ -39,8 +39,8 @@ from lfd_study.api.admin.schemas import (
     StudyOut,
     TrajectoryRowOut,
 )
+from lfd_study.api.scene import pose_frame, scene_spec
 from lfd_study.api.settings import REPO_ROOT
-from lfd_study.api.ws.scene import pose_frame, scene_spec
 from lfd_study.db.models import (
     Job,
     JobKind,

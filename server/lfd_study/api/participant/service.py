@@ -41,8 +41,8 @@ from lfd_study.api.participant.schemas import (
     WatchOut,
     WatchRobotTask,
 )
-from lfd_study.api.participant.store import WebServices
-from lfd_study.api.ws.scene import pose_frame, scene_spec
+from lfd_study.api.scene import pose_frame, scene_spec
+from lfd_study.api.services import WebServices
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant, Trajectory, TrajectoryKind
 from lfd_study.sim.config import WorldConfig

@@ -27,6 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from lfd_study.api.scene import binary_frame, scene_spec
 from lfd_study.api.ws.protocol import (
     PROTOCOL_VERSION,
     CloseCode,
@@ -37,7 +38,6 @@ from lfd_study.api.ws.protocol import (
     encode_frame,
     parse_client_message,
 )
-from lfd_study.api.ws.scene import binary_frame, scene_spec
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld

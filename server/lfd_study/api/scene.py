@@ -50,16 +50,12 @@ def body_poses(state: SceneState) -> tuple[tuple[float, float, float], ...]:
     return tuple((o.position[0], o.position[1], o.angle) for o in state.objects)
 
 
-def is_success(state: SceneState, config: WorldConfig) -> bool:
-    return is_singulated(state, config)
-
-
 def pose_frame(state: SceneState, config: WorldConfig) -> PoseFrameOut:
     return PoseFrameOut(
         t=state.step,
         arm=arm_pose(state),
         bodies=list(body_poses(state)),
-        success=is_success(state, config),
+        success=is_singulated(state, config),
     )
 
 

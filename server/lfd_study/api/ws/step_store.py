@@ -1,9 +1,8 @@
-"""The engine as the web layer holds it: sessions, the rollout runtime, the teleop store."""
+"""Where the teleoperation socket keeps its steps: the study, one short unit of work a call."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -16,24 +15,15 @@ from lfd_study.study import repository as repo
 from lfd_study.study.errors import NotFound, WrongPhase
 from lfd_study.study.world import world_config
 
-TELEOP_KINDS = ("teleop",)
 
-
-@dataclass(frozen=True)
-class WebServices:
-    """What the routes need besides the request's session (the `EngineDep`)."""
-
-    session_factory: sessionmaker[Session]
-    runtime: engine.RolloutRuntime
-
-
-def token_lookup(session_factory: sessionmaker[Session], token: str) -> int:
+def participant_id_for_token(session_factory: sessionmaker[Session], token: str) -> int:
+    """The socket's authentication: the participant behind the link cookie."""
     with unit_of_work(session_factory) as s:
         return engine.participant_for_token(s, token).id
 
 
-class EngineTeleopStore:
-    """`TeleopStore` over the engine: each call is one short unit of work."""
+class StudyTeleopStore:
+    """`TeleopStore` over the study: each call is one short unit of work."""
 
     def __init__(self, session_factory: sessionmaker[Session]) -> None:
         self.session_factory = session_factory
@@ -60,7 +50,6 @@ class EngineTeleopStore:
                     SceneState.from_json(step.state),
                     (step.control_rotation, step.control_extension),
                 )
-            _remember_input(traj, input_info)
             return EpisodeStart(
                 trajectory_id=traj.id,
                 attempt=traj.attempt,
@@ -101,16 +90,3 @@ class EngineTeleopStore:
         if traj is None or traj.participant_id != participant_id:
             raise NotFound(f"trajectory {trajectory_id} does not exist")
         return traj
-
-
-def _remember_input(traj: Trajectory, input_info: InputInfo) -> None:
-    """The input device, its id and mapping travel in every step's raw input (see runtime)."""
-    del traj, input_info
-
-
-def make_rollout_runtime(backend_spec: str) -> engine.RolloutRuntime:
-    """The study's own runtime: supervisor for watch/practice, θ_k for RC rollouts."""
-    from lfd_study.study.backends import load_backend
-    from lfd_study.study.runtime import SimRuntime
-
-    return SimRuntime(load_backend(backend_spec))
