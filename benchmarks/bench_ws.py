@@ -214,8 +214,9 @@ def worker_process(db_url: str, tmp: Path) -> Iterator[None]:
         [
             sys.executable,
             "-m",
-            "lfd_study.api.worker_proc",
-            "--database-url",
+            "lfd_study.cli.main",
+            "worker",
+            "--db",
             db_url,
             "--backend",
             "torch",

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from lfd_study.analysis.inputs import AnalysisInput
 from lfd_study.analysis.loader import StudyNotFoundError, load_analysis_input
 from lfd_study.cli.main import app
-from lfd_study.db import make_engine, make_session_factory
+from lfd_study.db import make_engine, make_session_factory, migrate
 from lfd_study.db import models as m
 from lfd_study.study.protocol import load_protocol
 
@@ -254,8 +254,8 @@ def _build(session: Session) -> int:
 def database(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, int]:
     path = tmp_path_factory.mktemp("db") / "study.sqlite3"
     url = f"sqlite:///{path}"
+    migrate.upgrade(url)
     engine = make_engine(url)
-    m.Base.metadata.create_all(engine)
     with make_session_factory(engine)() as session:
         study_id = _build(session)
         session.commit()
@@ -330,7 +330,7 @@ def test_report_command_writes_every_file(database: tuple[str, int], tmp_path: P
     url, study_id = database
     out = tmp_path / "report"
     result = CliRunner().invoke(
-        app, ["report", "--study", str(study_id), "--out", str(out), "--database-url", url]
+        app, ["report", "--study", str(study_id), "--out", str(out), "--db", url]
     )
     assert result.exit_code == 0, result.output
     for stem in (
@@ -355,7 +355,7 @@ def test_report_command_writes_every_file(database: tuple[str, int], tmp_path: P
 def test_report_command_refuses_a_missing_database(tmp_path: Path) -> None:
     missing = f"sqlite:///{tmp_path / 'nope.sqlite3'}"
     result = CliRunner().invoke(
-        app, ["report", "--study", "1", "--out", str(tmp_path / "o"), "--database-url", missing]
+        app, ["report", "--study", "1", "--out", str(tmp_path / "o"), "--db", missing]
     )
     assert result.exit_code == 2
     assert not (tmp_path / "nope.sqlite3").exists()

@@ -254,7 +254,7 @@ def test_create_user_cli(sqlite_url: str) -> None:
     url = sqlite_url
     path = url.removeprefix("sqlite:///")
     runner = CliRunner()
-    args = ["admin", "create-user", "bob", "--password-stdin", "--database-url", url]
+    args = ["admin", "create-user", "bob", "--password-stdin", "--db", url]
     r = runner.invoke(cli, args, input="a long enough password\n")
     assert r.exit_code == 0, r.output
     assert runner.invoke(cli, args, input="a long enough password\n").exit_code == 2

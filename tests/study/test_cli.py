@@ -40,10 +40,10 @@ def test_db_study_enrol_status_export(tmp_path: Path) -> None:
     assert len(links) == 3
     assert all(len(token) >= 43 for token in links)  # ≥ 256 random bits
 
-    result = runner.invoke(app, ["study", "status", str(study_id), "--db", db, "--json"])
+    result = runner.invoke(app, ["study", "status", "--study", str(study_id), "--db", db, "--json"])
     assert result.exit_code == 0, result.output
     assert '"code": "P003"' in result.output
-    result = runner.invoke(app, ["study", "status", "999", "--db", db])
+    result = runner.invoke(app, ["study", "status", "--study", "999", "--db", db])
     assert result.exit_code == 1
     assert "does not exist" in result.output
 

@@ -12,17 +12,12 @@ from typing import Annotated
 
 import typer
 
+from lfd_study.cli.database import DbOption, fail, open_engine
+
 admin_app = typer.Typer(
     name="admin", help="Experimenter accounts for the dashboard.", no_args_is_help=True
 )
 
-DatabaseUrl = Annotated[
-    str | None,
-    typer.Option(
-        "--database-url",
-        help="SQLAlchemy URL; default LFD_DATABASE_URL, else ./data/lfd_study.sqlite3.",
-    ),
-]
 PasswordStdin = Annotated[
     bool, typer.Option("--password-stdin", help="Read the password from standard input.")
 ]
@@ -40,12 +35,12 @@ def _read_password(password_stdin: bool) -> str:
     return password
 
 
-def _run(database_url: str | None, action: str, username: str, password: str) -> None:
+def _run(db: str | None, action: str, username: str, password: str) -> None:
     from lfd_study.api.admin import auth
-    from lfd_study.db import make_engine, make_session_factory, unit_of_work
+    from lfd_study.db import make_session_factory, unit_of_work
     from lfd_study.study.errors import AppError
 
-    engine = make_engine(database_url)
+    engine = open_engine(db, code=2)
     try:
         with unit_of_work(make_session_factory(engine)) as session:
             if action == "create":
@@ -53,8 +48,7 @@ def _run(database_url: str | None, action: str, username: str, password: str) ->
             else:
                 auth.set_password(session, username, password)
     except AppError as exc:
-        typer.echo(f"error: {exc.message}", err=True)
-        raise typer.Exit(code=2) from exc
+        fail(exc.message, 2)
     finally:
         engine.dispose()
 
@@ -63,10 +57,10 @@ def _run(database_url: str | None, action: str, username: str, password: str) ->
 def create_user(
     username: Annotated[str, typer.Argument(help="Letters, digits, '.', '_' or '-'.")],
     password_stdin: PasswordStdin = False,
-    database_url: DatabaseUrl = None,
+    db: DbOption = None,
 ) -> None:
     """Create an experimenter account (the password is hashed with argon2)."""
-    _run(database_url, "create", username, _read_password(password_stdin))
+    _run(db, "create", username, _read_password(password_stdin))
     typer.echo(f"created experimenter {username!r}; log in at /admin")
 
 
@@ -74,8 +68,8 @@ def create_user(
 def set_password(
     username: Annotated[str, typer.Argument()],
     password_stdin: PasswordStdin = False,
-    database_url: DatabaseUrl = None,
+    db: DbOption = None,
 ) -> None:
     """Change an experimenter's password (their open sessions are ended)."""
-    _run(database_url, "set", username, _read_password(password_stdin))
+    _run(db, "set", username, _read_password(password_stdin))
     typer.echo(f"password of {username!r} changed")

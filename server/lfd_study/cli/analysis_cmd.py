@@ -11,6 +11,8 @@ from typing import Annotated
 
 import typer
 
+from lfd_study.cli.database import DbOption, StudyOption, fail, open_engine
+
 
 def register(app: typer.Typer) -> None:
     """Add the analysis commands to `app`."""
@@ -18,15 +20,9 @@ def register(app: typer.Typer) -> None:
 
 
 def report(
-    study: Annotated[int, typer.Option("--study", help="Id of the study to analyse.")],
+    study: StudyOption,
     out: Annotated[Path, typer.Option("--out", help="Folder for the report (created).")],
-    database_url: Annotated[
-        str | None,
-        typer.Option(
-            "--database-url",
-            help="SQLAlchemy URL; default LFD_DATABASE_URL, else ./data/lfd_study.sqlite3.",
-        ),
-    ] = None,
+    db: DbOption = None,
     consistency_study: Annotated[
         int | None,
         typer.Option(
@@ -41,27 +37,17 @@ def report(
     """Write index.html, the figures (PNG + SVG) and the CSV tables of a study to OUT."""
     import json
 
-    from sqlalchemy.engine import make_url
-
     from lfd_study.analysis.compute import compute_analysis
     from lfd_study.analysis.loader import StudyNotFoundError, load_analysis_input
     from lfd_study.analysis.report import write_report
-    from lfd_study.db import database_url as resolve_url
-    from lfd_study.db import make_engine, make_session_factory
+    from lfd_study.db import make_session_factory
 
-    url = resolve_url(database_url)
-    parsed = make_url(url)
-    if parsed.get_backend_name() == "sqlite" and not Path(parsed.database or "").is_file():
-        # make_engine would create an empty database; a report of nothing helps nobody.
-        typer.echo(f"error: no SQLite database at {parsed.database!r}", err=True)
-        raise typer.Exit(code=2)
-    engine = make_engine(url, check_durability=False)
+    engine = open_engine(db, check_durability=False, code=2)
     try:
         with make_session_factory(engine)() as session:
             data = load_analysis_input(session, study, consistency_study_id=consistency_study)
     except StudyNotFoundError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(code=2) from exc
+        fail(str(exc), 2)
     finally:
         engine.dispose()
     result = compute_analysis(data)

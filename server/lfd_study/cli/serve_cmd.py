@@ -11,6 +11,8 @@ from typing import Annotated
 
 import typer
 
+from lfd_study.cli.database import DbOption, resolve_url
+
 REPO_ROOT = Path(__file__).resolve().parents[3]
 
 
@@ -42,13 +44,15 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
 
 @contextlib.contextmanager
 def _worker(database_url: str, backend: str, policy_dir: Path) -> Iterator[None]:
-    """A training worker in its own process (torch there cannot starve the event loop)."""
+    """A training worker (`lfd-study worker`) in its own process: torch there cannot starve
+    the event loop."""
     proc = subprocess.Popen(
         [
             sys.executable,
             "-m",
-            "lfd_study.api.worker_proc",
-            "--database-url",
+            "lfd_study.cli.main",
+            "worker",
+            "--db",
             database_url,
             "--backend",
             backend,
@@ -72,14 +76,14 @@ def register(app: typer.Typer) -> None:
         host: Annotated[str, typer.Option(help="interface to listen on")] = "127.0.0.1",
         port: Annotated[int, typer.Option(help="TCP port")] = 8000,
         worker: Annotated[bool, typer.Option(help="also run a training worker")] = True,
+        db: DbOption = None,
     ) -> None:
-        """Serve the participant app (settings from LFD_* environment variables)."""
+        """Migrate the database and serve the app (other settings from LFD_* variables)."""
         from lfd_study.api.settings import ApiSettings
-        from lfd_study.db.engine import database_url
         from lfd_study.db.migrate import upgrade
 
         settings = ApiSettings()
-        url = database_url(settings.database_url)
+        url = resolve_url(db or settings.database_url)
         upgrade(url)
         settings = settings.model_copy(update={"database_url": url})
         if worker:
@@ -96,15 +100,16 @@ def register(app: typer.Typer) -> None:
         / "study_protocols"
         / "pilot.yaml",
         participants: Annotated[int, typer.Option(min=1, max=50)] = 3,
+        db: DbOption = None,
     ) -> None:
         """Migrate the database, seed a demo study, print participant links, and serve."""
         from lfd_study.api.demo import seed_demo
         from lfd_study.api.settings import ApiSettings
-        from lfd_study.db.engine import database_url, make_engine, make_session_factory
+        from lfd_study.db.engine import make_engine, make_session_factory
         from lfd_study.db.migrate import upgrade
 
         settings = ApiSettings()
-        url = database_url(settings.database_url)
+        url = resolve_url(db or settings.database_url)
         upgrade(url)
         if not (settings.frontend_dist / "index.html").is_file():
             typer.echo("warning: frontend/dist is missing; run `make frontend`", err=True)

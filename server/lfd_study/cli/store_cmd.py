@@ -2,7 +2,7 @@
 
 ``lfd-study db upgrade|downgrade|check``, ``lfd-study study create|status``,
 ``lfd-study enrol``, ``lfd-study worker``, ``lfd-study simulate``, ``lfd-study export``.
-The database is ``--db``, else ``LFD_DATABASE_URL``, else ``./data/lfd_study.sqlite3``.
+The options are :mod:`lfd_study.cli.database`'s (``--db``, ``--study``).
 Heavy imports happen inside the commands so that ``--help`` stays instant.
 """
 
@@ -21,30 +21,9 @@ from typing import Annotated, Any
 
 import typer
 
-DbOption = Annotated[
-    str | None,
-    typer.Option(
-        "--db", help="database URL (default: LFD_DATABASE_URL or ./data/lfd_study.sqlite3)"
-    ),
-]
+from lfd_study.cli.database import DbOption, StudyOption, fail, resolve_url, session_factory
+
 DEFAULT_POLICY_DIR = Path("data") / "policies"
-
-
-def _url(db: str | None) -> str:
-    from lfd_study.db.engine import database_url
-
-    return database_url(db)
-
-
-def _factory(db: str | None) -> Any:
-    from lfd_study.db.engine import make_engine, make_session_factory
-
-    return make_session_factory(make_engine(_url(db)))
-
-
-def _fail(message: str) -> None:
-    typer.secho(message, err=True, fg=typer.colors.RED)
-    raise typer.Exit(1)
 
 
 def register(app: typer.Typer) -> None:
@@ -59,7 +38,7 @@ def register(app: typer.Typer) -> None:
         """Migrate the database to `revision` (default: the newest)."""
         from lfd_study.db import migrate
 
-        migrate.upgrade(_url(db), revision)
+        migrate.upgrade(resolve_url(db), revision)
         typer.echo(f"database at {revision}")
 
     @db_app.command("downgrade")
@@ -70,7 +49,7 @@ def register(app: typer.Typer) -> None:
         """Migrate the database down to `revision` (explicit: data may be dropped)."""
         from lfd_study.db import migrate
 
-        migrate.downgrade(_url(db), revision)
+        migrate.downgrade(resolve_url(db), revision)
         typer.echo(f"database at {revision}")
 
     @db_app.command("check")
@@ -79,9 +58,9 @@ def register(app: typer.Typer) -> None:
         from lfd_study.db import migrate
 
         try:
-            migrate.check(_url(db))
+            migrate.check(resolve_url(db))
         except migrate.MigrationMismatchError as exc:
-            _fail(str(exc))
+            fail(str(exc))
         typer.echo("models and migrations agree")
 
     @study_app.command("create")
@@ -98,9 +77,8 @@ def register(app: typer.Typer) -> None:
         try:
             proto, source = load_protocol(protocol)
         except ProtocolError as exc:
-            _fail(str(exc))
-            return
-        with unit_of_work(_factory(db)) as s:
+            fail(str(exc))
+        with unit_of_work(session_factory(db)) as s:
             study = engine.create_study(s, proto, source, name=name, actor="cli")
             typer.echo(
                 f"study {study.id}: {study.name} (protocol {proto.name} "
@@ -109,7 +87,7 @@ def register(app: typer.Typer) -> None:
 
     @study_app.command("status")
     def study_status(
-        study_id: Annotated[int, typer.Argument(help="study id")],
+        study: StudyOption,
         db: DbOption = None,
         as_json: Annotated[bool, typer.Option("--json")] = False,
     ) -> None:
@@ -124,11 +102,10 @@ def register(app: typer.Typer) -> None:
         from lfd_study.study.errors import AppError
 
         try:
-            with unit_of_work(_factory(db)) as s:
-                status = engine.study_status(s, study_id)
+            with unit_of_work(session_factory(db)) as s:
+                status = engine.study_status(s, study)
         except AppError as exc:
-            _fail(exc.message)
-            return
+            fail(exc.message)
         if as_json:
             typer.echo(json.dumps(dataclasses.asdict(status), indent=2))
             return
@@ -164,7 +141,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("enrol")
     def enrol(
-        study: Annotated[int, typer.Option("--study", help="study id")],
+        study: StudyOption,
         n: Annotated[int, typer.Option("-n", min=1, max=1000, help="participants")] = 1,
         base_url: Annotated[
             str, typer.Option(help="where the app is served")
@@ -177,11 +154,10 @@ def register(app: typer.Typer) -> None:
         from lfd_study.study.errors import AppError
 
         try:
-            with unit_of_work(_factory(db)) as s:
+            with unit_of_work(session_factory(db)) as s:
                 enrolments = engine.enrol(s, study, n, actor="cli")
         except AppError as exc:
-            _fail(exc.message)
-            return
+            fail(exc.message)
         for e in enrolments:
             typer.echo(
                 f"{e.code}\t{' → '.join(e.block_order) or '-'}\t{base_url.rstrip('/')}/p/{e.token}"
@@ -200,7 +176,11 @@ def register(app: typer.Typer) -> None:
         exit_when_idle: Annotated[bool, typer.Option(help="stop when the queue is empty")] = False,
         threads: Annotated[int, typer.Option(help="torch threads")] = 1,
     ) -> None:
-        """Claim and run training/evaluation jobs until stopped (SIGTERM finishes cleanly)."""
+        """Claim and run training/evaluation jobs until stopped (SIGTERM finishes cleanly).
+
+        `serve` and `demo` start one of these in its own process: torch there cannot hold
+        the server's GIL, so live teleoperation keeps its latency while a policy trains.
+        """
         os.environ.setdefault("OMP_NUM_THREADS", str(threads))
         logging.basicConfig(
             level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s"
@@ -214,7 +194,9 @@ def register(app: typer.Typer) -> None:
             torch.set_num_threads(threads)
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        ctx = WorkerContext(_factory(db), load_backend(backend), policy_dir, lease_s=lease)
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        policy_dir.mkdir(parents=True, exist_ok=True)
+        ctx = WorkerContext(session_factory(db), load_backend(backend), policy_dir, lease_s=lease)
         done = run_worker(ctx, stop=stop, exit_when_idle=exit_when_idle, poll_s=0.5)
         typer.echo(f"worker ran {done} job(s)")
 
@@ -256,9 +238,8 @@ def register(app: typer.Typer) -> None:
         try:
             proto, source = load_protocol(protocol)
         except ProtocolError as exc:
-            _fail(str(exc))
-            return
-        url = _url(db)
+            fail(str(exc))
+        url = resolve_url(db)
         migrate.upgrade(url)
         factory = make_session_factory(make_engine(url))
         policy_dir.mkdir(parents=True, exist_ok=True)
@@ -367,7 +348,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("export")
     def export(
-        study: Annotated[int, typer.Option("--study", help="study id")],
+        study: StudyOption,
         out: Annotated[Path, typer.Option("--out", help="output directory")],
         db: DbOption = None,
     ) -> None:
@@ -376,9 +357,8 @@ def register(app: typer.Typer) -> None:
         from lfd_study.study.errors import AppError
 
         try:
-            written = export_study(_factory(db), study, out)
+            written = export_study(session_factory(db), study, out)
         except AppError as exc:
-            _fail(exc.message)
-            return
+            fail(exc.message)
         for path in written:
             typer.echo(str(path))
