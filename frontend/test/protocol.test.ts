@@ -10,6 +10,7 @@ import {
   parseServerMessage,
   ProtocolParseError,
   clampUnit,
+  type ServerMessage,
 } from "../src/protocol/teleop.js";
 import { backoffDelay, DEFAULT_BACKOFF, ReconnectingSocket, type SocketLike } from "../src/net/reconnect.js";
 import { applyDeadZone, GamepadSource } from "../src/input/source.js";
@@ -51,7 +52,10 @@ test("never encodes what the server would refuse", () => {
 });
 
 test("parses every valid server fixture and refuses the invalid ones", () => {
-  const fx = readJson("server_messages.json") as { valid: unknown[]; invalid: string[] };
+  // The Python half encodes each of its server message models to exactly these texts.
+  const fx = readJson("server_messages.json") as { valid: Array<{ op: string }>; invalid: string[] };
+  const ops: Array<ServerMessage["op"]> = ["ack", "end", "episode", "error", "pong"];
+  assert.deepEqual(fx.valid.map((m) => m.op).sort(), ops, "one fixture for every server message");
   for (const m of fx.valid) assert.deepEqual(parseServerMessage(JSON.stringify(m)), m);
   for (const text of fx.invalid) assert.throws(() => parseServerMessage(text), ProtocolParseError, text);
 });

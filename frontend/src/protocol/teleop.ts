@@ -154,6 +154,12 @@ function num(o: Record<string, unknown>, k: string): number {
   if (typeof v !== "number" || !Number.isFinite(v)) throw new ProtocolParseError(`${k}: expected a number`);
   return v;
 }
+/** Ids, steps and counts: the server's models refuse anything but an integer. */
+function int(o: Record<string, unknown>, k: string): number {
+  const v = num(o, k);
+  if (!Number.isInteger(v)) throw new ProtocolParseError(`${k}: expected an integer`);
+  return v;
+}
 function str(o: Record<string, unknown>, k: string): string {
   const v = o[k];
   if (typeof v !== "string") throw new ProtocolParseError(`${k}: expected a string`);
@@ -217,30 +223,30 @@ export function parseServerMessage(text: string): ServerMessage {
       return {
         op,
         v: 1,
-        episode: num(data, "episode"),
-        trajectory_id: num(data, "trajectory_id"),
-        t: num(data, "t"),
-        attempt: num(data, "attempt"),
+        episode: int(data, "episode"),
+        trajectory_id: int(data, "trajectory_id"),
+        t: int(data, "t"),
+        attempt: int(data, "attempt"),
         task: str(data, "task"),
         rate_hz: num(data, "rate_hz"),
-        horizon: num(data, "horizon"),
-        acked_t: num(data, "acked_t"),
+        horizon: int(data, "horizon"),
+        acked_t: int(data, "acked_t"),
         scene: parseScene(data["scene"]),
       };
     case "ack":
-      return { op, trajectory_id: num(data, "trajectory_id"), t: num(data, "t") };
+      return { op, trajectory_id: int(data, "trajectory_id"), t: int(data, "t") };
     case "end":
       return {
         op,
-        trajectory_id: num(data, "trajectory_id"),
-        t: num(data, "t"),
+        trajectory_id: int(data, "trajectory_id"),
+        t: int(data, "t"),
         success: bool(data, "success"),
         can_redo: bool(data, "can_redo"),
       };
     case "pong":
-      return { op, id: num(data, "id") };
+      return { op, id: int(data, "id") };
     case "error":
-      return { op, code: num(data, "code"), error: str(data, "error"), message: str(data, "message") };
+      return { op, code: int(data, "code"), error: str(data, "error"), message: str(data, "message") };
     default:
       throw new ProtocolParseError(`unknown op ${JSON.stringify(op)}`);
   }

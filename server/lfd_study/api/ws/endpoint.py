@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
-import json
 import logging
 from urllib.parse import urlsplit
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from lfd_study.api.settings import ApiSettings
-from lfd_study.api.ws.protocol import SUBPROTOCOL, CloseCode, ProtocolError
+from lfd_study.api.ws.protocol import (
+    SUBPROTOCOL,
+    CloseCode,
+    ProtocolError,
+    encode_server_message,
+)
 from lfd_study.api.ws.runtime import Hub, TeleopConnection, TeleopStore
 from lfd_study.study.errors import AppError
 
@@ -33,7 +37,7 @@ def origin_allowed(websocket: WebSocket, settings: ApiSettings) -> bool:
 
 
 async def _refuse(websocket: WebSocket, error: ProtocolError) -> None:
-    await websocket.send_text(json.dumps(error.to_message()))
+    await websocket.send_text(encode_server_message(error.to_message()))
     await websocket.close(int(error.code), error.error)
 
 

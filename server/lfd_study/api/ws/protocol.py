@@ -21,19 +21,22 @@ Binary frame (all little-endian)::
     44     f32×3 per body: x (cm), y (cm), angle (rad)
 
 Every client message is validated field by field; a violation is answered by an `error`
-message and the socket is closed with the matching 4000–4999 code.
+message and the socket is closed with the matching 4000–4999 code. Server messages are
+models too (`ServerMessage`), encoded only by `encode_server_message`, so what the browser
+parses is exactly what the fixtures pin.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+from lfd_study.api.participant.schemas import SceneSpecOut
 
 PROTOCOL_VERSION = 1
 SUBPROTOCOL = "lfd.teleop.v1"
@@ -75,8 +78,8 @@ class ProtocolError(Exception):
         self.error = error
         self.message = message
 
-    def to_message(self) -> dict[str, Any]:
-        return {"op": "error", "code": int(self.code), "error": self.error, "message": self.message}
+    def to_message(self) -> ErrorMessage:
+        return ErrorMessage(code=int(self.code), error=self.error, message=self.message)
 
 
 # ---------------------------------------------------------------------------- client → server
@@ -172,6 +175,80 @@ def _refuse_constant(name: str) -> float:
 
 # ---------------------------------------------------------------------------- server → client
 
+#: Strict both ways: the server cannot build a message the browser's parser would refuse.
+_Outgoing = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+Step = Annotated[int, Field(ge=0, le=100_000)]
+Id = Annotated[int, Field(ge=0, le=2**53)]
+
+
+class EpisodeMessage(BaseModel):
+    """The episode this socket runs, sent in answer to every `start` (a resume too).
+
+    The scene's static shapes travel here once; `t` is the step the next command is for and
+    `acked_t` the highest step already committed (-1: none).
+    """
+
+    model_config = _Outgoing
+    op: Literal["episode"] = "episode"
+    v: Literal[1] = 1
+    episode: int = Field(ge=0, le=2**32 - 1)
+    trajectory_id: Id
+    t: Step
+    attempt: int = Field(ge=0)
+    task: str
+    rate_hz: float = Field(gt=0.0)
+    horizon: Step
+    acked_t: int = Field(ge=-1, le=100_000)
+    scene: SceneSpecOut
+
+
+class AckMessage(BaseModel):
+    """Steps up to `t` of the trajectory are durable (sent after their commit, never before)."""
+
+    model_config = _Outgoing
+    op: Literal["ack"] = "ack"
+    trajectory_id: Id
+    t: Step
+
+
+class EndMessage(BaseModel):
+    """The episode is over; `can_redo` says whether the participant may choose to redo it."""
+
+    model_config = _Outgoing
+    op: Literal["end"] = "end"
+    trajectory_id: Id
+    t: Step
+    success: bool
+    can_redo: bool
+
+
+class PongMessage(BaseModel):
+    model_config = _Outgoing
+    op: Literal["pong"] = "pong"
+    id: Id
+
+
+class ErrorMessage(BaseModel):
+    """Why the socket is about to close; `code` is the close code that follows."""
+
+    model_config = _Outgoing
+    op: Literal["error"] = "error"
+    code: int = Field(ge=4000, le=4999)
+    error: str
+    message: str
+
+
+ServerMessage = EpisodeMessage | AckMessage | EndMessage | PongMessage | ErrorMessage
+#: Parses server messages as the browser does (the tests check the fixtures with it).
+server_message_adapter: TypeAdapter[ServerMessage] = TypeAdapter(
+    Annotated[ServerMessage, Field(discriminator="op")]
+)
+
+
+def encode_server_message(message: ServerMessage) -> str:
+    """The one encoder of JSON control messages: compact, no NaN (the models refuse it)."""
+    return message.model_dump_json()
+
 
 @dataclass(frozen=True, slots=True)
 class Frame:
@@ -228,10 +305,3 @@ def decode_frame(data: bytes) -> Frame:
         arm=(arm[0], arm[1], arm[2], arm[3]),
         bodies=tuple((b[0], b[1], b[2]) for b in bodies),
     )
-
-
-def finite(x: float) -> float:
-    """Guard the encoder: a NaN from the simulation must never reach a participant's canvas."""
-    if not math.isfinite(x):
-        raise ValueError("non-finite value in frame")
-    return x

@@ -18,7 +18,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import datetime as dt
-import json
 import logging
 import time
 from collections.abc import Awaitable, Callable, Sequence
@@ -29,13 +28,18 @@ import numpy as np
 
 from lfd_study.api.scene import binary_frame, scene_spec
 from lfd_study.api.ws.protocol import (
-    PROTOCOL_VERSION,
+    AckMessage,
     CloseCode,
     CommandMessage,
+    EndMessage,
+    EpisodeMessage,
     PingMessage,
+    PongMessage,
     ProtocolError,
+    ServerMessage,
     StartMessage,
     encode_frame,
+    encode_server_message,
     parse_client_message,
 )
 from lfd_study.sim.config import WorldConfig
@@ -190,7 +194,7 @@ class TeleopConnection:
         elif isinstance(msg, StartMessage):
             await self._start(msg)
         elif isinstance(msg, PingMessage):
-            await self._send({"op": "pong", "id": msg.id})
+            await self._send(PongMessage(id=msg.id))
 
     async def shutdown(self, error: ProtocolError | None, close_code: int | None = None) -> None:
         """Flush recorded steps, tell the client why (if an error), close. Idempotent."""
@@ -208,15 +212,15 @@ class TeleopConnection:
         self.hub.release(self.participant_id, self)
         with contextlib.suppress(Exception):
             if error is not None:
-                await self.socket.send_text(json.dumps(error.to_message()))
+                await self.socket.send_text(encode_server_message(error.to_message()))
                 await self.socket.close(int(error.code), error.error)
             else:
                 await self.socket.close(close_code or 1000)
 
     # -- messages -----------------------------------------------------------------------
 
-    async def _send(self, message: dict[str, Any]) -> None:
-        await self.socket.send_text(json.dumps(message, separators=(",", ":"), allow_nan=False))
+    async def _send(self, message: ServerMessage) -> None:
+        await self.socket.send_text(encode_server_message(message))
 
     async def _start(self, msg: StartMessage) -> None:
         # Flush this socket's own unfinished steps first so the store's view is complete.
@@ -235,19 +239,17 @@ class TeleopConnection:
         live = self.live
         state = live.world.state()
         await self._send(
-            {
-                "op": "episode",
-                "v": PROTOCOL_VERSION,
-                "episode": self.episode_serial,
-                "trajectory_id": live.trajectory_id,
-                "t": live.t,
-                "attempt": start.attempt,
-                "task": start.task_kind,
-                "rate_hz": live.config.control_hz,
-                "horizon": live.config.horizon,
-                "acked_t": self.acked_t,
-                "scene": scene_spec(live.config, state).model_dump(mode="json"),
-            }
+            EpisodeMessage(
+                episode=self.episode_serial,
+                trajectory_id=live.trajectory_id,
+                t=live.t,
+                attempt=start.attempt,
+                task=start.task_kind,
+                rate_hz=live.config.control_hz,
+                horizon=live.config.horizon,
+                acked_t=self.acked_t,
+                scene=scene_spec(live.config, state),
+            )
         )
         frame = binary_frame(
             state,
@@ -361,13 +363,12 @@ class TeleopConnection:
             raise ProtocolError(CloseCode.STUDY_ERROR, exc.code, exc.message) from None
         self.hub.episodes.pop(live.trajectory_id, None)
         await self._send(
-            {
-                "op": "end",
-                "trajectory_id": live.trajectory_id,
-                "t": live.t,
-                "success": end.success,
-                "can_redo": end.can_redo,
-            }
+            EndMessage(
+                trajectory_id=live.trajectory_id,
+                t=live.t,
+                success=end.success,
+                can_redo=end.can_redo,
+            )
         )
 
     # -- durability ---------------------------------------------------------------------
@@ -390,7 +391,7 @@ class TeleopConnection:
             self.acked_t = high
             if not self._closed:
                 with contextlib.suppress(Exception):
-                    await self._send({"op": "ack", "trajectory_id": trajectory_id, "t": high})
+                    await self._send(AckMessage(trajectory_id=trajectory_id, t=high))
 
     async def _commit_loop(self) -> None:
         while True:
