@@ -359,3 +359,50 @@ def test_report_command_refuses_a_missing_database(tmp_path: Path) -> None:
     )
     assert result.exit_code == 2
     assert not (tmp_path / "nope.sqlite3").exists()
+
+
+def test_loader_reads_every_trial_for_the_mixed_model(database: tuple[str, int]) -> None:
+    data = _load(database)
+    assert len(data.trials) == 3 * 2 * 2 * N_TRIALS  # withdrawn W01 left out
+    for (code, condition, n_demos), successes in SUCCESSES.items():
+        if code == "W01":
+            continue
+        rows = [
+            t
+            for t in data.trials
+            if (t.participant, t.condition.lower(), t.n_demos) == (code, condition, n_demos)
+        ]
+        assert [t.state for t in rows] == list(range(N_TRIALS))
+        assert sum(t.success for t in rows) == successes
+
+
+def test_power_command_uses_the_study_as_pilot(database: tuple[str, int]) -> None:
+    """The pilot's gap at 60 demos (P01 8, P02 3, P03 9 states of 30) and its SD give d_z;
+    the participants needed agree with statsmodels' TTestPower."""
+    from statsmodels.stats.power import TTestPower
+
+    url, study_id = database
+    result = CliRunner().invoke(app, ["power", "--study", str(study_id), "--db", url, "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    diffs = np.array([8, 3, 9]) / N_TRIALS
+    assert out["effect"] == pytest.approx(diffs.mean())
+    assert out["sd_difference"] == pytest.approx(diffs.std(ddof=1))
+    assert out["n_current"] == 3
+    assert out["trials"] == N_TRIALS
+    d_z = diffs.mean() / diffs.std(ddof=1)
+    assert out["n_needed"] == math.ceil(TTestPower().solve_power(d_z, alpha=0.05, power=0.8))
+    assert "60 demonstrations" in out["source"]
+
+
+def test_power_command_from_assumptions_and_its_errors(tmp_path: Path) -> None:
+    runner = CliRunner()
+    ok = runner.invoke(app, ["power", "--effect", "0.2", "--sd", "0.2", "--participants", "10"])
+    assert ok.exit_code == 0, ok.output
+    assert "Participants needed for 80 % power: 10." in ok.output
+    assert "SD 0.126" in ok.output
+    assert runner.invoke(app, ["power", "--effect", "0.2"]).exit_code != 0
+    missing = runner.invoke(
+        app, ["power", "--study", "1", "--db", f"sqlite:///{tmp_path / 'no.db'}"]
+    )
+    assert missing.exit_code == 2

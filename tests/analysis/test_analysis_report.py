@@ -31,6 +31,9 @@ TABLES = (
     "consistency.csv",
     "questionnaire.csv",
     "per_participant.csv",
+    "effect_sizes.csv",
+    "mixed_logit.csv",
+    "power.csv",
 )
 
 
@@ -209,3 +212,34 @@ def test_text_cells_are_guarded_against_formula_injection(tmp_path: Path) -> Non
     rows = _rows(tmp_path / "per_participant.csv")
     assert rows[0]["participant"] == "'" + code
     assert rows[0]["value"] == "0.5"
+
+
+def test_effect_sizes_and_power_in_the_report_match_scipy(
+    study: AnalysisInput, report_dir: Path
+) -> None:
+    """The effect-size table's t interval and d_z at 60 demos are scipy's; power.csv's
+    participants needed follows from that d_z; the page states the power paragraph."""
+    from statsmodels.stats.power import TTestPower
+
+    rows = {r["measure"]: r for r in _rows(report_dir / "effect_sizes.csv")}
+    by = {(s.participant, s.condition): s.success_rate for s in study.success if s.n_demos == 60}
+    codes = sorted({p for p, _ in by})
+    a = np.array([by[(c, "HC")] for c in codes])
+    b = np.array([by[(c, "RC")] for c in codes])
+    ref = stats.ttest_rel(a, b)
+    row = rows["success @ 60"]
+    assert float(row["t_ci_low"]) == pytest.approx(ref.confidence_interval().low)
+    assert float(row["t_ci_high"]) == pytest.approx(ref.confidence_interval().high)
+    d_z = float(ref.statistic) / math.sqrt(len(codes))
+    assert float(row["d_z"]) == pytest.approx(d_z)
+    assert float(row["bca_ci_low"]) < (a - b).mean() < float(row["bca_ci_high"])
+    assert rows["success @ 20"]["notes"] == "all differences are equal"
+    (power_row,) = _rows(report_dir / "power.csv")
+    expected = math.ceil(TTestPower().solve_power(d_z, alpha=0.05, power=0.8))
+    assert int(power_row["n_needed"]) == expected
+    mixed = {int(r["n_demos"]): r for r in _rows(report_dir / "mixed_logit.csv")}
+    assert mixed[20]["notes"] == "HC and RC trials are identical"
+    assert float(mixed[60]["glm_ci_low"]) < float(mixed[60]["glm_log_odds_hc_minus_rc"])
+    html = (report_dir / "index.html").read_text()
+    assert "Participants needed for 80 % power" in html
+    assert "Binomial-noise floor" in html

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import defaultdict
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,11 +25,12 @@ from lfd_study.analysis.inputs import (
     FloatArray,
     GripperPath,
 )
+from lfd_study.analysis.mixed import MixedLogitResult, mixed_logit_by_demos
+from lfd_study.analysis.paired import PairedComparison, compare_paired
+from lfd_study.analysis.power import DEFAULT_TRIALS, PowerAnalysis, power_analysis
 from lfd_study.analysis.statistics import (
-    PairedComparison,
     PearsonResult,
     Summary,
-    compare_paired,
     holm_adjust,
     pearson,
     summarize,
@@ -111,6 +112,8 @@ class AnalysisResult:
     participants: tuple[str, ...]
     excluded: tuple[str, ...]
     success: tuple[SuccessPoint, ...]
+    mixed: tuple[MixedLogitResult, ...]
+    power: PowerAnalysis | None
     surrogate_loss: SurrogateLossTable
     consistency: ConsistencyResult
     overlay: OverlayChoice
@@ -167,6 +170,26 @@ def success_curve(data: AnalysisInput) -> tuple[SuccessPoint, ...]:
     return tuple(
         SuccessPoint(n, c.hc, c.rc, c, pt, pw)
         for n, c, pt, pw in zip(counts, comparisons, holm_t, holm_w, strict=True)
+    )
+
+
+def pilot_power(data: AnalysisInput, points: Sequence[SuccessPoint]) -> PowerAnalysis | None:
+    """The power analysis with this study as the pilot: its largest demonstration count
+    with at least two pairs (the paper's comparison is at 60), its observed effect and SD."""
+    usable = [p for p in points if p.paired.difference.n >= 2]
+    if not usable:
+        return None
+    point = usable[-1]
+    difference = point.paired.difference
+    trials = max((r.n_trials for r in data.success if r.n_demos == point.n_demos), default=0)
+    return power_analysis(
+        effect=difference.mean,
+        sd_difference=difference.sd,
+        p_hc=point.hc.mean,
+        p_rc=point.rc.mean,
+        trials=trials or DEFAULT_TRIALS,
+        n_current=difference.n,
+        source=f"pilot: study {data.study} at {point.n_demos} demonstrations",
     )
 
 
@@ -307,11 +330,14 @@ def questionnaire_items(data: AnalysisInput) -> tuple[QuestionnaireItem, ...]:
 
 def compute_analysis(data: AnalysisInput) -> AnalysisResult:
     """Every number of the report for `data`."""
+    success = success_curve(data)
     return AnalysisResult(
         study=data.study,
         participants=data.participants,
         excluded=data.excluded,
-        success=success_curve(data),
+        success=success,
+        mixed=mixed_logit_by_demos(data.trials),
+        power=pilot_power(data, success),
         surrogate_loss=surrogate_loss_table(data),
         consistency=consistency(data),
         overlay=choose_overlay_state(data.gripper_paths),

@@ -23,7 +23,7 @@ FloatArray = npt.NDArray[np.float64]
 
 
 _HasParticipant = Union[
-    "SuccessRecord", "SurrogateLossRecord", "GripperPath", "QuestionnaireAnswer"
+    "SuccessRecord", "TrialOutcome", "SurrogateLossRecord", "GripperPath", "QuestionnaireAnswer"
 ]
 
 
@@ -87,6 +87,24 @@ class SuccessRecord:
             raise ValueError(f"success_rate must lie in [0, 1], got {self.success_rate}")
         if self.n_demos < 0 or self.n_trials < 0:
             raise ValueError("n_demos and n_trials must be non-negative")
+
+
+@dataclass(frozen=True)
+class TrialOutcome:
+    """One held-out trial: did the policy of `participant` at `n_demos` singulate `state`?
+
+    The per-trial outcomes behind a `SuccessRecord`; the mixed-effects model needs them,
+    since it models which states are hard for everyone.
+    """
+
+    participant: str
+    condition: Condition
+    n_demos: int
+    state: int
+    success: bool
+
+    def __post_init__(self) -> None:
+        _check_condition(self.condition)
 
 
 @dataclass(frozen=True)
@@ -219,6 +237,7 @@ class AnalysisInput:
     study: str
     participants: tuple[str, ...]
     success: tuple[SuccessRecord, ...] = ()
+    trials: tuple[TrialOutcome, ...] = ()
     surrogate_loss: tuple[SurrogateLossRecord, ...] = ()
     consistency: tuple[ConsistencyFrame, ...] = ()
     gripper_paths: tuple[GripperPath, ...] = ()
@@ -235,6 +254,7 @@ class AnalysisInput:
             raise ValueError("a participant cannot be both included and excluded")
         records: list[_HasParticipant] = [
             *self.success,
+            *self.trials,
             *self.surrogate_loss,
             *self.gripper_paths,
             *self.questionnaire,

@@ -36,6 +36,7 @@ from lfd_study.analysis.inputs import (
     QuestionnaireAnswer,
     SuccessRecord,
     SurrogateLossRecord,
+    TrialOutcome,
 )
 from lfd_study.db import models as m
 
@@ -141,6 +142,33 @@ def _success(
             SuccessRecord(codes[pid], condition, int(n_demos), int(successes or 0) / int(n), int(n))
         )
     return sorted(records, key=lambda r: (r.participant, r.condition, r.n_demos))
+
+
+def _trials(
+    session: Session, codes: Mapping[int, str], evaluation_set: str | None
+) -> list[TrialOutcome]:
+    """Every held-out trial of every policy (the mixed-effects model's rows)."""
+    query = (
+        select(
+            m.Policy.participant_id,
+            m.Policy.condition,
+            m.Policy.n_demos,
+            m.Evaluation.state_index,
+            m.Evaluation.success,
+        )
+        .join(m.Evaluation, m.Evaluation.policy_id == m.Policy.id)
+        .where(m.Policy.participant_id.in_(list(codes)))
+    )
+    if evaluation_set is not None:
+        query = query.where(m.Evaluation.evaluation_set == evaluation_set)
+    trials = []
+    for pid, condition_text, n_demos, state, success in session.execute(query).all():
+        condition = _condition(condition_text)
+        if condition is not None:
+            trials.append(
+                TrialOutcome(codes[pid], condition, int(n_demos), int(state), bool(success))
+            )
+    return sorted(trials, key=lambda r: (r.participant, r.condition, r.n_demos, r.state))
 
 
 def surrogate_from_metrics(
@@ -373,6 +401,7 @@ def load_analysis_input(
         study=f"{study.id} {study.name}",
         participants=participants,
         success=tuple(_success(session, codes, evaluation_set)),
+        trials=tuple(_trials(session, codes, evaluation_set)),
         surrogate_loss=tuple(_surrogate(session, codes, scale)),
         consistency=tuple(consistency),
         gripper_paths=tuple(_gripper_paths(session, codes)),

@@ -9,24 +9,29 @@ renamed; the HTML is written last, so a page that exists links only finished fil
 
 from __future__ import annotations
 
-import csv
 import html
-import io
 import json
-import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from matplotlib.figure import Figure
 
 from lfd_study.analysis import figures
-from lfd_study.analysis.atomic import atomic_open
 from lfd_study.analysis.compute import AnalysisResult, QuestionnaireItem, compute_analysis
 from lfd_study.analysis.inputs import AnalysisInput
-from lfd_study.analysis.statistics import PairedComparison, PearsonResult, Summary
-
-Cell = str | int | float | None
+from lfd_study.analysis.paired import PairedComparison
+from lfd_study.analysis.report_effects import effects_html, effects_tables
+from lfd_study.analysis.report_format import (
+    Cell,
+    figure_html,
+    fmt,
+    pm,
+    table_html,
+    write_csv,
+    write_text,
+)
+from lfd_study.analysis.statistics import PearsonResult, Summary
 
 #: Why these tests — printed in the report next to the numbers they qualify.
 METHODS_TEXT = (
@@ -44,8 +49,6 @@ METHODS_TEXT = (
     "r, as in the paper. Means are over participants; error bars and ± are standard errors."
 )
 
-SPREADSHEET_TRIGGERS = ("=", "+", "-", "@", "\t", "\r")
-
 
 @dataclass(frozen=True)
 class ReportFiles:
@@ -58,39 +61,6 @@ class ReportFiles:
 
     def all(self) -> tuple[Path, ...]:
         return (self.html, *self.figures, *self.tables, self.summary_json)
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    with atomic_open(path) as handle:
-        handle.write(text)
-
-
-def _csv_cell(value: Cell) -> str:
-    """Numbers as repr-exact text, missing as empty; text guarded against formula injection."""
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return str(value).lower()
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else ("" if math.isnan(value) else str(value))
-    if value.startswith(SPREADSHEET_TRIGGERS):
-        return "'" + value
-    return value
-
-
-def write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Cell]]) -> Path:
-    """Write one table; every row must have one cell per header column."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(header)
-    for row in rows:
-        if len(row) != len(header):
-            raise ValueError(f"{path.name}: row has {len(row)} cells, header {len(header)}")
-        writer.writerow([_csv_cell(cell) for cell in row])
-    _atomic_write_text(path, buffer.getvalue())
-    return path
 
 
 def _summary_cells(summary: Summary) -> list[Cell]:
@@ -271,41 +241,6 @@ def _slug(text: str) -> str:
     return cleaned or "items"
 
 
-def fmt(value: float | int | None, digits: int = 3) -> str:
-    """Human-readable number for the page; undefined values read 'n/a', never 'nan'."""
-    if value is None:
-        return "n/a"
-    if isinstance(value, int):
-        return str(value)
-    if math.isnan(value):
-        return "n/a"
-    if math.isinf(value):
-        return "∞" if value > 0 else "−∞"
-    return f"{value:.{digits}g}"
-
-
-def _pm(summary: Summary, digits: int = 3) -> str:
-    if summary.n == 0:
-        return "n/a"
-    return f"{fmt(summary.mean, digits)} ± {fmt(summary.sem, digits)} (n = {summary.n})"
-
-
-def _table_html(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join(
-        "<tr>" + "".join(f"<td>{html.escape(cell)}</td>" for cell in row) + "</tr>" for row in rows
-    )
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
-def _figure_html(stem: str, caption: str) -> str:
-    return (
-        f'<figure><img src="{html.escape(stem)}.svg" alt="{html.escape(caption)}">'
-        f'<figcaption>{html.escape(caption)} (<a href="{html.escape(stem)}.png">PNG</a>, '
-        f'<a href="{html.escape(stem)}.svg">SVG</a>)</figcaption></figure>'
-    )
-
-
 def _test_text(c: PairedComparison) -> tuple[str, str]:
     t, w = c.paired_t, c.wilcoxon
     t_text = f"t({fmt(t.df)}) = {fmt(t.statistic)}, p = {fmt(t.p_value)}"
@@ -348,20 +283,23 @@ def render_html(
         '<a href="consistency.csv">consistency</a>, '
         '<a href="questionnaire.csv">questionnaires</a>, '
         '<a href="per_participant.csv">per participant</a>, '
+        '<a href="effect_sizes.csv">effect sizes</a>, '
+        '<a href="mixed_logit.csv">mixed model</a>, '
+        '<a href="power.csv">power</a>, '
         '<a href="summary.json">summary.json</a>.</p>'
     )
     parts.append(f'<p class="methods"><b>Statistics.</b> {html.escape(METHODS_TEXT)}</p>')
 
     parts.append("<h2>Success vs number of demonstrations (Fig. 5)</h2>")
-    parts.append(_figure_html("fig5_success_vs_demos", "Success rate, mean ± SE over participants"))
+    parts.append(figure_html("fig5_success_vs_demos", "Success rate, mean ± SE over participants"))
     rows = []
     for p in result.success:
         t_text, w_text = _test_text(p.paired)
         rows.append(
             [
                 str(p.n_demos),
-                _pm(p.hc),
-                _pm(p.rc),
+                pm(p.hc),
+                pm(p.rc),
                 t_text,
                 fmt(p.holm_p_t),
                 w_text,
@@ -369,11 +307,13 @@ def render_html(
             ]
         )
     parts.append(
-        _table_html(
+        table_html(
             ["demos", "HC", "RC", "paired t", "Holm p", "Wilcoxon", "Holm p"],
             rows,
         )
     )
+
+    parts.append(effects_html(result))
 
     parts.append("<h2>Surrogate loss on held-out demonstrations (Table I)</h2>")
     table = result.surrogate_loss
@@ -384,16 +324,14 @@ def render_html(
     ):
         t_text, w_text = _test_text(c)
         welch = f"t({fmt(c.welch.df)}) = {fmt(c.welch.statistic)}, p = {fmt(c.welch.p_value)}"
-        loss_rows.append([name, _pm(c.hc, digits), _pm(c.rc, digits), t_text, w_text, welch])
-    parts.append(
-        _table_html(["", "HC LfD", "RC LfD", "paired t", "Wilcoxon", "Welch t"], loss_rows)
-    )
+        loss_rows.append([name, pm(c.hc, digits), pm(c.rc, digits), t_text, w_text, welch])
+    parts.append(table_html(["", "HC LfD", "RC LfD", "paired t", "Wilcoxon", "Welch t"], loss_rows))
     demos = sorted(set(table.n_demos_hc) | set(table.n_demos_rc))
     parts.append(
         f"<p>Each participant's policy with the most demonstrations "
         f"(n_demos: {html.escape(', '.join(map(str, demos)) or 'n/a')}).</p>"
     )
-    parts.append(_figure_html("table1_surrogate_loss", "Surrogate loss, mean ± SE"))
+    parts.append(figure_html("table1_surrogate_loss", "Surrogate loss, mean ± SE"))
 
     parts.append("<h2>Consistency of retroactive and teleoperated control (Fig. 7)</h2>")
     cons = result.consistency
@@ -401,9 +339,9 @@ def render_html(
         f"<p>{cons.n_frames} frames labelled retroactively after teleoperation; "
         f"{cons.n_angle_frames} with a non-zero control in both (used for the angle).</p>"
     )
-    parts.append(_figure_html("fig7_consistency", "Teleoperated vs retroactive controls"))
+    parts.append(figure_html("fig7_consistency", "Teleoperated vs retroactive controls"))
     parts.append(
-        _table_html(
+        table_html(
             ["scope", "quantity", "n", "Pearson r", "95 % CI", "p"],
             (
                 [
@@ -425,11 +363,11 @@ def render_html(
         f"<p>Initial state {html.escape(o.initial_state or 'n/a')}: {o.n_hc} HC demonstrations "
         f"and {o.n_rc} RC rollouts (the state with the most paths of the rarer condition).</p>"
     )
-    parts.append(_figure_html("fig1_trajectory_overlay", "Gripper paths, HC and RC"))
+    parts.append(figure_html("fig1_trajectory_overlay", "Gripper paths, HC and RC"))
 
     parts.append("<h2>Questionnaires per condition</h2>")
     for stem in questionnaire_stems:
-        parts.append(_figure_html(stem, stem.removeprefix("questionnaire_")))
+        parts.append(figure_html(stem, stem.removeprefix("questionnaire_")))
     q_rows = []
     for q in result.questionnaire:
         t_text, w_text = _test_text(q.comparison)
@@ -438,14 +376,14 @@ def render_html(
                 q.instrument,
                 q.item,
                 f"{fmt(q.scale_min)}–{fmt(q.scale_max)}",
-                _pm(q.comparison.hc),
-                _pm(q.comparison.rc),
+                pm(q.comparison.hc),
+                pm(q.comparison.rc),
                 t_text,
                 w_text,
             ]
         )
     parts.append(
-        _table_html(["instrument", "item", "scale", "HC", "RC", "paired t", "Wilcoxon"], q_rows)
+        table_html(["instrument", "item", "scale", "HC", "RC", "paired t", "Wilcoxon"], q_rows)
     )
     body = "\n".join(parts)
     return (
@@ -462,12 +400,12 @@ def write_report(
     out_dir.mkdir(parents=True, exist_ok=True)
     result = result if result is not None else compute_analysis(data)
     figure_paths = _figures(data, result, out_dir)
-    table_paths = _tables(data, result, out_dir)
+    table_paths = _tables(data, result, out_dir) + effects_tables(result, out_dir)
     summary = out_dir / "summary.json"
-    _atomic_write_text(
+    write_text(
         summary, json.dumps(result.to_dict(), indent=2, sort_keys=True, allow_nan=False) + "\n"
     )
     stems = sorted({p.stem for p in figure_paths if p.stem.startswith("questionnaire_")})
     page = out_dir / "index.html"
-    _atomic_write_text(page, render_html(data, result, stems))
+    write_text(page, render_html(data, result, stems))
     return ReportFiles(page, tuple(figure_paths), tuple(table_paths), summary)

@@ -38,7 +38,8 @@ ArrayLike = Sequence[float] | npt.NDArray[np.float64]
 Alternative = Literal["two-sided"]
 
 
-def _as_array(values: ArrayLike, name: str) -> npt.NDArray[np.float64]:
+def as_sample(values: ArrayLike, name: str) -> npt.NDArray[np.float64]:
+    """A one-dimensional finite float sample, or ValueError naming `name`."""
     array = np.asarray(values, dtype=np.float64)
     if array.ndim != 1:
         raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
@@ -47,7 +48,16 @@ def _as_array(values: ArrayLike, name: str) -> npt.NDArray[np.float64]:
     return array
 
 
-def _t_two_sided_p(t: float, df: float) -> float:
+def paired_differences(a: ArrayLike, b: ArrayLike) -> npt.NDArray[np.float64]:
+    """a − b of two paired samples (same length, each one-dimensional and finite)."""
+    x = as_sample(a, "a")
+    y = as_sample(b, "b")
+    if x.shape != y.shape:
+        raise ValueError(f"paired samples differ in length: {x.size} vs {y.size}")
+    return x - y
+
+
+def t_two_sided_p(t: float, df: float) -> float:
     """P(|T| >= |t|) for Student's t with `df` degrees of freedom."""
     # stdtr is the t CDF; the two tails are symmetric.
     return float(2.0 * special.stdtr(df, -abs(t)))
@@ -73,7 +83,7 @@ def summarize(values: ArrayLike) -> Summary:
     A spread of one value is reported as NaN, not 0, so an error bar of a single
     participant is not drawn as if it were perfectly certain.
     """
-    x = _as_array(values, "values")
+    x = as_sample(values, "values")
     n = int(x.size)
     if n == 0:
         return Summary(0, math.nan, math.nan, math.nan)
@@ -108,11 +118,7 @@ def paired_t_test(a: ArrayLike, b: ArrayLike) -> TTestResult:
     difference); constant but non-zero → t = ±inf, p = 0 with a note, because that is the
     limit of the test and hiding a perfectly consistent difference would be wrong too.
     """
-    x = _as_array(a, "a")
-    y = _as_array(b, "b")
-    if x.shape != y.shape:
-        raise ValueError(f"paired samples differ in length: {x.size} vs {y.size}")
-    d = x - y
+    d = paired_differences(a, b)
     n = int(d.size)
     if n < 2:
         mean = float(d[0]) if n == 1 else math.nan
@@ -127,7 +133,7 @@ def paired_t_test(a: ArrayLike, b: ArrayLike) -> TTestResult:
             n, mean, math.copysign(math.inf, mean), df, 0.0, "differences have zero variance"
         )
     t = mean / (sd / math.sqrt(n))
-    return TTestResult(n, mean, t, df, _t_two_sided_p(t, df))
+    return TTestResult(n, mean, t, df, t_two_sided_p(t, df))
 
 
 def welch_t_test(a: ArrayLike, b: ArrayLike) -> TTestResult:
@@ -136,8 +142,8 @@ def welch_t_test(a: ArrayLike, b: ArrayLike) -> TTestResult:
     Needs at least 2 values per group. If both groups have zero variance the test is
     undefined: equal means give p = 1, different means t = ±inf, p = 0, with a note.
     """
-    x = _as_array(a, "a")
-    y = _as_array(b, "b")
+    x = as_sample(a, "a")
+    y = as_sample(b, "b")
     n1, n2 = int(x.size), int(y.size)
     if n1 < 2 or n2 < 2:
         diff = float(np.mean(x) - np.mean(y)) if n1 and n2 else math.nan
@@ -156,7 +162,7 @@ def welch_t_test(a: ArrayLike, b: ArrayLike) -> TTestResult:
     # Welch–Satterthwaite; a group with zero variance contributes no term.
     denominator = (v1 * v1) / (n1 - 1) + (v2 * v2) / (n2 - 1)
     df = se2 * se2 / denominator
-    return TTestResult(n1 + n2, diff, t, df, _t_two_sided_p(t, df))
+    return TTestResult(n1 + n2, diff, t, df, t_two_sided_p(t, df))
 
 
 @dataclass(frozen=True)
@@ -197,11 +203,7 @@ def wilcoxon_signed_rank(a: ArrayLike, b: ArrayLike, *, exact_max_n: int = 50) -
     correction), matching `scipy.stats.wilcoxon`'s defaults. All-zero differences → p = 1
     with a note; no pairs → NaN.
     """
-    x = _as_array(a, "a")
-    y = _as_array(b, "b")
-    if x.shape != y.shape:
-        raise ValueError(f"paired samples differ in length: {x.size} vs {y.size}")
-    d = x - y
+    d = paired_differences(a, b)
     if d.size == 0:
         return WilcoxonResult(0, math.nan, math.nan, "none", "no pairs")
     d = d[d != 0.0]
@@ -264,8 +266,8 @@ def pearson(x: ArrayLike, y: ArrayLike, *, confidence: float = 0.95) -> PearsonR
     Fewer than 3 pairs or a constant variable → NaN with a note (r is undefined, not 0).
     The CI needs n > 3; with n = 3 it is (−1, 1). |r| = 1 gives p = 0 and a degenerate CI.
     """
-    a = _as_array(x, "x")
-    b = _as_array(y, "y")
+    a = as_sample(x, "x")
+    b = as_sample(y, "y")
     if a.shape != b.shape:
         raise ValueError(f"x and y differ in length: {a.size} vs {b.size}")
     n = int(a.size)
@@ -284,7 +286,7 @@ def pearson(x: ArrayLike, y: ArrayLike, *, confidence: float = 0.95) -> PearsonR
     if abs(r) == 1.0:
         return PearsonResult(n, r, 0.0, r, r, confidence, "perfect correlation")
     t = r * math.sqrt(df / (1.0 - r * r))
-    p = _t_two_sided_p(t, df)
+    p = t_two_sided_p(t, df)
     if n <= 3:
         return PearsonResult(n, r, p, -1.0, 1.0, confidence, "CI needs more than 3 pairs")
     z = math.atanh(r)
@@ -306,25 +308,3 @@ def holm_adjust(p_values: Sequence[float]) -> list[float]:
         running = max(running, min(1.0, (m - rank) * p))
         adjusted[i] = running
     return adjusted
-
-
-@dataclass(frozen=True)
-class PairedComparison:
-    """HC vs RC on the same participants: summaries, paired t, Wilcoxon and Welch."""
-
-    hc: Summary
-    rc: Summary
-    paired_t: TTestResult
-    wilcoxon: WilcoxonResult
-    welch: TTestResult
-
-
-def compare_paired(hc: ArrayLike, rc: ArrayLike) -> PairedComparison:
-    """Everything the report says about one paired HC-vs-RC measure (differences HC − RC)."""
-    return PairedComparison(
-        hc=summarize(hc),
-        rc=summarize(rc),
-        paired_t=paired_t_test(hc, rc),
-        wilcoxon=wilcoxon_signed_rank(hc, rc),
-        welch=welch_t_test(hc, rc),
-    )

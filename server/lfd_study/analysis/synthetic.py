@@ -23,6 +23,7 @@ from lfd_study.analysis.inputs import (
     QuestionnaireAnswer,
     SuccessRecord,
     SurrogateLossRecord,
+    TrialOutcome,
 )
 
 NASA_TLX_ITEMS = ("mental", "physical", "temporal", "performance", "effort", "frustration")
@@ -128,10 +129,13 @@ def generate(
                 QuestionnaireAnswer(code, condition, "likert", "felt_in_control", likert, 1.0, 7.0)
             )
     withdrawn = tuple(f"W{i + 1:02d}" for i in range(spec.withdrawn))
+    # Drawn last, so that every number above is what it was before trials were generated.
+    trials = _trials(success, spec.demo_counts[0], rng)
     return AnalysisInput(
         study=study,
         participants=codes,
         success=tuple(success),
+        trials=trials,
         surrogate_loss=tuple(losses),
         consistency=tuple(frames),
         gripper_paths=tuple(paths),
@@ -139,3 +143,27 @@ def generate(
         excluded=withdrawn,
         control_scale=scale,
     )
+
+
+def _trials(
+    success: list[SuccessRecord], shared_demos: int, rng: np.random.Generator
+) -> tuple[TrialOutcome, ...]:
+    """Trial outcomes that add up to each record's rate: random states succeed, except at
+    the shared first demonstration count, where RC's trials are HC's (the same policy)."""
+    shared: dict[str, list[bool]] = {}
+    trials: list[TrialOutcome] = []
+    for record in success:
+        k = round(record.success_rate * record.n_trials)
+        if record.n_demos == shared_demos and record.participant in shared:
+            outcomes = shared[record.participant]
+        else:
+            outcomes = [False] * record.n_trials
+            for state in rng.permutation(record.n_trials)[:k]:
+                outcomes[int(state)] = True
+            if record.n_demos == shared_demos:
+                shared[record.participant] = outcomes
+        trials += [
+            TrialOutcome(record.participant, record.condition, record.n_demos, state, ok)
+            for state, ok in enumerate(outcomes)
+        ]
+    return tuple(trials)

@@ -19,6 +19,7 @@ from lfd_study.cli import (
     analysis_cmd,
     experiments_cmd,
     learn_cmd,
+    power_cmd,
     serve_cmd,
     sim_cmd,
     store_cmd,
@@ -40,6 +41,7 @@ COMMAND_MODULES = (
     serve_cmd,
     analysis_cmd,
     admin_cmd,
+    power_cmd,
 )
 for _module in COMMAND_MODULES:
     _module.register(app)
