@@ -5,7 +5,8 @@
  */
 import "./style.css";
 import { api, ApiError, type ParticipantState } from "./api/client.js";
-import { h, type Page } from "./dom.js";
+import type { AppContext } from "./context.js";
+import { h, type Disposable } from "./dom.js";
 import { consentPage, donePage, instructionsPage, stoppedPage } from "./pages/simple.js";
 import { questionnairePage } from "./pages/questionnaire.js";
 import { waitingPage } from "./pages/waiting.js";
@@ -13,18 +14,9 @@ import { watchPage } from "./pages/watch.js";
 import { teleopPage } from "./pages/teleop.js";
 import { labelPage } from "./pages/label.js";
 
-export interface AppContext {
-  /** Render a state the server returned (after an action). */
-  show(state: ParticipantState): void;
-  /** Ask the server where we are and render that. */
-  refresh(): Promise<void>;
-  /** Show an error without losing the page. */
-  error(err: unknown): void;
-}
-
 const root = document.getElementById("app") as HTMLElement;
 const progress = document.getElementById("progress") as HTMLElement;
-let current: Page | null = null;
+let current: Disposable | null = null;
 let currentKey = "";
 let renders = 0;
 

@@ -1,13 +1,15 @@
 """The frontend's generated API types and its protocol tests, checked from the Python suite.
 
-`frontend/src/api/openapi.json` is the server's schema and `schema.d.ts` is generated from
-it; both are committed, so a server change that the frontend has not caught up with fails
-here. The TypeScript half of the WebSocket protocol tests (the same golden fixtures as
+`frontend/src/api/openapi.json` is the server's schema (participant and dashboard routes)
+and `schema.d.ts` is generated from it; both are committed, so a server change that the
+frontend has not caught up with fails here. Both apps take their API types from it through
+one client (`frontend/src/api/http.ts`), typed by operation id. The TypeScript half of the WebSocket protocol tests (the same golden fixtures as
 `test_ws_protocol.py`) runs through `npm test`.
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -41,6 +43,20 @@ def test_operation_ids_are_stable_and_unique() -> None:
     assert {"getParticipantState", "putLabel", "getCurrentRollout", "openParticipantLink"} <= set(
         ids
     )
+
+
+def test_no_hand_written_copy_of_a_schema_type() -> None:
+    """An `interface` named after a schema (`StudyOut` or `Study`) is a copy that drifts."""
+    schemas = set(create_app(ApiSettings()).openapi()["components"]["schemas"])
+    names = schemas | {name.removesuffix("Out") for name in schemas}
+    copies = [
+        f"{path.relative_to(FRONTEND)}: {match.group(1)}"
+        for path in sorted((FRONTEND / "src").rglob("*.ts"))
+        if path.name != "schema.d.ts"
+        for match in re.finditer(r"^(?:export )?interface (\w+)", path.read_text(), re.M)
+        if match.group(1) in names
+    ]
+    assert copies == [], "use the generated types (Schemas[...] from api/http.ts)"
 
 
 @needs_node

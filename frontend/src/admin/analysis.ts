@@ -1,9 +1,16 @@
 /** The Analysis tab: the numbers of `lfd_study.analysis.compute` and its figures. */
+import { h, table, type Child } from "../dom.js";
 import { adminApi, exportUrls } from "./api.js";
-import { fmtNum, h, table, type Child } from "./dom.js";
-import type { Summary } from "./types.js";
+import { fmtNum } from "./format.js";
 
 type Obj = Record<string, unknown>;
+/** A summary in the analysis result (an untyped dict on the wire: `AnalysisOut.result`). */
+interface Summary {
+  n: number;
+  mean: number | null;
+  sd: number | null;
+  sem: number | null;
+}
 
 function obj(x: unknown): Obj {
   return typeof x === "object" && x !== null && !Array.isArray(x) ? (x as Obj) : {};

@@ -7,10 +7,20 @@
  */
 import "./admin.css";
 import { analysisPanel } from "./analysis.js";
-import { AdminApiError, adminApi, exportUrls, setCsrf } from "./api.js";
-import { ago, button, fmtTime, h, svgImage, table, type Child } from "./dom.js";
-import { liveView, replayPlayer, type Disposable } from "./player.js";
-import type { AuditEvent, Enrolment, ParticipantProgress, Progress, Study } from "./types.js";
+import { ApiError } from "../api/http.js";
+import { button, h, table, type Child, type Disposable } from "../dom.js";
+import {
+  adminApi,
+  exportUrls,
+  setCsrf,
+  type AuditEvent,
+  type Enrolment,
+  type ParticipantProgress,
+  type Progress,
+  type Study,
+} from "./api.js";
+import { ago, fmtTime, svgImage } from "./format.js";
+import { liveView, replayPlayer } from "./player.js";
 
 const root = document.getElementById("admin") as HTMLElement;
 const userBox = document.getElementById("user") as HTMLElement;
@@ -107,7 +117,7 @@ async function studiesView(): Promise<HTMLElement> {
       const study = await adminApi.createStudy({ ...body, ...(name.value ? { name: name.value } : {}) });
       go(`#/study/${study.id}/progress`);
     } catch (e) {
-      if (e instanceof AdminApiError && e.problems.length > 0) {
+      if (e instanceof ApiError && e.problems.length > 0) {
         errors.append(
           h("p", { class: "error", role: "alert" }, e.message),
           table(
@@ -195,7 +205,7 @@ function progressPanel(studyId: number): HTMLElement {
     try {
       render(await adminApi.progress(studyId));
     } catch (e) {
-      if (e instanceof AdminApiError && e.status === 401) return showLogin(e.message);
+      if (e instanceof ApiError && e.status === 401) return showLogin(e.message);
       body.replaceChildren(errorBox(e));
     }
     if (!stopped) timer = window.setTimeout(() => void tick(), PROGRESS_POLL_MS);
@@ -250,7 +260,7 @@ async function counterbalancePanel(studyId: number): Promise<HTMLElement> {
       cb.rows.map((r) => [r.code, String(r.enrol_seq + 1), r.block_order.join(" → "), r.order_index === null ? "—" : String(r.order_index), r.source, r.reason ?? "", fmtTime(r.assigned_at)]),
     ),
     h("h3", {}, "Protocol"),
-    table(["phase", "kind", "n"], d.phases.map((p) => [p.id, p.kind, p.n === undefined ? "" : String(p.n)])),
+    table(["phase", "kind", "n"], d.phases.map((p) => [String(p["id"]), String(p["kind"]), p["n"] === undefined ? "" : String(p["n"])])),
     h("pre", { class: "settings" }, JSON.stringify(d.settings, null, 2)),
   );
 }
@@ -470,7 +480,7 @@ async function route(): Promise<void> {
     else view = await studiesView();
     root.replaceChildren(view);
   } catch (e) {
-    if (e instanceof AdminApiError && e.status === 401) return showLogin(e.message);
+    if (e instanceof ApiError && e.status === 401) return showLogin(e.message);
     root.replaceChildren(errorBox(e));
   }
 }

@@ -4,46 +4,22 @@
  * trajectory (play/pause, scrub, the control and label of each step drawn as arrows), and
  * the read-only live view, which polls the committed steps of an open trajectory.
  */
+import { h, type Disposable } from "../dom.js";
 import type { SceneSpec } from "../protocol/teleop.js";
-import { armDirection, rotationDirection, toPx, type Pt, type View } from "../render/geometry.js";
-import { drawScene, fitCanvas } from "../render/scene.js";
+import { drawControl } from "../render/arrows.js";
 import { throttleRAF } from "../render/raf.js";
-import { adminApi } from "./api.js";
-import { h } from "./dom.js";
-import type { ReplayFrame } from "./types.js";
+import { drawScene, fitCanvas } from "../render/scene.js";
+import { adminApi, type ReplayFrame } from "./api.js";
 
 const CANVAS_PX = 360;
-/** Length in cm of a full-scale (|u| = 1) control arrow. */
-const ARROW_CM = 8;
-
-function arrow(ctx: CanvasRenderingContext2D, view: View, from: Pt, u: readonly [number, number], rotation: number, color: string): void {
-  const a = armDirection(rotation);
-  const n = rotationDirection(rotation);
-  const to: Pt = [from[0] + (u[0] * n[0] + u[1] * a[0]) * ARROW_CM, from[1] + (u[0] * n[1] + u[1] * a[1]) * ARROW_CM];
-  const p = toPx(view, from);
-  const q = toPx(view, to);
-  ctx.save();
-  ctx.strokeStyle = color;
-  ctx.lineWidth = 3;
-  ctx.beginPath();
-  ctx.moveTo(p[0], p[1]);
-  ctx.lineTo(q[0], q[1]);
-  ctx.stroke();
-  ctx.restore();
-}
 
 function drawFrame(canvas: HTMLCanvasElement, scene: SceneSpec, frame: ReplayFrame): void {
   const ctx = canvas.getContext("2d");
   if (ctx === null) return;
   const view = fitCanvas(canvas, CANVAS_PX, scene);
   drawScene(ctx, view, scene, { arm: frame.arm, bodies: frame.bodies });
-  const tip: Pt = [frame.arm[2], frame.arm[3]];
-  if (frame.u !== null) arrow(ctx, view, tip, frame.u, frame.arm[0], "#1f3b73");
-  if (frame.label !== null) arrow(ctx, view, tip, frame.label, frame.arm[0], "#1a9c8f");
-}
-
-export interface Disposable {
-  dispose(): void;
+  if (frame.u !== null) drawControl(ctx, view, frame.arm, frame.u, { color: "#1f3b73", width: 3 });
+  if (frame.label !== null) drawControl(ctx, view, frame.arm, frame.label, { color: "#1a9c8f", width: 3 });
 }
 
 /** A stored trajectory, replayed at its control rate. */

@@ -1,49 +1,10 @@
-/** A small typed client over the generated OpenAPI types (`schema.d.ts`, never edited by hand). */
-import type { components, operations } from "./schema.js";
+/** The participant app's calls, over the shared typed client (`http.ts`). */
+import { request as call, type Body, type Schemas } from "./http.js";
 
-export type Schemas = components["schemas"];
+export { ApiError, type Schemas } from "./http.js";
 export type ParticipantState = Schemas["ParticipantStateOut"];
 export type Task = ParticipantState["task"];
 export type TaskOf<K extends Task["kind"]> = Extract<Task, { kind: K }>;
-
-type Json<T> = T extends { content: { "application/json": infer B } } ? B : never;
-type Ok<K extends keyof operations> = operations[K]["responses"] extends { 200: infer R } ? Json<R> : never;
-type Body<K extends keyof operations> = operations[K] extends { requestBody: infer R } ? Json<R> : never;
-
-export class ApiError extends Error {
-  constructor(
-    readonly status: number,
-    readonly error: string,
-    message: string,
-  ) {
-    super(message);
-  }
-}
-
-async function call<K extends keyof operations>(method: string, path: string, body?: Body<K>): Promise<Ok<K>> {
-  const init: RequestInit = { method, credentials: "same-origin", headers: { Accept: "application/json" } };
-  if (body !== undefined) {
-    init.body = JSON.stringify(body);
-    init.headers = { ...init.headers, "Content-Type": "application/json" };
-  }
-  const res = await fetch(path, init);
-  const text = await res.text();
-  let data: unknown = null;
-  try {
-    data = text ? JSON.parse(text) : null;
-  } catch {
-    data = null;
-  }
-  if (!res.ok) {
-    const d = (data ?? {}) as { detail?: unknown; error?: unknown };
-    throw new ApiError(
-      res.status,
-      typeof d.error === "string" ? d.error : "http_error",
-      typeof d.detail === "string" ? d.detail : `request failed (${res.status})`,
-    );
-  }
-  return data as Ok<K>;
-}
 
 export const api = {
   state: () => call<"getParticipantState">("GET", "/api/participant/state"),
@@ -60,5 +21,3 @@ export const api = {
   finishLabelling: (trajectoryId: number) =>
     call<"finishLabelling">("POST", `/api/participant/rollouts/${trajectoryId}/finish`),
 };
-
-export type Api = typeof api;

@@ -1,37 +1,25 @@
 /**
  * Retroactive labelling: the whole rollout is fetched first (scrubbing is instant), played
- * at the protocol's speed; the participant drags a correction from the gripper — extension
- * along the arm, rotation across it — and the vector held while a frame is shown becomes
- * that frame's label. Labels are saved as they are given (one PUT per frame, in order,
- * acknowledged after commit); dragging again on a labelled frame makes a new revision.
+ * at the protocol's speed; the participant gives a correction on the canvas
+ * (`label-canvas.ts`) and the vector held while a frame is shown becomes that frame's
+ * label. Labels are saved as they are given (one PUT per frame, in order, acknowledged
+ * after commit); labelling a labelled frame again makes a new revision.
  */
 import { api, type Schemas, type TaskOf } from "../api/client.js";
-import { h, type Page } from "../dom.js";
-import type { AppContext } from "../main.js";
-import {
-  controlToDrag,
-  dragToControl,
-  forwardKinematics,
-  jointsAfter,
-  toCm,
-  toPx,
-  type Pt,
-  type View,
-} from "../render/geometry.js";
-import { CanvasStack, canvasSize } from "./player.js";
-
-/** A drag of this many table centimetres is a full-bound correction. */
-export const FULL_SCALE_CM = 8;
+import type { AppContext } from "../context.js";
+import { h, type Disposable } from "../dom.js";
+import { CanvasStack, canvasSize } from "../render/canvas-stack.js";
+import { LabelCanvas, type Control } from "./label-canvas.js";
 
 type Rollout = Schemas["RolloutOut"];
 
 interface Saved {
-  u: [number, number];
+  u: Control;
   revision: number;
   saved: boolean;
 }
 
-export function labelPage(root: HTMLElement, t: TaskOf<"label">, ctx: AppContext): Page {
+export function labelPage(root: HTMLElement, t: TaskOf<"label">, ctx: AppContext): Disposable {
   const panel = h("aside", { class: "panel" }, h("h1", {}, `${t.title} — ${Math.min(t.done + 1, t.n)} of ${t.n}`), h("p", { class: "muted" }, "Loading the robot's rollout…"));
   const layout = h("div", { class: "layout" }, panel);
   root.append(layout);
@@ -57,7 +45,6 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
   for (const l of r.labels) labels.set(l.t, { u: [l.rotation, l.extension], revision: l.revision, saved: true });
   let index = 0;
   let playing = false;
-  let drag: [number, number] | null = null; // the correction being held (normalised)
   let timer: ReturnType<typeof setInterval> | null = null;
   let saveChain: Promise<void> = Promise.resolve();
   let failed = false;
@@ -117,7 +104,7 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     g.fillRect(index * w, 0, Math.max(2, w / 3), strip.height);
   };
 
-  const save = (i: number, u: [number, number]): void => {
+  const save = (i: number, u: Control): void => {
     const prev = labels.get(i);
     if (prev !== undefined && prev.u[0] === u[0] && prev.u[1] === u[1]) return;
     const revision = (prev?.revision ?? 0) + 1;
@@ -150,6 +137,7 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
 
   const go = (i: number): void => {
     const next = Math.max(0, Math.min(steps - 1, i));
+    const drag = canvas.drag;
     if (drag !== null && next !== index) save(index, drag); // leaving a frame while holding a label
     index = next;
     if (drag !== null) save(index, drag);
@@ -170,126 +158,14 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     update();
   };
 
-  // --- dragging ---------------------------------------------------------------------
-  const frameArm = (): [number, number, number, number] | null => r.frames[index]?.arm ?? null;
-  const pointerCm = (e: PointerEvent, view: View): Pt => {
-    const rect = stack.overlay.getBoundingClientRect();
-    const sx = stack.overlay.width / rect.width;
-    return toCm(view, [(e.clientX - rect.left) * sx, (e.clientY - rect.top) * sx]);
-  };
-  const fromPointer = (e: PointerEvent): [number, number] | null => {
-    const arm = frameArm();
-    if (arm === null || stack.view === null) return null;
-    const p = pointerCm(e, stack.view);
-    return dragToControl([p[0] - arm[2], p[1] - arm[3]], arm[0], FULL_SCALE_CM);
-  };
-  const ov = stack.overlay;
-  ov.addEventListener("pointerdown", (e) => {
-    ov.setPointerCapture(e.pointerId);
-    drag = fromPointer(e);
-    stack.refreshOverlay();
-  });
-  ov.addEventListener("pointermove", (e) => {
-    if (drag === null) return;
-    drag = fromPointer(e) ?? drag;
-    stack.refreshOverlay();
-  });
-  const release = (e: PointerEvent): void => {
-    if (drag === null) return;
-    drag = fromPointer(e) ?? drag;
-    save(index, drag);
-    drag = null;
-    update();
-  };
-  ov.addEventListener("pointerup", release);
-  ov.addEventListener("pointercancel", () => {
-    drag = null;
-    stack.refreshOverlay();
-  });
-
-  // Keyboard labelling: arrows nudge the label of the shown frame, Enter saves it.
-  let keyLabel: [number, number] | null = null;
-  ov.addEventListener("keydown", (e) => {
-    const arm = frameArm();
-    if (arm === null) return;
-    const base = keyLabel ?? labels.get(index)?.u ?? [0, 0];
-    const d = 0.25;
-    const map: Record<string, [number, number]> = {
-      ArrowLeft: [d, 0],
-      ArrowRight: [-d, 0],
-      ArrowUp: [0, d],
-      ArrowDown: [0, -d],
-    };
-    const delta = map[e.key];
-    if (delta !== undefined) {
-      keyLabel = [Math.max(-1, Math.min(1, base[0] + delta[0])), Math.max(-1, Math.min(1, base[1] + delta[1]))];
-      e.preventDefault();
-      stack.refreshOverlay();
-    } else if (e.key === "Enter" && keyLabel !== null) {
-      save(index, keyLabel);
-      keyLabel = null;
-      e.preventDefault();
+  const canvas = new LabelCanvas(stack, r, {
+    frame: () => index,
+    stored: (i) => labels.get(i)?.u ?? null,
+    commit: (u) => {
+      save(index, u);
       update();
-    }
+    },
   });
-
-  stack.overlayPainter = (g, view) => {
-    const arm = frameArm();
-    if (arm === null) return;
-    const shown = drag ?? keyLabel ?? labels.get(index)?.u ?? null;
-    const tip: Pt = [arm[2], arm[3]];
-    const tipPx = toPx(view, tip);
-    if (r.show_executed) {
-      const ex = r.executed[index];
-      if (ex !== undefined) arrow(g, tipPx, toPx(view, add(tip, controlToDrag(ex, arm[0], FULL_SCALE_CM))), "rgba(80,80,90,0.55)", 2);
-    }
-    if (shown === null) {
-      g.fillStyle = "rgba(0,0,0,0.55)";
-      g.font = `${Math.round(view.size / 40)}px system-ui, sans-serif`;
-      g.fillText("unlabelled", 10, view.size / 40 + 8);
-      return;
-    }
-    // The virtual overlay: where this correction would put the gripper after one step.
-    const [rot, ext] = jointsAfter(arm[0], arm[1], shown, r.bounds);
-    const ghost = forwardKinematics(r.scene.arm_base, rot, ext);
-    // Drawn as an outline: one step moves the gripper about a centimetre, so a solid ghost
-    // would hide the real arm underneath it.
-    const base = toPx(view, r.scene.arm_base);
-    const ghostPx = toPx(view, ghost);
-    g.save();
-    g.setLineDash([6, 4]);
-    g.strokeStyle = "rgba(13,71,161,0.8)";
-    g.lineWidth = 1.5;
-    g.beginPath();
-    g.moveTo(base[0], base[1]);
-    g.lineTo(ghostPx[0], ghostPx[1]);
-    g.stroke();
-    g.setLineDash([]);
-    g.lineWidth = 2;
-    g.beginPath();
-    g.arc(ghostPx[0], ghostPx[1], Math.max(r.scene.gripper_radius * view.scale, 3) + 2, 0, 2 * Math.PI);
-    g.stroke();
-    g.restore();
-    const active = drag !== null || keyLabel !== null;
-    arrow(g, tipPx, toPx(view, add(tip, controlToDrag(shown, arm[0], FULL_SCALE_CM))), active ? "#f57c00" : "#1565c0", 4);
-    // The bound: a full-scale correction lies on this square (each component clamped).
-    g.strokeStyle = "rgba(21,101,192,0.35)";
-    g.lineWidth = 1;
-    g.beginPath();
-    const corners: Array<[number, number]> = [
-      [1, 1],
-      [-1, 1],
-      [-1, -1],
-      [1, -1],
-    ];
-    corners.forEach((c, i) => {
-      const p = toPx(view, add(tip, controlToDrag(c, arm[0], FULL_SCALE_CM)));
-      if (i === 0) g.moveTo(p[0], p[1]);
-      else g.lineTo(p[0], p[1]);
-    });
-    g.closePath();
-    g.stroke();
-  };
 
   // --- transport --------------------------------------------------------------------
   play.addEventListener("click", () => setPlaying(!playing));
@@ -334,32 +210,4 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     window.removeEventListener("keydown", keys);
     stack.dispose();
   };
-}
-
-function add(a: Pt, b: Pt): Pt {
-  return [a[0] + b[0], a[1] + b[1]];
-}
-
-function arrow(g: CanvasRenderingContext2D, from: Pt, to: Pt, color: string, width: number): void {
-  const dx = to[0] - from[0];
-  const dy = to[1] - from[1];
-  const len = Math.hypot(dx, dy);
-  g.strokeStyle = color;
-  g.fillStyle = color;
-  g.lineWidth = width;
-  g.lineCap = "round";
-  g.beginPath();
-  g.moveTo(from[0], from[1]);
-  g.lineTo(to[0], to[1]);
-  g.stroke();
-  if (len < 4) return;
-  const ux = dx / len;
-  const uy = dy / len;
-  const s = 4 + width * 2;
-  g.beginPath();
-  g.moveTo(to[0], to[1]);
-  g.lineTo(to[0] - ux * s - uy * s * 0.6, to[1] - uy * s + ux * s * 0.6);
-  g.lineTo(to[0] - ux * s + uy * s * 0.6, to[1] - uy * s - ux * s * 0.6);
-  g.closePath();
-  g.fill();
 }

@@ -1,9 +1,9 @@
 import { api, type TaskOf } from "../api/client.js";
-import { h, type Page } from "../dom.js";
-import type { AppContext } from "../main.js";
+import { h, type Disposable } from "../dom.js";
+import type { AppContext } from "../context.js";
 
 /** Likert items as radio groups, NASA-TLX as 0–100 sliders in steps of 5 (must be moved). */
-export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">, ctx: AppContext): Page {
+export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">, ctx: AppContext): Disposable {
   const values = new Map<string, number | string>();
   const submit = h("button", { type: "submit", class: "primary", text: "Submit answers" });
   const missing = h("p", { class: "muted", "aria-live": "polite" });

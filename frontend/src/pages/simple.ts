@@ -1,10 +1,10 @@
 import { api, type TaskOf } from "../api/client.js";
-import { h, paragraphs, type Page } from "../dom.js";
-import type { AppContext } from "../main.js";
+import { h, paragraphs, type Disposable } from "../dom.js";
+import type { AppContext } from "../context.js";
 
-const noop: Page = { dispose() {} };
+const noop: Disposable = { dispose() {} };
 
-export function consentPage(root: HTMLElement, t: TaskOf<"consent">, ctx: AppContext): Page {
+export function consentPage(root: HTMLElement, t: TaskOf<"consent">, ctx: AppContext): Disposable {
   const box = h("input", { type: "checkbox", id: "agree" });
   const go = h("button", { type: "submit", class: "primary", disabled: true, text: "Continue" });
   box.addEventListener("change", () => (go.disabled = !box.checked));
@@ -32,7 +32,7 @@ export function consentPage(root: HTMLElement, t: TaskOf<"consent">, ctx: AppCon
   return noop;
 }
 
-export function instructionsPage(root: HTMLElement, t: TaskOf<"instructions">, ctx: AppContext): Page {
+export function instructionsPage(root: HTMLElement, t: TaskOf<"instructions">, ctx: AppContext): Disposable {
   const go = h("button", { type: "button", class: "primary", text: "Continue" });
   go.addEventListener("click", () => {
     go.disabled = true;
@@ -61,12 +61,12 @@ export function instructionsPage(root: HTMLElement, t: TaskOf<"instructions">, c
   return noop;
 }
 
-export function donePage(root: HTMLElement, t: TaskOf<"done">): Page {
+export function donePage(root: HTMLElement, t: TaskOf<"done">): Disposable {
   root.append(h("section", { class: "card" }, h("h1", {}, t.title || "Thank you"), paragraphs(t.text)));
   return noop;
 }
 
-export function stoppedPage(root: HTMLElement, t: TaskOf<"stopped">, ctx: AppContext): Page {
+export function stoppedPage(root: HTMLElement, t: TaskOf<"stopped">, ctx: AppContext): Disposable {
   root.append(h("section", { class: "card" }, h("h1", {}, "Paused"), paragraphs(t.text)));
   const timer = setInterval(() => void ctx.refresh(), 5000);
   return { dispose: () => clearInterval(timer) };

@@ -1,9 +1,9 @@
 import { api, type TaskOf } from "../api/client.js";
-import { h, type Page } from "../dom.js";
-import type { AppContext } from "../main.js";
+import { h, type Disposable } from "../dom.js";
+import type { AppContext } from "../context.js";
 
 /** Real training progress, polled; the page changes by itself once the server moves on. */
-export function waitingPage(root: HTMLElement, t: TaskOf<"waiting">, ctx: AppContext): Page {
+export function waitingPage(root: HTMLElement, t: TaskOf<"waiting">, ctx: AppContext): Disposable {
   const list = h("div", { class: "jobs", "aria-live": "polite" });
   const render = (task: TaskOf<"waiting">): void => {
     list.replaceChildren(

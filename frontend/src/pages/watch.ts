@@ -1,10 +1,10 @@
 import { api, type TaskOf } from "../api/client.js";
-import { h, type Page } from "../dom.js";
-import type { AppContext } from "../main.js";
-import { CanvasStack, canvasSize } from "./player.js";
+import { h, type Disposable } from "../dom.js";
+import type { AppContext } from "../context.js";
+import { CanvasStack, canvasSize } from "../render/canvas-stack.js";
 
 /** The trained robot performs the task once; the participant may replay it, then continues. */
-export function watchPage(root: HTMLElement, t: TaskOf<"watch_robot">, ctx: AppContext): Page {
+export function watchPage(root: HTMLElement, t: TaskOf<"watch_robot">, ctx: AppContext): Disposable {
   const status = h("p", { class: "muted", "aria-live": "polite" }, "Preparing the robot…");
   const again = h("button", { type: "button", disabled: true, text: "Watch again" });
   const go = h("button", { type: "button", class: "primary", disabled: true, text: "Continue" });

@@ -4,7 +4,7 @@
  * link from its base disc to the gripper tip.
  */
 import type { SceneSpec } from "../protocol/teleop.js";
-import { forwardKinematics, singulated, toPx, viewFor, worldVertices, type Pt, type View } from "./geometry.js";
+import { singulated, toPx, viewFor, worldVertices, type Pt, type View } from "./geometry.js";
 
 export interface Pose {
   /** rotation (rad), extension (cm), gripper x, gripper y (cm). */
@@ -25,6 +25,17 @@ export function fitCanvas(canvas: HTMLCanvasElement, cssSize: number, scene: Sce
   return viewFor(px, scene.bounds[2] - scene.bounds[0]);
 }
 
+/** A closed path through table points (fill or stroke it after). */
+export function tracePolygon(ctx: CanvasRenderingContext2D, view: View, points: ReadonlyArray<Pt>): void {
+  ctx.beginPath();
+  points.forEach((q, k) => {
+    const [x, y] = toPx(view, q);
+    if (k === 0) ctx.moveTo(x, y);
+    else ctx.lineTo(x, y);
+  });
+  ctx.closePath();
+}
+
 export function drawScene(ctx: CanvasRenderingContext2D, view: View, scene: SceneSpec, pose: Pose): void {
   const size = view.size;
   ctx.fillStyle = scene.table_color;
@@ -35,10 +46,7 @@ export function drawScene(ctx: CanvasRenderingContext2D, view: View, scene: Scen
   scene.bodies.forEach((shape, i) => {
     const p = pose.bodies[i];
     if (p === undefined) return;
-    const pts = worldVertices(shape.vertices, p).map((q) => toPx(view, q));
-    ctx.beginPath();
-    pts.forEach(([x, y], k) => (k === 0 ? ctx.moveTo(x, y) : ctx.lineTo(x, y)));
-    ctx.closePath();
+    tracePolygon(ctx, view, worldVertices(shape.vertices, p));
     ctx.fillStyle = scene.object_color;
     ctx.fill();
     ctx.strokeStyle = scene.object_edge_color;
@@ -93,11 +101,6 @@ export function drawArm(
   ctx.restore();
 }
 
-/** The gripper where joint values would put it (for the virtual overlay). */
-export function tipFor(scene: SceneSpec, rotation: number, extension: number): Pt {
-  return forwardKinematics(scene.arm_base, rotation, extension);
-}
-
 /** The binary policy view, drawn like `render_policy_view`: white shapes on black. */
 export function drawPolicyInset(ctx: CanvasRenderingContext2D, resolution: number, scene: SceneSpec, pose: Pose): void {
   const view = viewFor(resolution, scene.bounds[2] - scene.bounds[0]);
@@ -108,10 +111,7 @@ export function drawPolicyInset(ctx: CanvasRenderingContext2D, resolution: numbe
   scene.bodies.forEach((shape, i) => {
     const p = pose.bodies[i];
     if (p === undefined) return;
-    const pts = worldVertices(shape.vertices, p).map((q) => toPx(view, q));
-    ctx.beginPath();
-    pts.forEach(([x, y], k) => (k === 0 ? ctx.moveTo(x, y) : ctx.lineTo(x, y)));
-    ctx.closePath();
+    tracePolygon(ctx, view, worldVertices(shape.vertices, p));
     ctx.fill();
   });
   const [gx, gy] = toPx(view, [pose.arm[2], pose.arm[3]]);

@@ -2,14 +2,13 @@
  * A rollout on two canvases — the scene below, an overlay above — drawn at most once per
  * animation frame with the latest frame index (excalidraw's static/interactive split).
  */
-import type { Schemas } from "../api/client.js";
+import type { Schemas } from "../api/http.js";
 import { h } from "../dom.js";
-import { drawPolicyInset, drawScene, fitCanvas } from "../render/scene.js";
-import type { View } from "../render/geometry.js";
-import { throttleRAF } from "../render/raf.js";
+import type { View } from "./geometry.js";
+import { throttleRAF } from "./raf.js";
+import { drawPolicyInset, drawScene, fitCanvas } from "./scene.js";
 
-export type Frames = Schemas["PoseFrameOut"][];
-export type Scene = Schemas["SceneSpecOut"];
+type Scene = Schemas["SceneSpecOut"];
 
 export class CanvasStack {
   readonly el: HTMLElement;

@@ -1,0 +1,27 @@
+/** How the dashboard writes times, numbers and the server's QR codes. */
+import { h } from "../dom.js";
+
+export function fmtTime(iso: string | null): string {
+  if (iso === null) return "—";
+  const d = new Date(iso);
+  return Number.isNaN(d.getTime()) ? iso : d.toLocaleString();
+}
+
+export function ago(iso: string | null, now: number = Date.now()): string {
+  if (iso === null) return "never";
+  const s = Math.max(0, Math.round((now - new Date(iso).getTime()) / 1000));
+  if (s < 60) return `${s}s ago`;
+  if (s < 3600) return `${Math.floor(s / 60)}m ago`;
+  return `${Math.floor(s / 3600)}h ago`;
+}
+
+export function fmtNum(x: unknown, digits = 3): string {
+  return typeof x === "number" && Number.isFinite(x) ? x.toFixed(digits) : "—";
+}
+
+/** An SVG string from our own server (segno's QR code) placed as an image, never as markup. */
+export function svgImage(svg: string, alt: string): HTMLImageElement {
+  const img = h("img", { alt, class: "qr" });
+  img.src = `data:image/svg+xml;charset=utf-8,${encodeURIComponent(svg)}`;
+  return img;
+}

@@ -1,0 +1,11 @@
+/** What every participant page may ask of the app shell (`main.ts`), and nothing more. */
+import type { ParticipantState } from "./api/client.js";
+
+export interface AppContext {
+  /** Render a state the server returned (after an action). */
+  show(state: ParticipantState): void;
+  /** Ask the server where we are and render that. */
+  refresh(): Promise<void>;
+  /** Show an error without losing the page. */
+  error(err: unknown): void;
+}

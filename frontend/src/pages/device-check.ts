@@ -1,0 +1,184 @@
+/**
+ * The device check before the first demo of a browser tab: press any button, move the
+ * stick fully in each direction, remap axes and the dead zone if needed — or use the
+ * keyboard. The choice is kept for the tab (a reload does not ask again).
+ */
+import { h } from "../dom.js";
+import {
+  DEFAULT_GAMEPAD_MAPPING,
+  GamepadSource,
+  type InputSource,
+  type KeyboardSource,
+} from "../input/source.js";
+import type { InputMapping } from "../protocol/teleop.js";
+
+const PREF_KEY = "lfd.input";
+const getPads = (): ArrayLike<Gamepad | null> => navigator.getGamepads();
+
+export interface InputPref {
+  device: "gamepad" | "keyboard";
+  mapping: InputMapping;
+}
+
+/** What this tab chose before (read once per page, as the check and the episode see it). */
+export function loadPref(): InputPref | null {
+  try {
+    const raw = sessionStorage.getItem(PREF_KEY);
+    return raw === null ? null : (JSON.parse(raw) as InputPref);
+  } catch {
+    return null;
+  }
+}
+
+function savePref(source: InputSource): void {
+  sessionStorage.setItem(PREF_KEY, JSON.stringify({ device: source.device, mapping: source.mapping() }));
+}
+
+/** The source this tab chose before, if it is still there (null: run the check). */
+export function savedSource(pref: InputPref | null, keyboard: KeyboardSource): InputSource | null {
+  if (pref === null) return null;
+  if (pref.device === "keyboard") return keyboard;
+  const pad = GamepadSource.first(getPads);
+  pad?.setMapping(pref.mapping);
+  return pad;
+}
+
+export function describeMapping(m: InputMapping): string {
+  const name = (a: string): string =>
+    ({ axis0: "left stick ←→", axis1: "left stick ↑↓", axis2: "right stick ←→", axis3: "right stick ↑↓" })[a] ?? a;
+  return `Rotation: ${name(m.rotation)}${m.invert_rotation ? " (inverted)" : ""} · Extension: ${name(m.extension)}${
+    m.invert_extension ? " (inverted)" : ""
+  } · dead zone ${Math.round(m.dead_zone * 100)}%`;
+}
+
+/** The remapping controls of a found gamepad (re-rendered by "Default mapping"). */
+function renderMapping(box: HTMLElement, pad: GamepadSource): void {
+  const m = pad.mapping();
+  const n = Math.max(2, pad.axisCount());
+  const select = (key: "rotation" | "extension"): HTMLSelectElement => {
+    const s = h("select", { id: `map-${key}` });
+    for (let i = 0; i < n; i++) {
+      const o = h("option", { value: `axis${i}` }, `axis ${i}`);
+      if (m[key] === `axis${i}`) o.selected = true;
+      s.append(o);
+    }
+    s.addEventListener("change", () => pad.setMapping({ ...pad.mapping(), [key]: s.value }));
+    return s;
+  };
+  const invert = (key: "invert_rotation" | "invert_extension"): HTMLInputElement => {
+    const c = h("input", { type: "checkbox", id: `map-${key}` });
+    c.checked = m[key];
+    c.addEventListener("change", () => pad.setMapping({ ...pad.mapping(), [key]: c.checked }));
+    return c;
+  };
+  const dz = h("input", { type: "range", min: 0, max: 0.5, step: 0.05, value: m.dead_zone, id: "map-deadzone" });
+  dz.addEventListener("input", () => pad.setMapping({ ...pad.mapping(), dead_zone: Number(dz.value) }));
+  const reset = h("button", { type: "button", class: "link", text: "Default mapping" });
+  reset.addEventListener("click", () => {
+    pad.setMapping(DEFAULT_GAMEPAD_MAPPING);
+    renderMapping(box, pad);
+  });
+  box.replaceChildren(
+    h("p", {}, "Default: left stick ←→ rotates the base, left stick ↑↓ extends or retracts the arm."),
+    h("label", {}, "Rotation axis ", select("rotation"), " ", invert("invert_rotation"), " invert"),
+    h("label", {}, "Extension axis ", select("extension"), " ", invert("invert_extension"), " invert"),
+    h("label", {}, "Dead zone ", dz),
+    reset,
+  );
+}
+
+const DIRECTIONS = [
+  ["left", "rotate left"],
+  ["right", "rotate right"],
+  ["up", "extend"],
+  ["down", "retract"],
+] as const;
+
+/**
+ * Run the check in `panel` (below `heading`); `ready` gets the chosen source, which is
+ * remembered for the tab. Returns the function that stops the check's polling.
+ */
+export function deviceCheck(
+  panel: HTMLElement,
+  heading: HTMLElement,
+  pref: InputPref | null,
+  keyboard: KeyboardSource,
+  ready: (source: InputSource) => void,
+): () => void {
+  let raf = 0;
+  const status = h("p", { class: "prompt", "aria-live": "polite", id: "pad-prompt" }, "Connect a gamepad and press any button on it.");
+  const axes = h("div", { class: "axes", id: "axes" });
+  const checks = h("ul", { class: "checks", id: "checks" });
+  const mappingBox = h("div", { class: "mapping" });
+  const done = h("button", { type: "button", class: "primary", disabled: true, text: "Use this gamepad", id: "pad-done" });
+  const useKeys = h("button", { type: "button", text: "Use the keyboard instead", id: "use-keyboard" });
+  const reached = { left: false, right: false, up: false, down: false };
+  let pad: GamepadSource | null = null;
+  let pressed = false;
+
+  const loop = (): void => {
+    raf = requestAnimationFrame(loop);
+    if (pad === null) {
+      pad = GamepadSource.first(getPads);
+      if (pad !== null && pref?.device === "gamepad") pad.setMapping(pref.mapping);
+      if (pad !== null) renderMapping(mappingBox, pad);
+    }
+    if (pad === null) return;
+    const sample = pad.poll();
+    if (sample === null) {
+      pad = null;
+      status.textContent = "The gamepad disconnected. Reconnect it and press any button.";
+      return;
+    }
+    if (!pressed && sample.anyButton) pressed = true;
+    status.textContent = pressed
+      ? `Gamepad: ${pad.id()}. Now move the stick fully in each direction.`
+      : `Gamepad found (${pad.id()}). Press any button on it.`;
+    axes.replaceChildren(
+      ...Array.from(pad.rawAxes()).map((v, i) =>
+        h(
+          "div",
+          { class: "axis" },
+          h("span", {}, `axis ${i}`),
+          h("meter", { min: -1, max: 1, value: v, "aria-label": `axis ${i}` }),
+          h("span", { class: "num" }, v.toFixed(2)),
+        ),
+      ),
+    );
+    if (pressed) {
+      const [rot, ext] = sample.u;
+      if (rot > 0.5) reached.left = true;
+      if (rot < -0.5) reached.right = true;
+      if (ext > 0.5) reached.up = true;
+      if (ext < -0.5) reached.down = true;
+    }
+    checks.replaceChildren(
+      ...DIRECTIONS.map(([k, label]) => h("li", { class: reached[k] ? "ok" : "" }, `${reached[k] ? "✓" : "○"} ${label}`)),
+    );
+    done.disabled = !(pressed && reached.left && reached.right && reached.up && reached.down);
+  };
+  const stop = (): void => cancelAnimationFrame(raf);
+  const choose = (source: InputSource): void => {
+    stop();
+    savePref(source);
+    ready(source);
+  };
+  raf = requestAnimationFrame(loop);
+  done.addEventListener("click", () => {
+    if (pad !== null) choose(pad);
+    else stop();
+  });
+  useKeys.addEventListener("click", () => choose(keyboard));
+  panel.replaceChildren(
+    heading,
+    h("h2", {}, "Check your controller"),
+    status,
+    axes,
+    checks,
+    mappingBox,
+    h("div", { class: "actions" }, done, useKeys),
+    h("p", { class: "muted" }, "Keyboard: ← → (or A D) rotate, ↑ ↓ (or W S) extend and retract."),
+  );
+  useKeys.focus();
+  return stop;
+}

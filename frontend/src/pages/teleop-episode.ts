@@ -1,0 +1,167 @@
+/**
+ * One teleoperation episode over the WebSocket: the side panel's HUD (step, saved-up-to,
+ * latency, connection), the begin/resume button, and the canvas with the held command
+ * drawn over the scene. The canvas outlives an episode (changing the controller keeps it).
+ */
+import type { TaskOf } from "../api/client.js";
+import type { AppContext } from "../context.js";
+import { h } from "../dom.js";
+import type { InputSample, InputSource } from "../input/source.js";
+import { SUBPROTOCOL, type EpisodeMessage, type Frame, type SceneSpec } from "../protocol/teleop.js";
+import { drawControl } from "../render/arrows.js";
+import { CanvasStack, canvasSize } from "../render/canvas-stack.js";
+import type { View } from "../render/geometry.js";
+import { browserSocketFactory, TeleopClient } from "../teleop/client.js";
+import { describeMapping } from "./device-check.js";
+
+/** The scene with the command the participant holds: a joystick square and its motion. */
+export class TeleopCanvas {
+  private stack: CanvasStack | null = null;
+  private sample: InputSample | null = null;
+  private frame: Frame | null = null;
+
+  constructor(private readonly layout: HTMLElement) {}
+
+  setScene(scene: SceneSpec): void {
+    if (this.stack === null) {
+      this.stack = new CanvasStack(scene, canvasSize(), "Teleoperation view: the arm, the gripper and the objects");
+      this.stack.overlayPainter = (g, view) => this.paintCommand(g, view);
+      this.layout.prepend(this.stack.el);
+    } else this.stack.setScene(scene);
+  }
+
+  showFrame(f: Frame): void {
+    this.frame = f;
+    this.stack?.show({ t: f.t, arm: f.arm, bodies: f.bodies, success: f.success });
+    this.stack?.refreshOverlay();
+  }
+
+  showSample(s: InputSample): void {
+    this.sample = s;
+    this.stack?.refreshOverlay();
+  }
+
+  dispose(): void {
+    this.stack?.dispose();
+  }
+
+  private paintCommand(g: CanvasRenderingContext2D, view: View): void {
+    const u: [number, number] = this.sample ? this.sample.u : [0, 0];
+    // The joystick: dot left when rotating counter-clockwise (left), up when extending.
+    const r = 38 * (view.size / 600);
+    const cx = view.size - r - 12;
+    const cy = view.size - r - 12;
+    // Each axis is bounded separately, so the command space is a square.
+    g.fillStyle = "rgba(20,24,30,0.65)";
+    g.fillRect(cx - r, cy - r, 2 * r, 2 * r);
+    g.strokeStyle = "#fff";
+    g.lineWidth = 1;
+    g.beginPath();
+    g.moveTo(cx - r, cy);
+    g.lineTo(cx + r, cy);
+    g.moveTo(cx, cy - r);
+    g.lineTo(cx, cy + r);
+    g.stroke();
+    g.fillStyle = "#ffd54f";
+    g.beginPath();
+    g.arc(cx - u[0] * r, cy - u[1] * r, 6, 0, 2 * Math.PI);
+    g.fill();
+    // The commanded motion at the gripper.
+    if (this.frame !== null) drawControl(g, view, this.frame.arm, u, { color: "#1565c0", width: 3 });
+  }
+}
+
+export interface EpisodeSetup {
+  root: HTMLElement;
+  panel: HTMLElement;
+  heading: HTMLElement;
+  task: TaskOf<"teleop">;
+  ctx: AppContext;
+  source: InputSource;
+  canvas: TeleopCanvas;
+  /** "Change controller": the page runs the device check again. */
+  changeController: () => void;
+  /** The server ended the episode. */
+  ended: (success: boolean, canRedo: boolean, trajectoryId: number) => void;
+}
+
+/** Connect and run the task's episode (resuming where the server says); returns its stop. */
+export function runEpisode(e: EpisodeSetup): () => void {
+  const t = e.task;
+  const info = h("dl", { class: "hud" });
+  const conn = h("p", { class: "muted", "aria-live": "polite", id: "conn" }, "Connecting…");
+  const begin = h("button", {
+    type: "button",
+    class: "primary",
+    id: "begin",
+    text: t.resume_t !== null ? `Resume at step ${t.resume_t}` : "Begin demonstration",
+  });
+  const deviceLine = h(
+    "p",
+    { class: "muted" },
+    e.source.device === "gamepad" ? `Gamepad · ${describeMapping(e.source.mapping())}` : "Keyboard: ← → rotate, ↑ ↓ extend / retract",
+  );
+  const change = h("button", { type: "button", class: "link", text: "Change controller" });
+  change.addEventListener("click", e.changeController);
+  e.panel.replaceChildren(e.heading, deviceLine, change, info, conn, h("div", { class: "actions" }, begin));
+  begin.focus();
+  let step = t.resume_t ?? 0;
+  let acked = -1;
+  let rtt: number | null = null;
+  const hud = (): void => {
+    info.replaceChildren(
+      h("dt", {}, "Step"),
+      h("dd", { id: "step" }, `${step} / ${t.horizon}`),
+      h("dt", {}, "Saved up to"),
+      h("dd", { id: "acked" }, acked < 0 ? "—" : `step ${acked}`),
+      h("dt", {}, "Latency"),
+      h("dd", {}, rtt === null ? "—" : `${rtt.toFixed(0)} ms`),
+    );
+  };
+  hud();
+
+  const data = e.root.dataset;
+  const client = new TeleopClient(browserSocketFactory(SUBPROTOCOL), e.source, {
+    episode: (ep: EpisodeMessage) => {
+      step = ep.t;
+      e.canvas.setScene(ep.scene);
+      begin.remove();
+      data["episode"] = String(ep.trajectory_id);
+      data["episodeStart"] = String(ep.t);
+      hud();
+    },
+    frame: (f, r) => {
+      step = f.t;
+      if (r !== null) rtt = r;
+      e.canvas.showFrame(f);
+      data["step"] = String(f.t);
+      hud();
+    },
+    ack: (a) => {
+      acked = a;
+      data["acked"] = String(a);
+      hud();
+    },
+    end: (m) => e.ended(m.success, m.can_redo, m.trajectory_id),
+    status: (s, detail) => {
+      conn.textContent =
+        s === "open" ? "Connected." : s === "reconnecting" ? "Connection lost — reconnecting…" : s === "closed" ? `Disconnected ${detail}` : "Connecting…";
+    },
+    error: (message, fatal) => {
+      conn.textContent = message;
+      if (fatal) e.ctx.error(new Error(message));
+    },
+    sample: (s) => e.canvas.showSample(s),
+  });
+  client.connect();
+  begin.addEventListener("click", () => {
+    begin.disabled = true;
+    client.begin();
+  });
+  // Keyboard users: the overlay stays focusable, and keys drive the arm wherever focus is.
+  if (t.resume_t !== null) {
+    begin.disabled = true;
+    client.begin();
+  }
+  return () => client.dispose();
+}
