@@ -3,8 +3,9 @@
 `frontend/src/api/openapi.json` is the server's schema (participant and dashboard routes)
 and `schema.d.ts` is generated from it; both are committed, so a server change that the
 frontend has not caught up with fails here. Both apps take their API types from it through
-one client (`frontend/src/api/http.ts`), typed by operation id. The TypeScript half of the WebSocket protocol tests (the same golden fixtures as
-`test_ws_protocol.py`) runs through `npm test`.
+one client (`frontend/src/api/http.ts`), typed by operation id. The TypeScript half of the
+WebSocket protocol tests (the same golden fixtures as `test_ws_protocol.py`) runs through
+`npm test`.
 """
 
 from __future__ import annotations
