@@ -106,8 +106,11 @@ def make_study(db_url: str, participants: int) -> tuple[list[str], int]:
     """A study with `participants` links, and one more participant with demos to train on."""
     from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
     from lfd_study.db.migrate import upgrade
-    from lfd_study.study import engine
+    from lfd_study.study.consent import give_consent
+    from lfd_study.study.enrolment import create_study, enrol
+    from lfd_study.study.kernel.steps import StepIn, record_steps
     from lfd_study.study.protocol import parse_protocol
+    from lfd_study.study.teleop import finish_trajectory, start_trajectory
     from lfd_study.study.world import rollout, world_config
     from lfd_study.supervisors import ScriptedSupervisor
 
@@ -115,17 +118,17 @@ def make_study(db_url: str, participants: int) -> tuple[list[str], int]:
     factory = make_session_factory(make_engine(db_url))
     protocol = parse_protocol(PROTOCOL_YAML, "bench.yaml")
     with unit_of_work(factory) as s:
-        study = engine.create_study(s, protocol, PROTOCOL_YAML, name="bench")
+        study = create_study(s, protocol, PROTOCOL_YAML, name="bench")
         s.flush()
-        enrolled = engine.enrol(s, study.id, participants + 1)
+        enrolled = enrol(s, study.id, participants + 1)
     trainee = enrolled[-1].participant_id
     config = world_config(protocol.settings)
     supervisor = ScriptedSupervisor(config)
     with unit_of_work(factory) as s:
-        engine.give_consent(s, trainee, 0, "b1")
+        give_consent(s, trainee, 0, "b1")
     for _ in range(TRAINING_DEMOS):
         with unit_of_work(factory) as s:
-            info = engine.start_trajectory(s, trainee, 1)
+            info = start_trajectory(s, trainee, 1)
 
         def act(st: Any) -> tuple[float, float]:
             u = supervisor.act(st)
@@ -133,26 +136,26 @@ def make_study(db_url: str, participants: int) -> tuple[list[str], int]:
 
         demo = rollout(config, info.initial_state, act)
         with unit_of_work(factory) as s:
-            engine.record_steps(
+            record_steps(
                 s,
                 info.trajectory_id,
                 [
-                    engine.StepIn(t=i, state=st, control=c)
+                    StepIn(t=i, state=st, control=c)
                     for i, (st, c) in enumerate(zip(demo.states, demo.controls, strict=True))
                 ],
             )
-            engine.finish_trajectory(s, info.trajectory_id, success=demo.success)
+            finish_trajectory(s, info.trajectory_id, success=demo.success)
     return [e.token for e in enrolled[:-1]], trainee
 
 
 def enqueue_training(db_url: str, trainee: int) -> None:
     from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
-    from lfd_study.study import engine
+    from lfd_study.study.training.requests import request_training
 
     factory = make_session_factory(make_engine(db_url))
     with unit_of_work(factory) as s:
         # Three datasets, three jobs: enough training to cover a measurement window.
-        engine.request_training(
+        request_training(
             s,
             trainee,
             [("hc", TRAINING_DEMOS), ("hc", TRAINING_DEMOS - 1), ("hc", TRAINING_DEMOS - 2)],

@@ -19,10 +19,10 @@ from sqlalchemy.orm import Session, sessionmaker
 from lfd_study.api.app import create_app
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
-from lfd_study.study import engine
-from lfd_study.study.backends import load_backend
-from lfd_study.study.jobs import WorkerContext, background_worker
+from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.protocol import load_protocol
+from lfd_study.study.training.registry import load_backend
+from lfd_study.study.worker import WorkerContext, background_worker
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PILOT = REPO_ROOT / "study_protocols" / "pilot.yaml"
@@ -91,9 +91,9 @@ def live_server(
     factory = make_session_factory(eng)
     proto, source = load_protocol(protocol)
     with unit_of_work(factory) as s:
-        study = engine.create_study(s, proto, source, name="test")
+        study = create_study(s, proto, source, name="test")
         s.flush()
-        tokens = [e.token for e in engine.enrol(s, study.id, participants)]
+        tokens = [e.token for e in enrol(s, study.id, participants)]
         study_id = study.id
     port = free_port()
     settings = ApiSettings(

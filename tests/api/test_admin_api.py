@@ -17,10 +17,11 @@ from fastapi.testclient import TestClient
 from api.test_admin_security import PASSWORD, AdminEnv, admin_env, fast_hasher, login
 from lfd_study.db import unit_of_work
 from lfd_study.db.models import AuditEvent, Job, JobKind, JobStatus, Policy
-from lfd_study.study import engine
-from lfd_study.study.backends import load_backend
+from lfd_study.study.kernel.context import get_study
+from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
+from lfd_study.study.training.registry import load_backend
 
 __all__ = ["admin_env", "fast_hasher"]  # fixtures shared with the security tests
 
@@ -40,7 +41,7 @@ def _actions(env: AdminEnv) -> list[str]:
 def _drive(env: AdminEnv, tasks: int) -> None:
     """The enrolled participant does `tasks` tasks through the engine (synthetic)."""
     with env.factory() as s:
-        settings = engine.study_protocol(engine.get_study(s, env.study_id)).settings
+        settings = study_protocol(get_study(s, env.study_id)).settings
     sim = Simulation(env.factory, SimRuntime(load_backend("feature_ridge")), settings)
     rng = np.random.default_rng(0)
     p = SyntheticParticipant(env.participant_id, "P001", [], NoiseProfile.draw(rng), rng)

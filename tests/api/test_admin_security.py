@@ -24,7 +24,7 @@ from lfd_study.api.app import create_app
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.admin_models import AdminSession
-from lfd_study.study import engine
+from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.protocol import load_protocol
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -59,8 +59,8 @@ def admin_env(db_url: str, tmp_path: Path) -> Iterator[AdminEnv]:
     protocol, source = load_protocol(PILOT)
     with unit_of_work(factory) as s:
         auth.create_account(s, "alice", PASSWORD)
-        study = engine.create_study(s, protocol, source, name="security")
-        enrolled = engine.enrol(s, study.id, 1)
+        study = create_study(s, protocol, source, name="security")
+        enrolled = enrol(s, study.id, 1)
         study_id = study.id
     settings = ApiSettings(database_url=url, frontend_dist=tmp_path / "no-dist")
     yield AdminEnv(

@@ -28,11 +28,12 @@ from lfd_study.api.app import create_app
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.models import AuditEvent, Participant
-from lfd_study.study import engine
 from lfd_study.study import repository as study_repo
-from lfd_study.study.backends import load_backend
+from lfd_study.study.kernel.context import get_study
+from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
+from lfd_study.study.training.registry import load_backend
 
 pytestmark = pytest.mark.browser
 
@@ -69,8 +70,8 @@ def server(sqlite_url: str, monkeypatch: pytest.MonkeyPatch) -> Iterator[Server]
 def _drive(factory: sessionmaker[Session], study_id: int, stop: threading.Event) -> None:
     """Two synthetic participants, round-robin, a fixed number of tasks each."""
     with unit_of_work(factory) as s:
-        study = engine.get_study(s, study_id)
-        settings = engine.study_protocol(study).settings
+        study = get_study(s, study_id)
+        settings = study_protocol(study).settings
         people = [
             (p.id, p.code, study_repo.current_order(s, p.id))
             for p in s.query(Participant).filter_by(study_id=study_id).order_by(Participant.id)

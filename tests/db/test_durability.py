@@ -13,15 +13,17 @@ from tests.conftest import PG_URL, PROTOCOLS
 from lfd_study.db import make_engine, unit_of_work
 from lfd_study.db.engine import DurabilityError, check_postgres_durability
 from lfd_study.db.models import AuditEvent, ParticipantSession
-from lfd_study.study import engine as study
+from lfd_study.study.enrolment import create_study, enrol
+from lfd_study.study.kernel.audit import audit
 from lfd_study.study.protocol import load_protocol
+from lfd_study.study.sessions import open_session
 
 
 def _pilot_participant(factory: sessionmaker[Session]) -> int:
     protocol, source = load_protocol(PROTOCOLS / "pilot.yaml")
     with unit_of_work(factory) as s:
-        st = study.create_study(s, protocol, source)
-        return study.enrol(s, st.id, 1)[0].participant_id
+        st = create_study(s, protocol, source)
+        return enrol(s, st.id, 1)[0].participant_id
 
 
 def test_sqlite_pragmas_on_every_connection(tmp_path: object) -> None:
@@ -70,10 +72,10 @@ def test_sqlite_transactions_begin_immediate(tmp_path: object) -> None:
 
 def test_savepoint_rollback_keeps_outer_work(factory: sessionmaker[Session]) -> None:
     with unit_of_work(factory) as s:
-        study.audit(s, "test", "outer")
+        audit(s, "test", "outer")
         try:
             with s.begin_nested():
-                study.audit(s, "test", "inner")
+                audit(s, "test", "inner")
                 s.flush()
                 raise RuntimeError("roll back the savepoint only")
         except RuntimeError:
@@ -85,7 +87,7 @@ def test_savepoint_rollback_keeps_outer_work(factory: sessionmaker[Session]) -> 
 
 def test_audit_log_is_append_only_in_the_database(factory: sessionmaker[Session]) -> None:
     with unit_of_work(factory) as s:
-        study.audit(s, "test", "something", detail=1)
+        audit(s, "test", "something", detail=1)
     for statement in ("UPDATE audit_events SET action = 'x'", "DELETE FROM audit_events"):
         with pytest.raises(DBAPIError, match="append-only"), unit_of_work(factory) as s:
             s.execute(text(statement))
@@ -97,7 +99,7 @@ def test_one_active_session_enforced_by_the_database(factory: sessionmaker[Sessi
     """Even code that skips the engine's check cannot store two active sessions."""
     pid = _pilot_participant(factory)
     with unit_of_work(factory) as s:
-        study.open_session(s, pid, {"ua": "tab 1"})
+        open_session(s, pid, {"ua": "tab 1"})
     second = ParticipantSession(
         participant_id=pid,
         active_participant_id=pid,

@@ -143,20 +143,6 @@ def test_resolution_mismatch_is_refused(blob_dataset: Blobs) -> None:
         train_policy(data, FAST)
 
 
-def test_training_in_a_subprocess_matches_in_process(blob_dataset: Blobs) -> None:
-    from lfd_study.learning.worker import TrainingFailedError, train_in_subprocess
-
-    data = blob_dataset(4, 6, 24, np.random.default_rng(0))
-    config = CnnConfig(name="sub", resolution=24, max_epochs=3, input_scale=10.0)
-    reports: list[TrainingProgress] = []
-    remote = train_in_subprocess(data, config, seed=2, threads=1, progress=reports.append)
-    local = train_policy(data, config, seed=2, device="cpu")
-    assert [r.epoch for r in reports] == [0, 1, 2, 3]
-    assert np.array_equal(remote.predict(data.observations), local.predict(data.observations))
-    with pytest.raises(TrainingFailedError, match="expects 64 px"):
-        train_in_subprocess(data, FAST.__class__(**{**FAST.to_dict(), "resolution": 64}))
-
-
 def test_early_stopping_waits_for_min_epochs(blob_dataset: Blobs) -> None:
     data = blob_dataset(10, 8, 24, np.random.default_rng(2))
     config = CnnConfig(

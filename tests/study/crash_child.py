@@ -10,7 +10,8 @@ import sys
 import time
 
 from lfd_study.db import make_engine, make_session_factory, unit_of_work
-from lfd_study.study import engine
+from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.teleop import start_trajectory
 
 BATCH = 2
 
@@ -24,12 +25,12 @@ def main() -> None:
     )
     factory = make_session_factory(make_engine(url))
     with unit_of_work(factory) as s:
-        info = engine.start_trajectory(s, participant_id, phase_index)
+        info = start_trajectory(s, participant_id, phase_index)
     print(f"TRAJECTORY {info.trajectory_id}", flush=True)
     t = info.next_t
     while t <= 40:
         steps = [
-            engine.StepIn(
+            StepIn(
                 t=t + i,
                 state={"step": t + i, "robot": {"rotation": 0.01 * (t + i)}, "objects": []},
                 control=(0.5, -0.25),
@@ -38,7 +39,7 @@ def main() -> None:
             for i in range(BATCH)
         ]
         with unit_of_work(factory) as s:
-            ack = engine.record_steps(s, info.trajectory_id, steps)
+            ack = record_steps(s, info.trajectory_id, steps)
         print(f"ACK {ack.highest_t}", flush=True)
         t = ack.highest_t + 1
         time.sleep(pause)

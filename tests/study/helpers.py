@@ -9,11 +9,12 @@ from sqlalchemy.orm import Session, sessionmaker
 from tests.conftest import PROTOCOLS
 
 from lfd_study.db import unit_of_work
-from lfd_study.study import engine
-from lfd_study.study.backends import FeatureRidgeBackend
+from lfd_study.study.enrolment import Enrolment, create_study, enrol
 from lfd_study.study.protocol import Protocol, load_protocol
 from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
+from lfd_study.study.tasks import Task, get_current_task
+from lfd_study.study.training.backends import FeatureRidgeBackend
 
 TEST_PROTOCOLS = Path(__file__).with_name("protocols")
 
@@ -30,15 +31,15 @@ def pilot_protocol() -> tuple[Protocol, str]:
 
 def make_study(
     factory: sessionmaker[Session], n: int = 2, protocol_file: str = "pilot.yaml"
-) -> tuple[int, list[engine.Enrolment]]:
+) -> tuple[int, list[Enrolment]]:
     protocol, source = load_protocol(protocol_path(protocol_file))
     with unit_of_work(factory) as s:
-        study = engine.create_study(s, protocol, source)
-        enrolments = engine.enrol(s, study.id, n)
+        study = create_study(s, protocol, source)
+        enrolments = enrol(s, study.id, n)
         return study.id, enrolments
 
 
-def synthetic(enrolment: engine.Enrolment, seed: int = 0) -> SyntheticParticipant:
+def synthetic(enrolment: Enrolment, seed: int = 0) -> SyntheticParticipant:
     rng = np.random.default_rng(seed)
     return SyntheticParticipant(
         enrolment.participant_id, enrolment.code, enrolment.block_order, NoiseProfile.draw(rng), rng
@@ -56,12 +57,12 @@ def walk_to(
     phase_kind: str,
     protocol_file: str = "pilot.yaml",
     max_tasks: int = 200,
-) -> engine.Task:
+) -> Task:
     """Let the synthetic participant work until the current phase is of `phase_kind`."""
     sim = simulation(factory, protocol_file)
     for _ in range(max_tasks):
         with unit_of_work(factory) as s:
-            task = engine.get_current_task(s, participant.participant_id)
+            task = get_current_task(s, participant.participant_id)
         if task.phase_kind == phase_kind:
             return task
         if not sim.step(participant):

@@ -5,13 +5,13 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 
-from lfd_study.study.backends import (
+from lfd_study.study.protocol import Settings
+from lfd_study.study.training.backends import (
     DemoTrajectory,
     FeatureRidgeBackend,
     TrainOutcome,
     TrainProgress,
 )
-from lfd_study.study.protocol import Settings
 
 EPOCHS = 200
 

@@ -19,11 +19,25 @@ from tests.study.helpers import make_study, simulation, synthetic, walk_to
 
 from lfd_study.db import unit_of_work
 from lfd_study.db.models import Job, JobKind, JobStatus, Policy, Step, Trajectory, TrajectoryStatus
-from lfd_study.study import engine
-from lfd_study.study import jobs as jobqueue
-from lfd_study.study.backends import FeatureRidgeBackend
+from lfd_study.study.errors import Conflict
+from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.tasks import TeleopTask, get_current_task
+from lfd_study.study.teleop import recover_interrupted, start_trajectory
+from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.training.queue import (
+    ClaimedJob,
+    LeaseLostError,
+    claim_next,
+    complete,
+    heartbeat,
+)
+from lfd_study.study.worker import WorkerContext, run_one
 
-CHILD_ENV = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+#: The child finds `tests` at the repository root, and the same `lfd_study` as this process.
+CHILD_ENV = {
+    **os.environ,
+    "PYTHONPATH": os.pathsep.join(p for p in (str(REPO_ROOT), os.environ.get("PYTHONPATH")) if p),
+}
 
 
 def _integrity_ok(factory: sessionmaker[Session]) -> None:
@@ -67,7 +81,7 @@ def test_sigkill_while_recording_loses_no_acknowledged_step(
 
     # "Restart": the server's start-up recovery, then the participant comes back.
     with unit_of_work(factory) as s:
-        assert engine.recover_interrupted(s) == 1
+        assert recover_interrupted(s) == 1
     _integrity_ok(factory)
     with unit_of_work(factory) as s:
         ts = s.scalars(select(Step.t).where(Step.trajectory_id == tid).order_by(Step.t)).all()
@@ -79,16 +93,16 @@ def test_sigkill_while_recording_loses_no_acknowledged_step(
         assert traj is not None
         assert traj.status == TrajectoryStatus.INCOMPLETE
         assert not traj.kept
-        current = engine.get_current_task(s, e.participant_id)
-        assert current.kind == "teleop"
+        current = get_current_task(s, e.participant_id)
+        assert isinstance(current, TeleopTask)
         assert current.phase_index == index
-        assert current.data["trajectory"] is None  # a fresh attempt of the same slot
-        resumed = engine.start_trajectory(s, e.participant_id, index)
+        assert current.trajectory is None  # a fresh attempt of the same slot
+        resumed = start_trajectory(s, e.participant_id, index)
     assert resumed.trajectory_id != tid
     assert (resumed.slot, resumed.attempt, resumed.next_t) == (traj.slot, traj.attempt + 1, 0)
     # The interrupted attempt's steps cannot be extended any more.
-    with pytest.raises(engine.Conflict), unit_of_work(factory) as s:
-        engine.record_steps(s, tid, [engine.StepIn(t=len(ts), state={"x": 1}, control=(0, 0))])
+    with pytest.raises(Conflict), unit_of_work(factory) as s:
+        record_steps(s, tid, [StepIn(t=len(ts), state={"x": 1}, control=(0, 0))])
 
 
 def _queued_training(factory: sessionmaker[Session]) -> int:
@@ -141,11 +155,11 @@ def test_sigkill_worker_mid_training_retries_and_never_reports_done(
     _integrity_ok(factory)
     assert not [p for p in policy_dir.iterdir() if not p.name.startswith(".tmp-")]
 
-    ctx = jobqueue.WorkerContext(factory, FeatureRidgeBackend(), policy_dir, lease_s=5)
+    ctx = WorkerContext(factory, FeatureRidgeBackend(), policy_dir, lease_s=5)
     with unit_of_work(factory) as s:  # the lease has not expired yet: nobody may take it
-        assert jobqueue.claim_next(s, "early-bird") is None
+        assert claim_next(s, "early-bird") is None
     time.sleep(1.6)
-    assert jobqueue.run_one(ctx, "rescuer") == job_id
+    assert run_one(ctx, "rescuer") == job_id
     with unit_of_work(factory) as s:
         job = s.get(Job, job_id)
         assert job is not None
@@ -158,9 +172,9 @@ def test_sigkill_worker_mid_training_retries_and_never_reports_done(
         assert path.is_file()
         assert path.name.startswith(policies[0].weights_sha256)
     # The dead worker's claim can never report the job done.
-    stale = jobqueue.ClaimedJob(job_id, JobKind.TRAIN_POLICY, {}, 1, dead_owner or "", None)
-    with pytest.raises(jobqueue.LeaseLostError), unit_of_work(factory) as s:
-        jobqueue.complete(s, stale, {"forged": True})
+    stale = ClaimedJob(job_id, JobKind.TRAIN_POLICY, {}, 1, dead_owner or "", None)
+    with pytest.raises(LeaseLostError), unit_of_work(factory) as s:
+        complete(s, stale, {"forged": True})
     with unit_of_work(factory) as s:
-        assert not jobqueue.heartbeat(s, stale)
+        assert not heartbeat(s, stale)
         assert s.get(Job, job_id).result.get("forged") is None  # type: ignore[union-attr]

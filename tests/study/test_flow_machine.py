@@ -18,8 +18,16 @@ from tests.study.helpers import make_study
 
 from lfd_study.db import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.models import Participant, Step
-from lfd_study.study import engine
+from lfd_study.study import repository as repo
+from lfd_study.study.consent import give_consent
 from lfd_study.study.errors import AppError
+from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.kernel.trajectories import TrajectoryInfo
+from lfd_study.study.labelling import record_label
+from lfd_study.study.progress import complete_phase
+from lfd_study.study.rollouts import plan_robot_rollout
+from lfd_study.study.tasks import get_current_task
+from lfd_study.study.teleop import decide_trajectory, finish_trajectory, start_trajectory
 
 controls = st.tuples(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2))
 indices = st.one_of(st.just("current"), st.integers(min_value=-1, max_value=6))
@@ -55,32 +63,30 @@ class StudyFlow(RuleBasedStateMachine):
 
     @rule()
     def look(self) -> None:
-        self._call(engine.get_current_task, self.pid)
+        self._call(get_current_task, self.pid)
 
     @rule(index=indices, version=st.sampled_from(["t1", "t0"]))
     def consent(self, index: int | str, version: str) -> None:
-        self._call(engine.give_consent, self.pid, self._index(index), version)
+        self._call(give_consent, self.pid, self._index(index), version)
 
     @rule(index=indices)
     def start(self, index: int | str) -> None:
-        info = self._call(engine.start_trajectory, self.pid, self._index(index))
-        if isinstance(info, engine.TrajectoryInfo):
+        info = self._call(start_trajectory, self.pid, self._index(index))
+        if isinstance(info, TrajectoryInfo):
             self.trajectories.append(info.trajectory_id)
 
     @rule(data=st.data(), n=st.integers(1, 4), offset=st.integers(-3, 2), control=controls)
     def steps(self, data: st.DataObject, n: int, offset: int, control: tuple[float, float]) -> None:
         tid = data.draw(st.sampled_from(self.trajectories[-2:] + self.trajectories[:1]))
         with self.factory() as s:
-            top = engine.repo.max_step_t(s, tid)
+            top = repo.max_step_t(s, tid)
         start = max(0, (-1 if top is None else top) + 1 + offset)
-        batch = [
-            engine.StepIn(t=start + i, state={"t": start + i}, control=control) for i in range(n)
-        ]
-        self._call(engine.record_steps, tid, batch)
+        batch = [StepIn(t=start + i, state={"t": start + i}, control=control) for i in range(n)]
+        self._call(record_steps, tid, batch)
 
     @rule()
     def well_behaved_consent(self) -> None:
-        self._call(engine.give_consent, self.pid, self._index("current"), "t1")
+        self._call(give_consent, self.pid, self._index("current"), "t1")
 
     @rule()
     def well_behaved_demo(self) -> None:
@@ -92,24 +98,22 @@ class StudyFlow(RuleBasedStateMachine):
 
     def _demo(self, success: bool) -> None:
         """What a browser does: start, a few steps, finish — on the current phase."""
-        info = self._call(engine.start_trajectory, self.pid, self._index("current"))
-        if not isinstance(info, engine.TrajectoryInfo):
+        info = self._call(start_trajectory, self.pid, self._index("current"))
+        if not isinstance(info, TrajectoryInfo):
             return
         self.trajectories.append(info.trajectory_id)
-        steps = [
-            engine.StepIn(t=info.next_t + i, state={"t": i}, control=(0.1, 0.2)) for i in range(3)
-        ]
-        self._call(engine.record_steps, info.trajectory_id, steps)
-        self._call(engine.finish_trajectory, info.trajectory_id, success=success)
+        steps = [StepIn(t=info.next_t + i, state={"t": i}, control=(0.1, 0.2)) for i in range(3)]
+        self._call(record_steps, info.trajectory_id, steps)
+        self._call(finish_trajectory, info.trajectory_id, success=success)
 
     @rule(data=st.data(), success=st.booleans())
     def finish(self, data: st.DataObject, success: bool) -> None:
-        self._call(engine.finish_trajectory, data.draw(st.sampled_from(self.trajectories)),
+        self._call(finish_trajectory, data.draw(st.sampled_from(self.trajectories)),
                    success=success)  # fmt: skip
 
     @rule(data=st.data(), redo=st.booleans())
     def decide(self, data: st.DataObject, redo: bool) -> None:
-        self._call(engine.decide_trajectory, data.draw(st.sampled_from(self.trajectories)),
+        self._call(decide_trajectory, data.draw(st.sampled_from(self.trajectories)),
                    redo=redo)  # fmt: skip
 
     @rule(data=st.data(), t=st.integers(-1, 5), control=controls, revision=st.integers(0, 3))
@@ -117,15 +121,15 @@ class StudyFlow(RuleBasedStateMachine):
         self, data: st.DataObject, t: int, control: tuple[float, float], revision: int
     ) -> None:
         tid = data.draw(st.sampled_from(self.trajectories))
-        self._call(engine.record_label, tid, t, *control, revision=revision)
+        self._call(record_label, tid, t, *control, revision=revision)
 
     @rule(index=indices)
     def plan_rollout(self, index: int | str) -> None:
-        self._call(engine.plan_robot_rollout, self.pid, self._index(index))
+        self._call(plan_robot_rollout, self.pid, self._index(index))
 
     @rule(index=indices)
     def complete(self, index: int | str) -> None:
-        self._call(engine.complete_phase, self.pid, self._index(index))
+        self._call(complete_phase, self.pid, self._index(index))
 
     @invariant()
     def place_only_moves_forward_and_steps_are_contiguous(self) -> None:

@@ -13,8 +13,10 @@ from tests.study.helpers import make_study, synthetic, walk_to
 
 from lfd_study.db import unit_of_work
 from lfd_study.db.models import Label, Step
-from lfd_study.study import engine
 from lfd_study.study.errors import AppError
+from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.labelling import record_label
+from lfd_study.study.teleop import start_trajectory
 
 numbers = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
@@ -53,15 +55,15 @@ def test_garbage_is_refused_cleanly(
     label: tuple[object, object, int],
 ) -> None:
     factory, tid = fuzz_trajectory
-    step = engine.StepIn(t=t, state=state, control=control, driver=driver)  # type: ignore[arg-type]
+    step = StepIn(t=t, state=state, control=control, driver=driver)  # type: ignore[arg-type]
     try:
         with unit_of_work(factory) as s:
-            engine.record_steps(s, tid, [step])
+            record_steps(s, tid, [step])
     except AppError:
         pass
     try:
         with unit_of_work(factory) as s:
-            engine.record_label(s, tid, t, label[0], label[1], revision=label[2])  # type: ignore[arg-type]
+            record_label(s, tid, t, label[0], label[1], revision=label[2])  # type: ignore[arg-type]
     except AppError:
         pass
     with unit_of_work(factory) as s:
@@ -75,5 +77,5 @@ def fuzz_trajectory(factory: sessionmaker[Session]) -> tuple[sessionmaker[Sessio
     _, (e, _) = make_study(factory, protocol_file="tiny.yaml")
     task = walk_to(factory, synthetic(e), "hc_demos", "tiny.yaml")
     with unit_of_work(factory) as s:
-        info = engine.start_trajectory(s, e.participant_id, task.phase_index)  # type: ignore[arg-type]
+        info = start_trajectory(s, e.participant_id, task.phase_index)
     return factory, info.trajectory_id

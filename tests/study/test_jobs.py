@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as dt
 import threading
 from pathlib import Path
+from typing import Any
 
 import pytest
 from sqlalchemy import select, update
@@ -13,9 +14,21 @@ from tests.study.helpers import make_study, simulation, synthetic
 
 from lfd_study.db import unit_of_work
 from lfd_study.db.models import Job, JobKind, JobStatus, Policy
-from lfd_study.study import engine
-from lfd_study.study import jobs as jobqueue
-from lfd_study.study.backends import FeatureRidgeBackend
+from lfd_study.sim.initial_states import HELD_OUT_SIZE
+from lfd_study.study import repository as repo
+from lfd_study.study.errors import InvalidInput, NotFound
+from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.training.queue import (
+    LeaseLostError,
+    claim_next,
+    complete,
+    fail,
+    heartbeat,
+    job_progress,
+    retry_job,
+)
+from lfd_study.study.training.requests import request_training
+from lfd_study.study.worker import WorkerContext, run_one
 
 
 def _two_demos(factory: sessionmaker[Session]) -> tuple[int, int]:
@@ -39,25 +52,25 @@ def test_identical_datasets_share_one_job(factory: sessionmaker[Session]) -> Non
         assert job is not None
         targets = sorted((t["condition"], t["n_demos"]) for t in job.payload["targets"])
         assert targets == [("hc", 2), ("rc", 2)]  # the shared demos train one policy
-        again = engine.request_training(s, pid, [("rc", 2), ("hc", 2)])
+        again = request_training(s, pid, [("rc", 2), ("hc", 2)])
         assert [j.id for j in again] == [job_id]
         assert len(s.scalars(select(Job)).all()) == 1
-        with pytest.raises(engine.InvalidInput, match="demos"):
-            engine.request_training(s, pid, [("hc", 3)])  # not collected yet
+        with pytest.raises(InvalidInput, match="demos"):
+            request_training(s, pid, [("hc", 3)])  # not collected yet
 
 
 def test_claim_heartbeat_complete_are_fenced(factory: sessionmaker[Session]) -> None:
     _, job_id = _two_demos(factory)
     with unit_of_work(factory) as s:
-        claim = jobqueue.claim_next(s, "w1", lease_s=60)
+        claim = claim_next(s, "w1", lease_s=60)
     assert claim is not None
     assert claim.id == job_id
     assert claim.attempt == 1
     with unit_of_work(factory) as s:
-        assert jobqueue.claim_next(s, "w2") is None  # leased
-        assert jobqueue.heartbeat(s, claim, progress={"epoch": 3, "max_epochs": 10})
+        assert claim_next(s, "w2") is None  # leased
+        assert heartbeat(s, claim, progress={"epoch": 3, "max_epochs": 10})
     with unit_of_work(factory) as s:
-        assert jobqueue.job_progress(s, job_id) == {
+        assert job_progress(s, job_id) == {
             "status": "running",
             "attempts": 1,
             "progress": {"epoch": 3, "max_epochs": 10},
@@ -69,16 +82,16 @@ def test_claim_heartbeat_complete_are_fenced(factory: sessionmaker[Session]) -> 
             .values(lease_expires_at=dt.datetime.now(dt.UTC) - dt.timedelta(seconds=1))
         )
     with unit_of_work(factory) as s:
-        retry = jobqueue.claim_next(s, "w2", lease_s=60)
+        retry = claim_next(s, "w2", lease_s=60)
     assert retry is not None
     assert retry.attempt == 2
     with unit_of_work(factory) as s:
-        assert not jobqueue.heartbeat(s, claim)  # w1 lost its lease
-        assert not jobqueue.fail(s, claim, "late failure")
-    with pytest.raises(jobqueue.LeaseLostError), unit_of_work(factory) as s:
-        jobqueue.complete(s, claim, {})
+        assert not heartbeat(s, claim)  # w1 lost its lease
+        assert not fail(s, claim, "late failure")
+    with pytest.raises(LeaseLostError), unit_of_work(factory) as s:
+        complete(s, claim, {})
     with unit_of_work(factory) as s:
-        jobqueue.complete(s, retry, {"ok": True})
+        complete(s, retry, {"ok": True})
     with unit_of_work(factory) as s:
         job = s.get(Job, job_id)
         assert job is not None
@@ -89,22 +102,22 @@ def test_failures_retry_then_give_up(factory: sessionmaker[Session]) -> None:
     _, job_id = _two_demos(factory)
     for attempt in (1, 2, 3):
         with unit_of_work(factory) as s:
-            claim = jobqueue.claim_next(s, "w")
+            claim = claim_next(s, "w")
             assert claim is not None
             assert claim.attempt == attempt
-            assert jobqueue.fail(s, claim, f"boom {attempt}")
+            assert fail(s, claim, f"boom {attempt}")
     with unit_of_work(factory) as s:
         job = s.get(Job, job_id)
         assert job is not None
         assert job.status == JobStatus.FAILED
         assert "boom 3" in (job.error or "")
-        assert jobqueue.claim_next(s, "w") is None
-        with pytest.raises(engine.NotFound):
-            jobqueue.retry_job(s, job_id + 1000, actor="admin:a", reason="x")
+        assert claim_next(s, "w") is None
+        with pytest.raises(NotFound):
+            retry_job(s, job_id + 1000, actor="admin:a", reason="x")
     with unit_of_work(factory) as s:
-        jobqueue.retry_job(s, job_id, actor="admin:a", reason="fixed the disk")
+        retry_job(s, job_id, actor="admin:a", reason="fixed the disk")
     with unit_of_work(factory) as s:
-        claim = jobqueue.claim_next(s, "w")
+        claim = claim_next(s, "w")
         assert claim is not None
         assert claim.attempt == 1
 
@@ -113,8 +126,8 @@ def test_worker_trains_writes_weights_atomically_and_evaluates(
     factory: sessionmaker[Session], policy_dir: Path
 ) -> None:
     _pid, job_id = _two_demos(factory)
-    ctx = jobqueue.WorkerContext(factory, FeatureRidgeBackend(), policy_dir, lease_s=5)
-    assert jobqueue.run_one(ctx, "w") == job_id
+    ctx = WorkerContext(factory, FeatureRidgeBackend(), policy_dir, lease_s=5)
+    assert run_one(ctx, "w") == job_id
     with unit_of_work(factory) as s:
         policies = s.scalars(select(Policy).order_by(Policy.condition)).all()
         assert [(p.condition, p.n_demos, p.iteration) for p in policies] == [
@@ -129,11 +142,11 @@ def test_worker_trains_writes_weights_atomically_and_evaluates(
     import hashlib
 
     assert hashlib.sha256(path.read_bytes()).hexdigest() == policies[0].weights_sha256
-    assert jobqueue.run_one(ctx, "w") == eval_job.id
+    assert run_one(ctx, "w") == eval_job.id
     with unit_of_work(factory) as s:
         for p in policies:
-            assert engine.repo.evaluation_count(s, p.id) == jobqueue.EVALUATION_SET_SIZE
-    assert jobqueue.run_one(ctx, "w") is None
+            assert repo.evaluation_count(s, p.id) == HELD_OUT_SIZE
+    assert run_one(ctx, "w") is None
 
 
 def test_a_broken_backend_fails_the_job_without_results(
@@ -142,11 +155,11 @@ def test_a_broken_backend_fails_the_job_without_results(
     _, job_id = _two_demos(factory)
 
     class Broken(FeatureRidgeBackend):
-        def train(self, *args: object, **kwargs: object) -> jobqueue.Any:  # type: ignore[override]
+        def train(self, *args: object, **kwargs: object) -> Any:  # type: ignore[override]
             raise RuntimeError("out of memory")
 
-    ctx = jobqueue.WorkerContext(factory, Broken(), policy_dir, lease_s=5)
-    assert jobqueue.run_one(ctx, "w") == job_id
+    ctx = WorkerContext(factory, Broken(), policy_dir, lease_s=5)
+    assert run_one(ctx, "w") == job_id
     with unit_of_work(factory) as s:
         job = s.get(Job, job_id)
         assert job is not None
@@ -167,7 +180,7 @@ def test_concurrent_claims_take_different_jobs(factory: sessionmaker[Session]) -
     def worker(name: str) -> None:
         while True:
             with unit_of_work(factory) as s:
-                claim = jobqueue.claim_next(s, name)
+                claim = claim_next(s, name)
             if claim is None:
                 return
             with lock:

@@ -21,12 +21,13 @@ from lfd_study.db.models import (
     Step,
     Trajectory,
 )
-from lfd_study.study import engine
-from lfd_study.study.backends import FeatureRidgeBackend
-from lfd_study.study.jobs import WorkerContext, background_worker
+from lfd_study.study import repository as repo
+from lfd_study.study.kernel.context import get_study
 from lfd_study.study.protocol import load_protocol
 from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.simulate import simulate_study
+from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.worker import WorkerContext, background_worker
 
 
 @pytest.mark.parametrize(
@@ -70,22 +71,20 @@ def test_pilot_simulation_and_export(
         participants = s.scalars(select(Participant)).all()
         assert {p.status for p in participants} == {ParticipantStatus.COMPLETED}
         for p in participants:
-            policies = {
-                (x.condition, x.n_demos): x for x in engine.repo.participant_policies(s, p.id)
-            }
+            policies = {(x.condition, x.n_demos): x for x in repo.participant_policies(s, p.id)}
             assert set(policies) == {("hc", 2), ("hc", 4), ("rc", 2), ("rc", 4)}
             # the shared 2-demo policy is one training, one weights file
             assert policies["hc", 2].weights_sha256 == policies["rc", 2].weights_sha256
             assert policies["hc", 4].dataset_sha256 != policies["rc", 4].dataset_sha256
             for policy in policies.values():
-                assert engine.repo.evaluation_count(s, policy.id) == 30
+                assert repo.evaluation_count(s, policy.id) == 30
             rc4 = policies["rc", 4]
             kinds = [s.get(Trajectory, t).kind.value for t in rc4.trajectory_ids]  # type: ignore[union-attr]
             assert kinds == ["hc_demo", "hc_demo", "rc_rollout", "rc_rollout"]
         n_steps = s.scalar(select(func.count()).select_from(Step))
         n_labels = s.scalar(select(func.count()).select_from(Label))
         # a name that would be a formula in a spreadsheet
-        study = engine.get_study(s, report.study_id)
+        study = get_study(s, report.study_id)
         study.name = '=HYPERLINK("http://x")'
 
     out = tmp_path / "export"

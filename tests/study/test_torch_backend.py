@@ -8,9 +8,9 @@ import numpy as np
 
 from lfd_study.analysis.loader import SURROGATE_METRICS_KEY
 from lfd_study.sim.initial_states import training_states
-from lfd_study.study.backends import DemoTrajectory, TrainProgress
 from lfd_study.study.protocol import Settings
-from lfd_study.study.torch_backend import HOLDOUT_SURROGATE_KEY, TorchBackend
+from lfd_study.study.training.backends import DemoTrajectory, TrainProgress
+from lfd_study.study.training.torch_backend import HOLDOUT_SURROGATE_KEY, TorchBackend
 from lfd_study.study.world import world_config
 from lfd_study.supervisors import ScriptedSupervisor, rollout_supervisor
 

@@ -1,6 +1,7 @@
-"""The FastAPI app factory. Everything stateful (database engine, study engine, the hub of
-live teleop sockets) is made in the lifespan from the settings passed in: no import-time
-globals, so tests can run several apps side by side."""
+"""The FastAPI app factory. Everything stateful (database engine, the hub of live teleop
+sockets, the rollout runtime: :class:`~lfd_study.api.services.AppServices`) is made in the
+lifespan from the settings passed in: no import-time globals, so tests can run several apps
+side by side."""
 
 from __future__ import annotations
 
@@ -21,14 +22,14 @@ from lfd_study.api.errors import install_error_handlers
 from lfd_study.api.gc_pacing import GcPacer
 from lfd_study.api.limits import BodyLimit
 from lfd_study.api.participant import views
-from lfd_study.api.services import WebServices, make_rollout_runtime
+from lfd_study.api.services import AppServices, make_rollout_runtime
 from lfd_study.api.settings import ApiSettings
 from lfd_study.api.static import mount_frontend
 from lfd_study.api.ws import endpoint
 from lfd_study.api.ws.runtime import Hub
-from lfd_study.api.ws.step_store import StudyTeleopStore, participant_id_for_token
+from lfd_study.api.ws.step_store import StudyTeleopStore
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
-from lfd_study.study import engine as study_engine_module
+from lfd_study.study.teleop import recover_interrupted
 
 T = TypeVar("T")
 
@@ -70,16 +71,14 @@ def create_app(settings: ApiSettings) -> FastAPI:
         # Trajectories still recording were cut off by a crash: the engine marks them
         # incomplete (their acknowledged steps stay) and the slot restarts afresh.
         with unit_of_work(session_factory) as s:
-            study_engine_module.recover_interrupted(s)
-        study_engine = WebServices(session_factory, make_rollout_runtime(settings.learning_backend))
-        app.state.db_engine = db_engine
-        app.state.session_factory = session_factory
-        app.state.study_engine = study_engine
-        app.state.run_sync = run_sync
-        app.state.hub = Hub()
-        app.state.teleop_store = StudyTeleopStore(session_factory)
-        app.state.participant_id_for_token = functools.partial(
-            participant_id_for_token, session_factory
+            recover_interrupted(s)
+        app.state.services = AppServices(
+            db_engine=db_engine,
+            session_factory=session_factory,
+            run_sync=run_sync,
+            hub=Hub(),
+            teleop_store=StudyTeleopStore(session_factory),
+            runtime=make_rollout_runtime(settings.learning_backend),
         )
         # Everything imported so far (torch, numpy, SQLAlchemy...) lives for the whole
         # process; keeping it out of the cyclic collector's scans avoids full collections
@@ -91,7 +90,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
         try:
             yield
         finally:
-            await app.state.hub.close_all(1012)
+            await app.state.services.hub.close_all(1012)
             await gc_pacer.stop()
             executor.shutdown(wait=True)
             db_engine.dispose()

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Study
-from lfd_study.study import engine
+from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.protocol import load_protocol
 
 DEMO_NAME = "Demo (pilot protocol)"
@@ -53,9 +53,9 @@ def seed_demo(
                     (str(account[0]), str(account[1])) if account else None,
                 )
         created = existing is None
-        study = existing or engine.create_study(s, protocol, source, name=DEMO_NAME)
+        study = existing or create_study(s, protocol, source, name=DEMO_NAME)
         s.flush()
-        enrolled = engine.enrol(s, study.id, n)
+        enrolled = enrol(s, study.id, n)
         links = [(e.code, f"/p/{e.token}") for e in enrolled]
         study_id = study.id
         experimenter = _demo_experimenter(s)

@@ -1,5 +1,5 @@
-"""`Annotated` dependencies of the routes: settings, the request's unit of work, the engine,
-and the participant derived from their cookie."""
+"""`Annotated` dependencies of the routes: settings, the request's unit of work, the app's
+services, and the participant derived from their cookie."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Annotated
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
-from lfd_study.api.services import WebServices
+from lfd_study.api.services import AppServices, services_of
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant
@@ -26,9 +26,8 @@ def get_settings(request: Request) -> ApiSettings:
     return settings
 
 
-def get_engine(request: Request) -> WebServices:
-    services: WebServices = request.app.state.study_engine
-    return services
+def get_services(request: Request) -> AppServices:
+    return services_of(request.app)
 
 
 def get_session(request: Request) -> Iterator[Session]:
@@ -38,13 +37,13 @@ def get_session(request: Request) -> Iterator[Session]:
     runs when the handler returns, *before* the response is sent — FastAPI's default would
     commit after sending, acknowledging a write that might still fail.
     """
-    with unit_of_work(request.app.state.session_factory) as session:
+    with unit_of_work(services_of(request.app).session_factory) as session:
         yield session
 
 
 SettingsDep = Annotated[ApiSettings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
-EngineDep = Annotated[WebServices, Depends(get_engine)]
+ServicesDep = Annotated[AppServices, Depends(get_services)]
 
 
 def get_current_participant(

@@ -71,7 +71,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Create a study from a protocol file (frozen into the study with its hash)."""
         from lfd_study.db.engine import unit_of_work
-        from lfd_study.study import engine
+        from lfd_study.study import enrolment
         from lfd_study.study.protocol import ProtocolError, load_protocol
 
         try:
@@ -79,7 +79,7 @@ def register(app: typer.Typer) -> None:
         except ProtocolError as exc:
             fail(str(exc))
         with unit_of_work(session_factory(db)) as s:
-            study = engine.create_study(s, proto, source, name=name, actor="cli")
+            study = enrolment.create_study(s, proto, source, name=name, actor="cli")
             typer.echo(
                 f"study {study.id}: {study.name} (protocol {proto.name} "
                 f"v{proto.version}, sha256 {study.protocol_sha256[:12]})"
@@ -98,12 +98,12 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from lfd_study.db.engine import unit_of_work
-        from lfd_study.study import engine
         from lfd_study.study.errors import AppError
+        from lfd_study.study.status import study_status as read_study_status
 
         try:
             with unit_of_work(session_factory(db)) as s:
-                status = engine.study_status(s, study)
+                status = read_study_status(s, study)
         except AppError as exc:
             fail(exc.message)
         if as_json:
@@ -150,12 +150,12 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Enrol participants; prints each one's link (shown once: only a hash is stored)."""
         from lfd_study.db.engine import unit_of_work
-        from lfd_study.study import engine
+        from lfd_study.study import enrolment
         from lfd_study.study.errors import AppError
 
         try:
             with unit_of_work(session_factory(db)) as s:
-                enrolments = engine.enrol(s, study, n, actor="cli")
+                enrolments = enrolment.enrol(s, study, n, actor="cli")
         except AppError as exc:
             fail(exc.message)
         for e in enrolments:
@@ -185,8 +185,8 @@ def register(app: typer.Typer) -> None:
         logging.basicConfig(
             level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s"
         )
-        from lfd_study.study.backends import load_backend
-        from lfd_study.study.jobs import WorkerContext, run_worker
+        from lfd_study.study.training.registry import load_backend
+        from lfd_study.study.worker import WorkerContext, run_worker
 
         if backend == "torch":
             import torch
@@ -231,7 +231,7 @@ def register(app: typer.Typer) -> None:
 
         from lfd_study.db import migrate
         from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
-        from lfd_study.study import engine as study_engine
+        from lfd_study.study.kernel.context import get_study
         from lfd_study.study.protocol import ProtocolError, load_protocol
         from lfd_study.study.simulate import simulate_study
 
@@ -342,7 +342,7 @@ def register(app: typer.Typer) -> None:
             from lfd_study.analysis.export import export_study
 
             with unit_of_work(factory) as s:
-                study_engine.get_study(s, result.study_id)
+                get_study(s, result.study_id)
             written = export_study(factory, result.study_id, export_dir)
             console.print(f"exported {len(written)} files to {export_dir}")
 

@@ -8,8 +8,8 @@ import from the modules:
 - `dataset.Dataset`: uint8 {0, 1} observations, normalised controls, trajectory ids;
   `observations.dataset_from_states(...)` renders `SceneState`s into one.
 - `training.train_policy(dataset, preset, seed=, progress=, threads=, device=,
-  warm_start=)` → `CnnPolicy | LinearPolicy`; `worker.train_in_subprocess(...)` does the
-  same in a spawned process.
+  warm_start=)` → `CnnPolicy | LinearPolicy` (the study's worker runs it, see
+  `lfd_study.study.worker`).
 - `policies`: `CnnPolicy` / `LinearPolicy` (`predict`, `save`), `load_policy(path,
   expected_config=, expected_world=)` raising `PolicyMismatchError`.
 - `evaluation`: `evaluate_policy(policy, world_config)` on the 30 held-out states

@@ -43,6 +43,8 @@ FloatArray = npt.NDArray[np.float64]
 
 STATE_SET_VERSION = "singulation-states-v2"
 HELD_OUT_SIZE = 30
+#: The name evaluations on the held-out states are stored under (protocols, rows, exports).
+HELD_OUT_SET = f"held_out_{HELD_OUT_SIZE}"
 BENCHMARK_SIZE = 200
 
 _TRAINING_KEY, _HELD_OUT_KEY, _BENCHMARK_KEY = 0, 1, 2

@@ -50,3 +50,9 @@ class InvalidInput(AppError):  # noqa: N818
 class Forbidden(AppError):  # noqa: N818
     status_code = 403
     code = "forbidden"
+
+
+class TrainingPending(Conflict):
+    """The policy this phase needs is still being trained; the browser shows a wait screen."""
+
+    code = "training_pending"

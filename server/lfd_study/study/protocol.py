@@ -150,7 +150,8 @@ QuestionItem = Annotated[LikertItem | TextItem | NasaTlxItem, Field(discriminato
 
 @dataclass(frozen=True)
 class ScaleItem:
-    """A questionnaire item after NASA-TLX expansion, as the engine validates answers."""
+    """A questionnaire item after NASA-TLX expansion: what the browser shows and the server
+    validates answers against (the same limits on both sides)."""
 
     id: str
     text: str
@@ -160,6 +161,13 @@ class ScaleItem:
     step: float
     required: bool
     max_length: int = 2000
+    #: Labels of the scale's two ends, shown under it.
+    anchors: tuple[str, str] | None = None
+
+
+#: NASA-TLX scale ends: "very low"–"very high", except performance ("perfect"–"failure").
+TLX_ANCHORS = ("very low", "very high")
+TLX_PERFORMANCE_ANCHORS = ("perfect", "failure")
 
 
 class QuestionnairePhase(_Phase):
@@ -171,9 +179,26 @@ class QuestionnairePhase(_Phase):
         out: list[ScaleItem] = []
         for item in self.items:
             if isinstance(item, NasaTlxItem):
-                out.extend(ScaleItem(i, text, "tlx", 0, 100, 5, True) for i, text in TLX_SUBSCALES)
+                out.extend(
+                    ScaleItem(
+                        i,
+                        text,
+                        "tlx",
+                        0,
+                        100,
+                        5,
+                        True,
+                        anchors=TLX_PERFORMANCE_ANCHORS if i == "tlx_performance" else TLX_ANCHORS,
+                    )
+                    for i, text in TLX_SUBSCALES
+                )
             elif isinstance(item, LikertItem):
-                out.append(ScaleItem(item.id, item.text, "likert", item.min, item.max, 1, True))
+                out.append(
+                    ScaleItem(
+                        item.id, item.text, "likert", item.min, item.max, 1, True,
+                        anchors=item.anchors,
+                    )
+                )  # fmt: skip
             else:
                 out.append(
                     ScaleItem(item.id, item.text, "text", 0, 0, 0, item.required, item.max_length)

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from lfd_study.sim.state import SceneState
-from lfd_study.study.backends import Controller, LearningBackend
-from lfd_study.study.engine import RolloutPlan, RolloutResult
 from lfd_study.study.protocol import Settings
+from lfd_study.study.rollouts import RolloutPlan, RolloutResult
+from lfd_study.study.training.backends import Controller, LearningBackend
 from lfd_study.study.world import Actor, rollout, world_config
 from lfd_study.supervisors import GaussianLabelNoise, ScriptedSupervisor
 

@@ -17,7 +17,6 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,10 +27,37 @@ from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Evaluation, Job, JobStatus, Participant, Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
-from lfd_study.study import engine
+from lfd_study.study.consent import give_consent
+from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.errors import Conflict
+from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.kernel.trajectories import TrajectoryInfo
+from lfd_study.study.labelling import finish_labelling, record_label, rollout_view, start_relabel
+from lfd_study.study.progress import complete_phase
 from lfd_study.study.protocol import Protocol, Settings
+from lfd_study.study.questionnaires import answer_questionnaire
+from lfd_study.study.rollouts import (
+    RolloutResult,
+    execute_rollout,
+    plan_robot_rollout,
+    store_robot_rollout,
+)
 from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.status import study_status
+from lfd_study.study.tasks import (
+    ConsentTask,
+    DoneTask,
+    InstructionsTask,
+    LabelTask,
+    QuestionnaireTask,
+    ReviewTask,
+    StoppedTask,
+    TeleopTask,
+    WaitingTask,
+    WatchRobotTask,
+    get_current_task,
+)
+from lfd_study.study.teleop import decide_trajectory, finish_trajectory, start_trajectory
 from lfd_study.study.world import world_config
 from lfd_study.supervisors import GaussianLabelNoise, RetroactiveLabelNoise, ScriptedSupervisor
 
@@ -106,59 +132,58 @@ class Simulation:
     def step(self, p: SyntheticParticipant) -> bool:
         """Do the participant's current task; False when they must wait (training)."""
         with unit_of_work(self.factory) as s:
-            task = engine.get_current_task(s, p.participant_id)
-        kind, index = task.kind, task.phase_index
-        if kind in ("done", "withdrawn"):
-            p.done = True
-            p.phase_id = kind
-            return True
-        p.phase_index, p.phase_id = index or 0, f"{task.phase_id} ({kind})"
-        assert index is not None
-        if kind == "wait_training":
-            return False
+            task = get_current_task(s, p.participant_id)
+        match task:
+            case DoneTask() | StoppedTask(reason="withdrawn"):
+                p.done = True
+                p.phase_id = "done" if isinstance(task, DoneTask) else "withdrawn"
+                return True
+            case WaitingTask() | StoppedTask():
+                p.phase_index, p.phase_id = task.phase_index, f"{task.phase_id} ({task.kind})"
+                return False
+        p.phase_index, p.phase_id = task.phase_index, f"{task.phase_id} ({task.kind})"
+        index = task.phase_index
         p.tasks += 1
-        if kind == "consent":
-            with unit_of_work(self.factory) as s:
-                engine.give_consent(s, p.participant_id, index, task.data["version"])
-        elif kind == "instructions":
-            with unit_of_work(self.factory) as s:
-                engine.complete_phase(s, p.participant_id, index)
-        elif kind == "watch_robot":
-            with unit_of_work(self.factory) as s:
-                if task.data["needs_rollout"]:
-                    self._robot_rollout(p, index)
-                else:
-                    engine.complete_phase(s, p.participant_id, index)
-        elif kind == "teleop":
-            self._teleoperate(p, index)
-        elif kind == "review":
-            with unit_of_work(self.factory) as s:
-                engine.decide_trajectory(s, task.data["trajectory_id"], redo=True)
-        elif kind == "label":
-            self._label(p, task)
-        elif kind == "questionnaire":
-            self._questionnaire(p, task)
-        else:  # pragma: no cover - a new task kind the simulator does not know
-            raise RuntimeError(f"synthetic participants cannot do a {kind!r} task")
+        match task:
+            case ConsentTask():
+                with unit_of_work(self.factory) as s:
+                    give_consent(s, p.participant_id, index, task.version)
+            case InstructionsTask():
+                with unit_of_work(self.factory) as s:
+                    complete_phase(s, p.participant_id, index)
+            case WatchRobotTask(needs_rollout=True):
+                self._robot_rollout(p, index)
+            case WatchRobotTask():
+                with unit_of_work(self.factory) as s:
+                    complete_phase(s, p.participant_id, index)
+            case TeleopTask():
+                self._teleoperate(p, index)
+            case ReviewTask():
+                with unit_of_work(self.factory) as s:
+                    decide_trajectory(s, task.trajectory_id, redo=True)
+            case LabelTask():
+                self._label(p, task)
+            case QuestionnaireTask():
+                self._questionnaire(p, task)
         return True
 
-    def _robot_rollout(self, p: SyntheticParticipant, index: int) -> engine.TrajectoryInfo:
+    def _robot_rollout(self, p: SyntheticParticipant, index: int) -> TrajectoryInfo:
         with unit_of_work(self.factory) as s:
-            plan = engine.plan_robot_rollout(s, p.participant_id, index)
+            plan = plan_robot_rollout(s, p.participant_id, index)
         if plan.existing_trajectory_id is not None:
             with unit_of_work(self.factory) as s:
-                return engine.store_robot_rollout(s, plan, engine.RolloutResult([], [], False))
-        result = engine.execute_rollout(plan, self.runtime)  # outside any transaction
+                return store_robot_rollout(s, plan, RolloutResult([], [], False))
+        result = execute_rollout(plan, self.runtime)  # outside any transaction
         with unit_of_work(self.factory) as s:
-            return engine.store_robot_rollout(s, plan, result)
+            return store_robot_rollout(s, plan, result)
 
     def _teleoperate(self, p: SyntheticParticipant, index: int) -> None:
         with unit_of_work(self.factory) as s:
-            info = engine.start_trajectory(s, p.participant_id, index)
+            info = start_trajectory(s, p.participant_id, index)
         world = SingulationWorld(self.config)
         world.reset_to(SceneState.from_json(info.initial_state))
         noise = GaussianLabelNoise(p.profile.teleop_std, p.rng)
-        batch: list[engine.StepIn] = []
+        batch: list[StepIn] = []
         t = 0
         while t < self.config.horizon and not world.is_success():
             state = world.state()
@@ -166,7 +191,7 @@ class Simulation:
             assert u is not None
             control = (float(u[0]), float(u[1]))
             batch.append(
-                engine.StepIn(
+                StepIn(
                     t=t,
                     state=state.to_json(),
                     control=control,
@@ -180,37 +205,32 @@ class Simulation:
         if batch:
             self._flush(info.trajectory_id, batch)
         with unit_of_work(self.factory) as s:
-            engine.finish_trajectory(s, info.trajectory_id, success=world.is_success())
+            finish_trajectory(s, info.trajectory_id, success=world.is_success())
 
-    def _flush(self, trajectory_id: int, batch: list[engine.StepIn]) -> None:
+    def _flush(self, trajectory_id: int, batch: list[StepIn]) -> None:
         with unit_of_work(self.factory) as s:
-            ack = engine.record_steps(s, trajectory_id, batch)
+            ack = record_steps(s, trajectory_id, batch)
         assert ack.highest_t == batch[-1].t
         batch.clear()
 
-    def _label(self, p: SyntheticParticipant, task: engine.Task) -> None:
+    def _label(self, p: SyntheticParticipant, task: LabelTask) -> None:
         index = task.phase_index
-        assert index is not None
-        info = task.data.get("trajectory")
+        info = task.trajectory
         if info is None:
             if task.phase_kind == "consistency_relabel":
                 with unit_of_work(self.factory) as s:
-                    info = engine.start_relabel(s, p.participant_id, index)
+                    info = start_relabel(s, p.participant_id, index)
             else:
                 info = self._robot_rollout(p, index)
-        assert isinstance(info, engine.TrajectoryInfo)
         noise = RetroactiveLabelNoise(
             p.profile.label_angle_std_rad, p.profile.label_shrink, p.profile.label_missing_p, p.rng
         )
         with unit_of_work(self.factory) as s:
-            from lfd_study.study import repository as repo
-
-            steps = [(st.t, st.state) for st in repo.trajectory_steps(s, info.trajectory_id)]
-            labelled = set(repo.latest_labels(s, info.trajectory_id))
-        states = [SceneState.from_json(state) for _, state in steps]
-        wanted = self.supervisor.label_states(states)
+            view = rollout_view(s, p.participant_id, info.trajectory_id)
+        labelled = {label.t for label in view.labels}
+        wanted = self.supervisor.label_states(list(view.states))
         pending: list[tuple[int, tuple[float, float]]] = []
-        for (t, _), u in zip(steps, wanted, strict=True):
+        for t, u in enumerate(wanted):
             if t in labelled:
                 continue
             label = noise.apply(u)
@@ -220,24 +240,23 @@ class Simulation:
         for start in range(0, len(pending), 10):
             with unit_of_work(self.factory) as s:
                 for t, (rot, ext) in pending[start : start + 10]:
-                    engine.record_label(s, info.trajectory_id, t, rot, ext)
+                    record_label(s, info.trajectory_id, t, rot, ext)
         try:
             with unit_of_work(self.factory) as s:
-                engine.finish_labelling(s, info.trajectory_id)
+                finish_labelling(s, info.trajectory_id)
         except Conflict:
             pass  # the rule is not met yet: the next turn labels the frames still missing
 
-    def _questionnaire(self, p: SyntheticParticipant, task: engine.Task) -> None:
-        assert task.phase_index is not None
+    def _questionnaire(self, p: SyntheticParticipant, task: QuestionnaireTask) -> None:
         answers: dict[str, Any] = {}
-        for item in task.data["items"]:
-            if item["type"] == "text":
-                answers[item["id"]] = "" if p.rng.random() < 0.5 else "=synthetic comment"
+        for item in task.items:
+            if item.type == "text":
+                answers[item.id] = "" if p.rng.random() < 0.5 else "=synthetic comment"
             else:
-                steps = round((item["max"] - item["min"]) / item["step"])
-                answers[item["id"]] = item["min"] + item["step"] * int(p.rng.integers(0, steps + 1))
+                steps = round((item.max - item.min) / item.step)
+                answers[item.id] = item.min + item.step * int(p.rng.integers(0, steps + 1))
         with unit_of_work(self.factory) as s:
-            engine.answer_questionnaire(s, p.participant_id, task.phase_index, answers)
+            answer_questionnaire(s, p.participant_id, task.phase_index, answers)
 
     # -- the whole study -----------------------------------------------------------------
 
@@ -312,7 +331,7 @@ def _driver_main(
 ) -> None:
     """Entry point of a driver process: run some of the participants to the end."""
     from lfd_study.db.engine import make_engine, make_session_factory
-    from lfd_study.study.backends import load_backend
+    from lfd_study.study.training.registry import load_backend
 
     eng = make_engine(url)
     try:
@@ -402,10 +421,10 @@ def simulate_study(
     """
     started = time.perf_counter()
     with unit_of_work(factory) as s:
-        study = engine.create_study(
+        study = create_study(
             s, protocol, source, name=f"simulated {protocol.name}", actor="simulate"
         )
-        enrolments = engine.enrol(s, study.id, n_participants, actor="simulate")
+        enrolments = enrol(s, study.id, n_participants, actor="simulate")
         study_id = study.id
     root = np.random.SeedSequence(seed)
     participants = []
@@ -422,7 +441,7 @@ def simulate_study(
             progress=progress, jobs_progress=jobs_progress, timeout_s=timeout_s,
         )  # fmt: skip
     else:
-        from lfd_study.study.backends import load_backend
+        from lfd_study.study.training.registry import load_backend
 
         sim = Simulation(
             factory,
@@ -435,7 +454,7 @@ def simulate_study(
         sim._report_jobs()
     with unit_of_work(factory) as s:
         table = success_table(s, study_id)
-        status = engine.study_status(s, study_id)
+        status = study_status(s, study_id)
         tasks = {
             row.id: row.phase_index
             for row in s.scalars(select(Participant).where(Participant.study_id == study_id))
@@ -455,8 +474,3 @@ def simulate_study(
         wall_s=time.perf_counter() - started,
         order_counts=status.order_counts,
     )
-
-
-def ensure_policy_dir(path: Path) -> Path:
-    path.mkdir(parents=True, exist_ok=True)
-    return path

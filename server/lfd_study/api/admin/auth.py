@@ -43,8 +43,8 @@ from lfd_study.api.deps import SettingsDep, get_session
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.admin_models import AdminSession, ExperimenterAccount
 from lfd_study.db.models import utcnow
-from lfd_study.study.engine import audit
 from lfd_study.study.errors import AppError, Conflict, Forbidden, InvalidInput
+from lfd_study.study.kernel.audit import audit
 
 SESSION_COOKIE = "lfd_admin_session"
 COOKIE_PATH = "/api/admin"

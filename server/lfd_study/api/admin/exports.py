@@ -25,9 +25,10 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.admin import repository as repo
 from lfd_study.api.admin.auth import AdminIdentity
-from lfd_study.study import engine
 from lfd_study.study import repository as study_repo
 from lfd_study.study.errors import Conflict, NotFound
+from lfd_study.study.kernel.audit import audit
+from lfd_study.study.kernel.context import get_study
 
 CHUNK = 1 << 16
 #: The name under which the store's exporter writes its SQLite copy.
@@ -77,7 +78,7 @@ def _store_export(
     """
     from lfd_study.analysis import export as store_export
 
-    engine.get_study(session, study_id)
+    get_study(session, study_id)
     session.commit()
     return store_export.export_study(factory, study_id, out)
 
@@ -100,7 +101,7 @@ def csv_bundle(
             for path in files:
                 zf.write(path, f"study_{study_id}/{path.name}")
         shutil.rmtree(out)
-        engine.audit(
+        audit(
             session,
             admin.actor,
             "export.csv",
@@ -121,9 +122,7 @@ def sqlite_copy(
         target = work / f"study_{study_id}.sqlite3"
         os.replace(out / SQLITE_NAME, target)
         shutil.rmtree(out)
-        engine.audit(
-            session, admin.actor, "export.sqlite", study_id=study_id, bytes=target.stat().st_size
-        )
+        audit(session, admin.actor, "export.sqlite", study_id=study_id, bytes=target.stat().st_size)
         return Download(target, target.name, "application/vnd.sqlite3", work)
 
 
@@ -142,7 +141,7 @@ def sql_dump(
         finally:
             conn.close()
         shutil.rmtree(out)
-        engine.audit(
+        audit(
             session, admin.actor, "export.sql_dump", study_id=study_id, bytes=target.stat().st_size
         )
         return Download(target, target.name, "application/sql", work)
@@ -159,7 +158,7 @@ def policy_bundle(session: Session, admin: AdminIdentity, policy_id: int) -> Dow
         raise NotFound(f"policy {policy_id} does not exist")
     participant = study_repo.get_participant(session, policy.participant_id)
     assert participant is not None
-    study = engine.get_study(session, participant.study_id)
+    study = get_study(session, participant.study_id)
     stats = repo.evaluation_stats(session, [policy.id]).get(policy.id, (0, 0))
     metadata = {
         "policy_id": policy.id,
@@ -189,7 +188,7 @@ def policy_bundle(session: Session, admin: AdminIdentity, policy_id: int) -> Dow
                 zf.write(policy.weights_path, "weights.policy")
             else:
                 raise Conflict(f"the weights of policy {policy.id} are not on this server")
-        engine.audit(
+        audit(
             session,
             admin.actor,
             "export.policy",

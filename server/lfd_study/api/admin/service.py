@@ -52,10 +52,15 @@ from lfd_study.db.models import (
     Study,
     utcnow,
 )
+from lfd_study.sim.initial_states import HELD_OUT_SIZE
 from lfd_study.sim.state import SceneState
-from lfd_study.study import engine
+from lfd_study.study import enrolment
 from lfd_study.study import repository as study_repo
+from lfd_study.study.enrolment import set_participant_status
 from lfd_study.study.errors import AppError, Conflict, InvalidInput, NotFound
+from lfd_study.study.kernel.audit import audit
+from lfd_study.study.kernel.context import get_study
+from lfd_study.study.kernel.plans import study_plan, study_protocol
 from lfd_study.study.protocol import (
     CONDITIONS,
     PlannedPhase,
@@ -65,6 +70,7 @@ from lfd_study.study.protocol import (
     TrainEvaluatePhase,
     parse_protocol,
 )
+from lfd_study.study.training.policies import enqueue_evaluation
 from lfd_study.study.world import world_config
 
 PROTOCOL_DIR = REPO_ROOT / "study_protocols"
@@ -148,7 +154,7 @@ def load_protocol_choice(
 
 
 def _study_out(study: Study, participants: int) -> StudyOut:
-    protocol = engine.study_protocol(study)
+    protocol = study_protocol(study)
     return StudyOut(
         id=study.id,
         name=study.name,
@@ -175,7 +181,7 @@ def create_study(
     name: str | None,
 ) -> StudyOut:
     protocol, text = load_protocol_choice(library_file, upload_name, upload_text)
-    study = engine.create_study(
+    study = enrolment.create_study(
         session, protocol, text, name=(name or "").strip() or None, actor=admin.actor
     )
     return _study_out(study, 0)
@@ -207,13 +213,13 @@ def counterbalance(session: Session, study: Study) -> CounterbalanceOut:
         key = " → ".join(r.block_order) or "-"
         counts[key] = counts.get(key, 0) + 1
     return CounterbalanceOut(
-        blocks=list(engine.study_protocol(study).block_ids), rows=rows, order_counts=counts
+        blocks=list(study_protocol(study).block_ids), rows=rows, order_counts=counts
     )
 
 
 def study_detail(session: Session, study_id: int) -> StudyDetailOut:
-    study = engine.get_study(session, study_id)
-    protocol = engine.study_protocol(study)
+    study = get_study(session, study_id)
+    protocol = study_protocol(study)
     phases = []
     for p in protocol.phases:
         entry: dict[str, Any] = {"id": p.id, "kind": p.kind, "title": p.title}
@@ -244,7 +250,7 @@ def enrol(
 ) -> list[EnrolmentOut]:
     """Enrol `n`; the links (tokens) exist only in this answer — the store keeps hashes."""
     out = []
-    for e in engine.enrol(session, study_id, n, actor=admin.actor):
+    for e in enrolment.enrol(session, study_id, n, actor=admin.actor):
         link = f"{base_url.rstrip('/')}/p/{e.token}"
         out.append(
             EnrolmentOut(
@@ -277,7 +283,7 @@ def _job_out(job: Job) -> JobOut:
 def _plan(session: Session, study: Study, participant_id: int) -> list[PlannedPhase]:
     order = study_repo.current_order(session, participant_id)
     blocks = [str(b) for b in order.block_order] if order else []
-    return list(engine.study_plan(study, blocks))
+    return list(study_plan(study, blocks))
 
 
 def _progress(
@@ -333,7 +339,7 @@ def _progress(
 
 
 def progress(session: Session, study_id: int, live_ids: Collection[int]) -> ProgressOut:
-    study = engine.get_study(session, study_id)
+    study = get_study(session, study_id)
     participants = study_repo.participants_of(session, study_id)
     jobs = repo.jobs_of_participants(session, [p.id for p in participants])
     by_participant: dict[int, list[Job]] = {}
@@ -357,7 +363,7 @@ def _participant(session: Session, participant_id: int) -> tuple[Participant, St
     p = study_repo.get_participant(session, participant_id)
     if p is None:
         raise NotFound(f"participant {participant_id} does not exist")
-    study = engine.get_study(session, p.study_id)
+    study = get_study(session, p.study_id)
     return p, study
 
 
@@ -428,7 +434,7 @@ def set_status(
     session: Session, admin: AdminIdentity, participant_id: int, status: str, reason: str
 ) -> None:
     """Pause, resume or withdraw; withdrawn data is kept (and left out of the analysis)."""
-    engine.set_participant_status(
+    set_participant_status(
         session, participant_id, ParticipantStatus(status), reason=reason, actor=admin.actor
     )
 
@@ -436,7 +442,7 @@ def set_status(
 def override_order(
     session: Session, admin: AdminIdentity, participant_id: int, order: list[str], reason: str
 ) -> None:
-    engine.override_order(session, participant_id, order, reason=reason, actor=admin.actor)
+    enrolment.override_order(session, participant_id, order, reason=reason, actor=admin.actor)
 
 
 def delete_withdrawn_data(
@@ -455,7 +461,7 @@ def delete_withdrawn_data(
     if any(j.status == JobStatus.RUNNING for j in study_repo.participant_jobs(session, p.id)):
         raise Conflict(f"a job of {p.code} is running; delete once it has finished")
     counts = repo.delete_participant_data(session, p.id)
-    engine.audit(
+    audit(
         session,
         admin.actor,
         "participant.delete_data",
@@ -497,7 +503,7 @@ def replay(session: Session, trajectory_id: int) -> ReplayOut:
     if traj is None:
         raise NotFound(f"trajectory {trajectory_id} does not exist")
     _, study = _participant(session, traj.participant_id)
-    settings = engine.study_protocol(study).settings
+    settings = study_protocol(study).settings
     config = world_config(settings)
     steps = study_repo.trajectory_steps(session, traj.id)[:MAX_REPLAY_STEPS]
     labels = {
@@ -535,7 +541,7 @@ def live(session: Session, participant_id: int, trajectory_id: int | None, after
             frames=[],
             next_t=0,
         )
-    config = world_config(engine.study_protocol(study).settings)
+    config = world_config(study_protocol(study).settings)
     if traj.id != trajectory_id:
         after_t = -1  # a new episode: send its shapes and its steps from the start
     steps = repo.steps_after(session, traj.id, after_t, MAX_LIVE_FRAMES)
@@ -567,17 +573,15 @@ def rerun_evaluation(session: Session, admin: AdminIdentity, policy_id: int) -> 
     complete evaluation is not repeated: 409. A failed job is queued again; a missing one
     is created through the store's `enqueue_evaluation`.
     """
-    from lfd_study.study import jobs as jobqueue
-    from lfd_study.study.jobs import EVALUATION_SET_SIZE
 
     policy = repo.get_policy(session, policy_id)
     if policy is None:
         raise NotFound(f"policy {policy_id} does not exist")
     participant, _ = _participant(session, policy.participant_id)
     done = study_repo.evaluation_count(session, policy.id)
-    if done >= EVALUATION_SET_SIZE:
+    if done >= HELD_OUT_SIZE:
         raise Conflict(f"policy {policy_id} is already evaluated on all {done} held-out states")
-    job = jobqueue.enqueue_evaluation(session, [policy])
+    job = enqueue_evaluation(session, [policy])
     queued = job.status == JobStatus.QUEUED
     if job.status == JobStatus.FAILED or (job.status == JobStatus.DONE and done == 0):
         job.status = JobStatus.QUEUED
@@ -587,7 +591,7 @@ def rerun_evaluation(session: Session, admin: AdminIdentity, policy_id: int) -> 
         job.lease_expires_at = None
         job.finished_at = None
         queued = True
-    engine.audit(
+    audit(
         session,
         admin.actor,
         "policy.evaluate",
@@ -607,7 +611,7 @@ def audit_page(
     session: Session, study_id: int | None, before_id: int | None, limit: int
 ) -> AuditPageOut:
     if study_id is not None:
-        engine.get_study(session, study_id)
+        get_study(session, study_id)
     rows = repo.audit_page(session, study_id, before_id, limit)
     return AuditPageOut(
         events=[

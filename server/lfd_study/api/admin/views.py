@@ -42,6 +42,7 @@ from lfd_study.api.admin.schemas import (
 )
 from lfd_study.api.deps import SettingsDep
 from lfd_study.api.errors import ErrorBody
+from lfd_study.api.services import services_of
 from lfd_study.db.engine import unit_of_work
 
 ERRORS: dict[int | str, dict[str, Any]] = {
@@ -62,9 +63,7 @@ page_router = APIRouter()
 
 def _live_ids(request: Request) -> set[int]:
     """Participants with an open teleop socket in this process (the web app's hub)."""
-    hub = getattr(request.app.state, "hub", None)
-    connections = getattr(hub, "connections", None)
-    return set(connections) if isinstance(connections, dict) else set()
+    return set(services_of(request.app).hub.connections)
 
 
 def _stream(download: exports.Download) -> StreamingResponse:
@@ -87,7 +86,7 @@ def login(body: LoginIn, request: Request, response: Response, settings: Setting
     """Exchange a username and password for a dashboard session (rate-limited)."""
     auth.check_origin(request)
     # Its own unit of work: a failed attempt must be committed although the answer is 401.
-    with unit_of_work(request.app.state.session_factory) as session:
+    with unit_of_work(services_of(request.app).session_factory) as session:
         result = auth.login(
             session,
             body.username,
@@ -304,7 +303,9 @@ def export_csv(
     study_id: Id, request: Request, admin: CurrentAdmin, session: AdminSessionDep
 ) -> StreamingResponse:
     """The study's CSV bundle with its data dictionary (zip), recorded in the audit log."""
-    return _stream(exports.csv_bundle(session, admin, request.app.state.session_factory, study_id))
+    return _stream(
+        exports.csv_bundle(session, admin, services_of(request.app).session_factory, study_id)
+    )
 
 
 @api_router.get(
@@ -316,7 +317,9 @@ def export_sqlite(
     study_id: Id, request: Request, admin: CurrentAdmin, session: AdminSessionDep
 ) -> StreamingResponse:
     """The study's SQLite copy (backup API; scrubbed of other studies and of secrets)."""
-    return _stream(exports.sqlite_copy(session, admin, request.app.state.session_factory, study_id))
+    return _stream(
+        exports.sqlite_copy(session, admin, services_of(request.app).session_factory, study_id)
+    )
 
 
 @api_router.get(
@@ -328,7 +331,9 @@ def export_sql(
     study_id: Id, request: Request, admin: CurrentAdmin, session: AdminSessionDep
 ) -> StreamingResponse:
     """A SQL dump of the same copy."""
-    return _stream(exports.sql_dump(session, admin, request.app.state.session_factory, study_id))
+    return _stream(
+        exports.sql_dump(session, admin, services_of(request.app).session_factory, study_id)
+    )
 
 
 @api_router.get(

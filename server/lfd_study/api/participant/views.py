@@ -10,7 +10,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import RedirectResponse
 
-from lfd_study.api.deps import CurrentParticipant, EngineDep, SessionDep, SettingsDep
+from lfd_study.api.deps import CurrentParticipant, ServicesDep, SessionDep, SettingsDep
 from lfd_study.api.errors import ErrorBody
 from lfd_study.api.participant import service
 from lfd_study.api.participant.schemas import (
@@ -66,58 +66,66 @@ def open_link(
 
 @router.get("/state", operation_id="getParticipantState")
 def get_state(
-    participant: CurrentParticipant, session: SessionDep, engine: EngineDep
+    participant: CurrentParticipant, session: SessionDep, services: ServicesDep
 ) -> ParticipantStateOut:
     """Where the participant is now; the browser shows exactly this page."""
-    return service.state(engine, session, participant)
+    return service.state(services, session, participant)
 
 
 @router.post("/consent", operation_id="giveConsent")
 def give_consent(
-    body: ConsentIn, participant: CurrentParticipant, session: SessionDep, engine: EngineDep
+    body: ConsentIn, participant: CurrentParticipant, session: SessionDep, services: ServicesDep
 ) -> ParticipantStateOut:
-    service.consent(engine, session, participant, body)
-    return service.state(engine, session, participant)
+    service.consent(services, session, participant, body)
+    return service.state(services, session, participant)
 
 
 @router.post("/advance", operation_id="advancePhase")
 def advance(
-    body: AdvanceIn, participant: CurrentParticipant, session: SessionDep, engine: EngineDep
+    body: AdvanceIn, participant: CurrentParticipant, session: SessionDep, services: ServicesDep
 ) -> ParticipantStateOut:
     """Leave an informational phase (instructions, watching the robot)."""
-    service.advance(engine, session, participant, body)
-    return service.state(engine, session, participant)
+    service.advance(services, session, participant, body)
+    return service.state(services, session, participant)
 
 
 @router.post("/questionnaire", operation_id="answerQuestionnaire")
 def answer_questionnaire(
-    body: QuestionnaireIn, participant: CurrentParticipant, session: SessionDep, engine: EngineDep
+    body: QuestionnaireIn,
+    participant: CurrentParticipant,
+    session: SessionDep,
+    services: ServicesDep,
 ) -> ParticipantStateOut:
-    service.questionnaire(engine, session, participant, body)
-    return service.state(engine, session, participant)
+    service.questionnaire(services, session, participant, body)
+    return service.state(services, session, participant)
 
 
 @router.post("/teleop/decision", operation_id="decideTeleopAttempt")
 def teleop_decision(
-    body: TeleopDecisionIn, participant: CurrentParticipant, session: SessionDep, engine: EngineDep
+    body: TeleopDecisionIn,
+    participant: CurrentParticipant,
+    session: SessionDep,
+    services: ServicesDep,
 ) -> ParticipantStateOut:
     """After a demonstration: redo it (if the protocol allows) or keep it and go on."""
-    service.teleop_decision(engine, session, participant, body)
-    return service.state(engine, session, participant)
+    service.teleop_decision(services, session, participant, body)
+    return service.state(services, session, participant)
 
 
 @router.get("/watch", operation_id="getWatchRollout")
-def get_watch(participant: CurrentParticipant, session: SessionDep, engine: EngineDep) -> WatchOut:
+def get_watch(
+    participant: CurrentParticipant, session: SessionDep, services: ServicesDep
+) -> WatchOut:
     """A rollout of the trained robot for the watch phase."""
-    return service.watch(engine, session, participant)
+    return service.watch(services, session, participant)
 
 
 @router.get("/rollout", operation_id="getCurrentRollout")
 def get_rollout(
-    participant: CurrentParticipant, session: SessionDep, engine: EngineDep
+    participant: CurrentParticipant, session: SessionDep, services: ServicesDep
 ) -> RolloutOut:
     """The rollout to label now (made on first request), with any labels already given."""
-    return service.rollout(engine, session, participant)
+    return service.rollout(services, session, participant)
 
 
 @router.put("/rollouts/{trajectory_id}/labels/{t}", operation_id="putLabel")
@@ -125,24 +133,24 @@ def put_label(
     body: LabelIn,
     participant: CurrentParticipant,
     session: SessionDep,
-    engine: EngineDep,
+    services: ServicesDep,
     trajectory_id: int = TrajectoryId,
     t: int = StepIndex,
 ) -> LabelAck:
     """Give (or replace) the correction for step `t`; earlier versions are kept."""
-    return service.label(engine, session, participant, trajectory_id, t, body)
+    return service.label(services, session, participant, trajectory_id, t, body)
 
 
 @router.post("/rollouts/{trajectory_id}/finish", operation_id="finishLabelling")
 def finish_labelling(
     participant: CurrentParticipant,
     session: SessionDep,
-    engine: EngineDep,
+    services: ServicesDep,
     trajectory_id: int = TrajectoryId,
 ) -> ParticipantStateOut:
     """Done with this rollout (refused until the protocol's labelling rule is met)."""
-    service.finish_labelling(engine, session, participant, trajectory_id)
-    return service.state(engine, session, participant)
+    service.finish_labelling(services, session, participant, trajectory_id)
+    return service.state(services, session, participant)
 
 
 @router.get("/ping", operation_id="ping", include_in_schema=False)

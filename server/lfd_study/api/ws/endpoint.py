@@ -7,6 +7,7 @@ from urllib.parse import urlsplit
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
+from lfd_study.api.services import services_of
 from lfd_study.api.settings import ApiSettings
 from lfd_study.api.ws.protocol import (
     SUBPROTOCOL,
@@ -45,8 +46,9 @@ async def _refuse(websocket: WebSocket, error: ProtocolError) -> None:
 async def teleop_socket(websocket: WebSocket) -> None:
     app = websocket.app
     settings: ApiSettings = app.state.settings
-    hub: Hub = app.state.hub
-    store: TeleopStore = app.state.teleop_store
+    services = services_of(app)
+    hub: Hub = services.hub
+    store: TeleopStore = services.teleop_store
     offered = websocket.scope.get("subprotocols", [])
     await websocket.accept(subprotocol=SUBPROTOCOL if SUBPROTOCOL in offered else None)
     if SUBPROTOCOL not in offered:
@@ -65,7 +67,7 @@ async def teleop_socket(websocket: WebSocket) -> None:
     try:
         if not token:
             raise AppError("open your participant link first", 401)
-        participant_id = await app.state.run_sync(app.state.participant_id_for_token, token)
+        participant_id = await services.run_sync(services.participant_id_for_token, token)
     except AppError as exc:
         await _refuse(
             websocket, ProtocolError(CloseCode.UNAUTHENTICATED, "unauthenticated", exc.message)
@@ -78,7 +80,7 @@ async def teleop_socket(websocket: WebSocket) -> None:
         store,
         hub,
         commit_interval_s=settings.commit_interval_s,
-        run_sync=app.state.run_sync,
+        run_sync=services.run_sync,
     )
     await conn.open()
     limit = settings.ws_max_message_bytes

@@ -8,18 +8,22 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.ws.runtime import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Trajectory
 from lfd_study.sim.state import SceneState
-from lfd_study.study import engine
 from lfd_study.study import repository as repo
-from lfd_study.study.errors import NotFound, WrongPhase
+from lfd_study.study.enrolment import participant_for_token
+from lfd_study.study.errors import WrongPhase
+from lfd_study.study.kernel.plans import study_protocol
+from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.kernel.trajectories import owned_trajectory
+from lfd_study.study.tasks import TeleopTask, get_current_task
+from lfd_study.study.teleop import finish_trajectory, start_trajectory
 from lfd_study.study.world import world_config
 
 
 def participant_id_for_token(session_factory: sessionmaker[Session], token: str) -> int:
     """The socket's authentication: the participant behind the link cookie."""
     with unit_of_work(session_factory) as s:
-        return engine.participant_for_token(s, token).id
+        return participant_for_token(s, token).id
 
 
 class StudyTeleopStore:
@@ -30,17 +34,17 @@ class StudyTeleopStore:
 
     def begin(self, participant_id: int, input_info: InputInfo) -> EpisodeStart:
         with unit_of_work(self.session_factory) as s:
-            task = engine.get_current_task(s, participant_id)
-            if task.kind != "teleop" or task.phase_index is None:
+            task = get_current_task(s, participant_id)
+            if not isinstance(task, TeleopTask):
                 raise WrongPhase("there is no demonstration to give now")
-            info = engine.start_trajectory(s, participant_id, task.phase_index)
+            info = start_trajectory(s, participant_id, task.phase_index)
             traj = repo.get_trajectory(s, info.trajectory_id)
             assert traj is not None
             participant = repo.get_participant(s, participant_id)
             assert participant is not None
             study = repo.get_study(s, participant.study_id)
             assert study is not None
-            config = world_config(engine.study_protocol(study).settings)
+            config = world_config(study_protocol(study).settings)
             last = None
             if info.next_t > 0:
                 step = repo.step_at(s, traj.id, info.next_t - 1)
@@ -61,12 +65,12 @@ class StudyTeleopStore:
 
     def record(self, participant_id: int, trajectory_id: int, steps: Sequence[StepRecord]) -> int:
         with unit_of_work(self.session_factory) as s:
-            self._own(s, participant_id, trajectory_id)
-            ack = engine.record_steps(
+            owned_trajectory(s, participant_id, trajectory_id)
+            ack = record_steps(
                 s,
                 trajectory_id,
                 [
-                    engine.StepIn(
+                    StepIn(
                         t=r.t,
                         state=r.state.to_json(),
                         control=r.control,
@@ -80,13 +84,6 @@ class StudyTeleopStore:
 
     def finish(self, participant_id: int, trajectory_id: int, success: bool) -> EpisodeEnd:
         with unit_of_work(self.session_factory) as s:
-            self._own(s, participant_id, trajectory_id)
-            result = engine.finish_trajectory(s, trajectory_id, success=success)
+            owned_trajectory(s, participant_id, trajectory_id)
+            result = finish_trajectory(s, trajectory_id, success=success)
             return EpisodeEnd(success=bool(result.success), can_redo=result.awaiting_decision)
-
-    @staticmethod
-    def _own(s: Session, participant_id: int, trajectory_id: int) -> Trajectory:
-        traj = repo.get_trajectory(s, trajectory_id)
-        if traj is None or traj.participant_id != participant_id:
-            raise NotFound(f"trajectory {trajectory_id} does not exist")
-        return traj

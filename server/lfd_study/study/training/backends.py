@@ -1,6 +1,6 @@
 """What training and evaluation jobs, and RC rollouts, need from a learner.
 
-The worker talks to a :class:`LearningBackend`; :mod:`lfd_study.study.torch_backend` wires
+The worker talks to a :class:`LearningBackend`; :mod:`lfd_study.study.training.torch_backend` wires
 the project's CNN (``lfd_study.learning``). :class:`FeatureRidgeBackend` is a real but tiny
 learner — ridge regression on hand-made scene features — that trains in milliseconds; the
 store's tests and quick simulations use it so that they exercise the whole pipeline without
@@ -9,7 +9,6 @@ spending minutes in torch.
 
 from __future__ import annotations
 
-import importlib
 import io
 import json
 from collections.abc import Callable, Sequence
@@ -21,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lfd_study.study.protocol import Settings
+from lfd_study.study.world import rollout, world_config
 
 Control = tuple[float, float]
 
@@ -153,8 +153,6 @@ class FeatureRidgeBackend:
     def evaluate(
         self, weights: Path, *, preset: str, states: Sequence[str], settings: Settings
     ) -> list[EpisodeResult]:
-        from lfd_study.study.world import rollout, world_config
-
         act = self.controller(weights, preset=preset, settings=settings)
         config = world_config(settings)
         out = []
@@ -162,19 +160,3 @@ class FeatureRidgeBackend:
             result = rollout(config, state, lambda s: act(s.to_json()))
             out.append(EpisodeResult(result.success, len(result.controls)))
         return out
-
-
-def load_backend(spec: str) -> LearningBackend:
-    """``"torch"`` (the project's CNN), ``"feature_ridge"``, or ``"module:factory"``."""
-    if spec == "feature_ridge":
-        return FeatureRidgeBackend()
-    if spec == "torch":
-        from lfd_study.study.torch_backend import TorchBackend
-
-        return TorchBackend()
-    module_name, _, attr = spec.partition(":")
-    if not attr:
-        raise ValueError(f"unknown learning backend {spec!r}")
-    factory = getattr(importlib.import_module(module_name), attr)
-    backend: LearningBackend = factory()
-    return backend

@@ -25,7 +25,8 @@ from lfd_study.learning.presets import PolicyConfig, get_preset
 from lfd_study.learning.training import TrainingProgress, train_policy, validation_split
 from lfd_study.sim.config import ControlBounds
 from lfd_study.sim.state import SceneState
-from lfd_study.study.backends import (
+from lfd_study.study.protocol import Settings
+from lfd_study.study.training.backends import (
     Control,
     Controller,
     DemoTrajectory,
@@ -33,7 +34,6 @@ from lfd_study.study.backends import (
     TrainOutcome,
     TrainProgress,
 )
-from lfd_study.study.protocol import Settings
 from lfd_study.study.world import world_config
 
 #: `Policy.training_metrics` key of the surrogate loss on the policy's held-out demos

@@ -1,0 +1,78 @@
+"""How many slots each phase has, which are filled, and each policy's dataset size.
+
+These counts are the protocol's arithmetic (RC iteration k trains on the demos of every
+earlier rc phase plus k rounds of this one); the phase machine, the task ladder and the
+status read models all ask them here, so none recomputes them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from sqlalchemy.orm import Session
+
+from lfd_study.db.models import (
+    Trajectory,
+)
+from lfd_study.study import repository as repo
+from lfd_study.study.kernel.context import (
+    ParticipantContext,
+)
+from lfd_study.study.protocol import (
+    CONDITIONS,
+    ConsistencyRelabelPhase,
+    HcDemosPhase,
+    PlannedPhase,
+    RcIterationsPhase,
+)
+
+
+def rc_policy_size(ctx: ParticipantContext, planned: PlannedPhase, iteration: int) -> int:
+    """Dataset size of θ_iteration for this rc_iterations phase."""
+    before = sum(_phase_demo_count(p) for p in ctx.plan[: planned.index] if "rc" in p.conditions)
+    assert isinstance(planned.phase, RcIterationsPhase)
+    return before + iteration * planned.phase.n
+
+
+def _phase_demo_count(planned: PlannedPhase) -> int:
+    phase = planned.phase
+    if isinstance(phase, RcIterationsPhase):
+        return phase.n * phase.iterations
+    if isinstance(phase, HcDemosPhase):
+        return phase.n
+    return 0
+
+
+def slot_count(phase: Any, session: Session, ctx: ParticipantContext, planned: PlannedPhase) -> int:
+    if isinstance(phase, RcIterationsPhase):
+        return int(phase.n * phase.iterations)
+    if isinstance(phase, ConsistencyRelabelPhase):
+        return len(relabel_sources(session, ctx, phase))
+    return int(phase.n)
+
+
+def filled_slots(trajectories: Sequence[Trajectory]) -> set[int]:
+    return {t.slot for t in trajectories if t.kept}
+
+
+def next_slot(filled: set[int]) -> int:
+    slot = 0
+    while slot in filled:
+        slot += 1
+    return slot
+
+
+def relabel_sources(
+    session: Session, ctx: ParticipantContext, phase: ConsistencyRelabelPhase
+) -> list[Trajectory]:
+    source = next(p for p in ctx.plan if p.phase.id == phase.source)
+    return [t for t in repo.phase_trajectories(session, ctx.participant.id, source.index) if t.kept]
+
+
+def demo_counts(session: Session, participant_id: int) -> dict[str, int]:
+    counts: dict[str, int] = dict.fromkeys(CONDITIONS, 0)
+    for t in repo.kept_demos(session, participant_id):
+        for c in t.conditions:
+            counts[c] += 1
+    return counts

@@ -1,0 +1,222 @@
+"""Step ingestion: every executed control step, human- or robot-driven, is stored here.
+
+Steps arrive in batches that must continue the trajectory without gaps; a step already
+stored with the same payload is a duplicate (a resend after a lost acknowledgement), the
+same t with a different payload a conflict. Teleoperation and robot rollouts both store
+their steps through :func:`record_steps`.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import itertools
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from lfd_study.db.models import (
+    Driver,
+    Step,
+    TrajectoryStatus,
+    utcnow,
+)
+from lfd_study.study import repository as repo
+from lfd_study.study.errors import (
+    Conflict,
+    InvalidInput,
+    NotFound,
+)
+from lfd_study.study.kernel.audit import (
+    canonical_json,
+    sha256_hex,
+)
+from lfd_study.study.kernel.context import (
+    HUMAN_DRIVEN,
+    get_participant,
+    require_active,
+)
+from lfd_study.study.kernel.plans import study_protocol
+
+CONTROL_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class StepIn:
+    """One executed control step as the server's simulation recorded it.
+
+    ``state`` is the scene *before* the control (SceneState JSON or its dict); ``control``
+    is the normalised control actually executed, in [-1, 1]².
+    """
+
+    t: int
+    state: str | Mapping[str, Any]
+    control: tuple[float, float]
+    driver: str = Driver.HUMAN.value
+    raw_input: Mapping[str, Any] | None = None
+    client_time: float | None = None
+    server_time: dt.datetime | None = None
+
+
+@dataclass(frozen=True)
+class StepsAck:
+    trajectory_id: int
+    highest_t: int  # highest t stored for the trajectory (-1 when none)
+    inserted: int
+    duplicates: int
+
+
+def finite_control(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InvalidInput(f"{name} must be a number, got {type(value).__name__}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise InvalidInput(f"{name} must be finite, got {x}")
+    if abs(x) > 1.0 + CONTROL_TOLERANCE:
+        raise InvalidInput(f"{name}={x} is outside the normalised control bounds [-1, 1]")
+    return max(-1.0, min(1.0, x))
+
+
+def control_pair(value: Any, what: str) -> tuple[float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise InvalidInput(f"{what} must be a pair (rotation, extension)")
+    return finite_control(f"{what}.rotation", value[0]), finite_control(
+        f"{what}.extension", value[1]
+    )
+
+
+def _parse_state(value: str | Mapping[str, Any]) -> str:
+    if isinstance(value, str):
+        try:
+            parsed = json.loads(value)
+        except ValueError as exc:
+            raise InvalidInput(f"state is not valid JSON: {exc}") from exc
+    elif isinstance(value, Mapping):
+        parsed = dict(value)
+    else:
+        raise InvalidInput("state must be a JSON object")
+    if not isinstance(parsed, dict):
+        raise InvalidInput("state must be a JSON object")
+    return canonical_json(parsed)
+
+
+@dataclass(frozen=True)
+class _CleanStep:
+    t: int
+    state: str
+    control: tuple[float, float]
+    driver: Driver
+    raw_input: dict[str, Any] | None
+    client_time: float | None
+    server_time: dt.datetime | None
+    digest: str
+
+
+def _clean_step(step: StepIn, horizon: int) -> _CleanStep:
+    if isinstance(step.t, bool) or not isinstance(step.t, int):
+        raise InvalidInput("t must be an integer")
+    if step.t < 0 or step.t > horizon:
+        raise InvalidInput(f"t={step.t} is outside [0, {horizon}]")
+    state = _parse_state(step.state)
+    control = control_pair(step.control, f"step {step.t} control")
+    try:
+        driver = Driver(step.driver)
+    except ValueError as exc:
+        raise InvalidInput(f"driver must be 'human' or 'robot', got {step.driver!r}") from exc
+    raw = json.loads(canonical_json(dict(step.raw_input))) if step.raw_input is not None else None
+    client_time = step.client_time
+    if client_time is not None and (
+        isinstance(client_time, bool)
+        or not isinstance(client_time, int | float)
+        or not math.isfinite(client_time)
+    ):
+        raise InvalidInput("client_time must be a finite number")
+    digest = sha256_hex(canonical_json([state, control[0], control[1], driver.value, raw]))
+    return _CleanStep(
+        step.t,
+        state,
+        control,
+        driver,
+        raw,
+        None if client_time is None else float(client_time),
+        step.server_time,
+        digest,
+    )
+
+
+def record_steps(session: Session, trajectory_id: int, steps: Sequence[StepIn]) -> StepsAck:
+    """Store a batch of steps in the caller's transaction; returns the highest stored t.
+
+    Steps must continue the trajectory without gaps. Steps already stored with the same
+    payload are counted as duplicates; the same t with a different payload is refused.
+    """
+    traj = repo.get_trajectory(session, trajectory_id)
+    if traj is None:
+        raise NotFound(f"trajectory {trajectory_id} does not exist")
+    participant = get_participant(session, traj.participant_id)
+    study = repo.get_study(session, participant.study_id)
+    assert study is not None  # the foreign key guarantees it
+    horizon = study_protocol(study).settings.horizon
+    cleaned = [_clean_step(s, horizon) for s in steps]
+    for a, b in itertools.pairwise(cleaned):
+        if b.t != a.t + 1:
+            raise InvalidInput("steps in a batch must have consecutive t")
+    top = repo.max_step_t(session, trajectory_id)
+    top = -1 if top is None else top
+    old = [c for c in cleaned if c.t <= top]
+    new = [c for c in cleaned if c.t > top]
+    duplicates = 0
+    if old:
+        stored = {s.t: s for s in repo.steps_between(session, trajectory_id, old[0].t, old[-1].t)}
+        for c in old:
+            existing = stored.get(c.t)
+            if existing is None or existing.payload_sha256 != c.digest:
+                raise Conflict(
+                    f"step t={c.t} of trajectory {trajectory_id} was already stored with a "
+                    "different payload"
+                )
+            duplicates += 1
+    if new:
+        if traj.status != TrajectoryStatus.RECORDING:
+            raise Conflict(f"trajectory {trajectory_id} is {traj.status.value}; no more steps")
+        require_active(participant)
+        if new[0].t != top + 1:
+            raise Conflict(
+                f"step t={new[0].t} would leave a gap: trajectory {trajectory_id} continues at "
+                f"t={top + 1}"
+            )
+        expected = Driver.HUMAN if traj.kind in HUMAN_DRIVEN else Driver.ROBOT
+        if any(c.driver != expected for c in new) and traj.kind in HUMAN_DRIVEN:
+            raise InvalidInput(f"a {traj.kind.value} trajectory is driven by the human")
+        now = utcnow()
+        session.add_all(
+            [
+                Step(
+                    trajectory_id=trajectory_id,
+                    t=c.t,
+                    state=c.state,
+                    control_rotation=c.control[0],
+                    control_extension=c.control[1],
+                    raw_input=c.raw_input,
+                    driver=c.driver,
+                    client_time=c.client_time,
+                    server_time=c.server_time or now,
+                    recorded_at=now,
+                    payload_sha256=c.digest,
+                )
+                for c in new
+            ]
+        )
+        try:
+            session.flush()
+        except IntegrityError as exc:
+            raise Conflict(
+                "a concurrent write stored these steps first; resend to compare"
+            ) from exc
+        top = new[-1].t
+        participant.last_activity_at = now
+    return StepsAck(trajectory_id, top, len(new), duplicates)

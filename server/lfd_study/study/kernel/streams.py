@@ -1,0 +1,53 @@
+"""Initial-state streams: which pile each trajectory slot starts from.
+
+Streams are fixed by the study seed and the participant's enrolment number, so a slot's
+initial state is the same however often (and by whichever build of the same state set) it
+is drawn.
+"""
+
+from __future__ import annotations
+
+from lfd_study.study.kernel.context import (
+    ParticipantContext,
+)
+from lfd_study.study.protocol import (
+    HcDemosPhase,
+    RcIterationsPhase,
+)
+from lfd_study.study.world import initial_state_json, require_state_set, world_config
+
+
+def _stream(ctx: ParticipantContext) -> int:
+    """The participant's initial-state stream: one per participant, fixed by the study seed."""
+    return (ctx.study.seed % 100_000) * 10_000 + ctx.participant.enrol_seq
+
+
+#: Stream of the counterbalanced blocks' initial states, shared by every participant.
+SHARED_BLOCK_STREAM = 9_999
+#: Index offset of block data slots within that stream (clear of phase_index * 1000 + slot).
+BLOCK_SLOT_BASE = 900_000
+
+
+def initial_state(ctx: ParticipantContext, phase_index: int, slot: int) -> tuple[str, int]:
+    """The initial state of a trajectory slot, and its index in the stream it came from.
+
+    Data slots of the counterbalanced blocks (HC demos, RC rollouts) draw from one stream
+    shared by both conditions and every participant: HC demo k and RC rollout k of the
+    block start from the same pile (common random numbers, so the conditions differ only
+    in how data is collected), and the paper's Fig. 1 overlay of HC and RC trajectories on
+    one initial state has every participant's paths. Other phases use the participant's
+    own stream.
+    """
+    require_state_set(ctx.study.id, ctx.study.state_set_version)
+    config = world_config(ctx.protocol.settings)
+    planned = ctx.phase(phase_index)
+    if (
+        planned is not None
+        and planned.block_id is not None
+        and isinstance(planned.phase, HcDemosPhase | RcIterationsPhase)
+    ):
+        index = BLOCK_SLOT_BASE + slot
+        stream = (ctx.study.seed % 100_000) * 10_000 + SHARED_BLOCK_STREAM
+        return initial_state_json(config, stream, index), index
+    index = phase_index * 1000 + slot
+    return initial_state_json(config, _stream(ctx), index), index

@@ -1,0 +1,103 @@
+"""What callers are told about a trajectory, and the slot bookkeeping shared by its features.
+
+A phase has a number of *slots* (demonstrations to give, rollouts to label); each attempt
+at a slot is a trajectory row, and a slot is filled by the trajectory that is ``kept``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from sqlalchemy.orm import Session
+
+from lfd_study.db.models import (
+    Trajectory,
+    TrajectoryStatus,
+    utcnow,
+)
+from lfd_study.study import repository as repo
+from lfd_study.study.errors import NotFound
+
+
+@dataclass(frozen=True)
+class TrajectoryInfo:
+    """A trajectory as a caller resumes it: ``next_t`` is the first step not yet stored."""
+
+    trajectory_id: int
+    kind: str
+    phase_index: int
+    slot: int
+    attempt: int
+    iteration: int | None
+    initial_state: str
+    next_t: int
+    status: str
+    policy_id: int | None = None
+
+
+@dataclass(frozen=True)
+class FinishResult:
+    """The answer to closing a trajectory (teleoperated, or labelled)."""
+
+    trajectory_id: int
+    status: str
+    success: bool | None
+    kept: bool
+    awaiting_decision: bool
+    duplicate: bool
+
+
+def owned_trajectory(session: Session, participant_id: int, trajectory_id: int) -> Trajectory:
+    """The participant's trajectory; another participant's reads exactly like a missing one
+    (ids leak nothing)."""
+    traj = repo.get_trajectory(session, trajectory_id)
+    if traj is None or traj.participant_id != participant_id:
+        raise NotFound(f"trajectory {trajectory_id} does not exist")
+    return traj
+
+
+def trajectory_info(session: Session, traj: Trajectory) -> TrajectoryInfo:
+    top = repo.max_step_t(session, traj.id)
+    return TrajectoryInfo(
+        trajectory_id=traj.id,
+        kind=traj.kind.value,
+        phase_index=traj.phase_index,
+        slot=traj.slot,
+        attempt=traj.attempt,
+        iteration=traj.iteration,
+        initial_state=traj.initial_state,
+        next_t=0 if top is None else top + 1,
+        status=traj.status.value,
+        policy_id=traj.policy_id,
+    )
+
+
+def finish_result(traj: Trajectory, *, duplicate: bool) -> FinishResult:
+    awaiting = (
+        traj.status == TrajectoryStatus.COMPLETE
+        and not traj.accepted
+        and traj.discard_reason is None
+    )
+    return FinishResult(traj.id, traj.status.value, traj.success, traj.kept, awaiting, duplicate)
+
+
+def mark_incomplete(traj: Trajectory, reason: str) -> None:
+    """Cut off a trajectory (crash, withdrawal): its steps stay, its slot starts afresh."""
+    traj.status = TrajectoryStatus.INCOMPLETE
+    traj.kept = False
+    traj.discard_reason = reason
+    traj.finished_at = utcnow()
+
+
+def pending_review(trajectories: Sequence[Trajectory]) -> Trajectory | None:
+    """An unsuccessful demo waiting for the participant's redo-or-keep decision."""
+    for traj in trajectories:
+        if (
+            traj.status == TrajectoryStatus.COMPLETE
+            and not traj.kept
+            and not traj.accepted
+            and traj.discard_reason is None
+        ):
+            return traj
+    return None
