@@ -655,6 +655,22 @@ export type webhooks = Record<string, never>;
 export interface components {
     schemas: {
         /**
+         * AckMessage
+         * @description Steps up to `t` of the trajectory are durable (sent after their commit, never before).
+         */
+        AckMessage: {
+            /**
+             * Op
+             * @default ack
+             * @constant
+             */
+            op: "ack";
+            /** T */
+            t: number;
+            /** Trajectory Id */
+            trajectory_id: number;
+        };
+        /**
          * AdvanceIn
          * @description Leave an informational phase (instructions, watching the robot).
          */
@@ -710,6 +726,30 @@ export interface components {
             events: components["schemas"]["AuditEventOut"][];
             /** Next Before Id */
             next_before_id: number | null;
+        };
+        /**
+         * CommandMessage
+         * @description The command held during step `t` of episode `episode` (natural key: trajectory, t).
+         */
+        CommandMessage: {
+            /** Episode */
+            episode: number;
+            /**
+             * Op
+             * @constant
+             */
+            op: "command";
+            /** Raw */
+            raw: number[];
+            /** T */
+            t: number;
+            /** Trajectory Id */
+            trajectory_id: number;
+            /** U */
+            u: [
+                number,
+                number
+            ];
         };
         /** ConsentIn */
         ConsentIn: {
@@ -822,6 +862,26 @@ export interface components {
             /** Title */
             title: string;
         };
+        /**
+         * EndMessage
+         * @description The episode is over; `can_redo` says whether the participant may choose to redo it.
+         */
+        EndMessage: {
+            /** Can Redo */
+            can_redo: boolean;
+            /**
+             * Op
+             * @default end
+             * @constant
+             */
+            op: "end";
+            /** Success */
+            success: boolean;
+            /** T */
+            t: number;
+            /** Trajectory Id */
+            trajectory_id: number;
+        };
         /** EnrolIn */
         EnrolIn: {
             /** N */
@@ -846,6 +906,44 @@ export interface components {
             qr_svg: string;
         };
         /**
+         * EpisodeMessage
+         * @description The episode this socket runs, sent in answer to every `start` (a resume too).
+         *
+         *     The scene's static shapes travel here once; `t` is the step the next command is for and
+         *     `acked_t` the highest step already committed (-1: none).
+         */
+        EpisodeMessage: {
+            /** Acked T */
+            acked_t: number;
+            /** Attempt */
+            attempt: number;
+            /** Episode */
+            episode: number;
+            /** Horizon */
+            horizon: number;
+            /**
+             * Op
+             * @default episode
+             * @constant
+             */
+            op: "episode";
+            /** Rate Hz */
+            rate_hz: number;
+            scene: components["schemas"]["SceneSpecOut"];
+            /** T */
+            t: number;
+            /** Task */
+            task: string;
+            /** Trajectory Id */
+            trajectory_id: number;
+            /**
+             * V
+             * @default 1
+             * @constant
+             */
+            v: 1;
+        };
+        /**
          * ErrorBody
          * @description The body of every non-2xx answer.
          */
@@ -854,6 +952,24 @@ export interface components {
             detail: string;
             /** Error */
             error: string;
+        };
+        /**
+         * ErrorMessage
+         * @description Why the socket is about to close; `code` is the close code that follows.
+         */
+        ErrorMessage: {
+            /** Code */
+            code: number;
+            /** Error */
+            error: string;
+            /** Message */
+            message: string;
+            /**
+             * Op
+             * @default error
+             * @constant
+             */
+            op: "error";
         };
         /** EvaluateOut */
         EvaluateOut: {
@@ -865,6 +981,39 @@ export interface components {
         HTTPValidationError: {
             /** Detail */
             detail?: components["schemas"]["ValidationError"][];
+        };
+        /** InputDevice */
+        InputDevice: {
+            /**
+             * Device
+             * @enum {string}
+             */
+            device: "gamepad" | "keyboard";
+            /** Id */
+            id: string;
+            mapping: components["schemas"]["InputMapping"];
+        };
+        /**
+         * InputMapping
+         * @description Which physical control drives each degree of freedom (stored with the trajectory).
+         */
+        InputMapping: {
+            /** Dead Zone */
+            dead_zone: number;
+            /** Extension */
+            extension: string;
+            /**
+             * Invert Extension
+             * @default false
+             */
+            invert_extension: boolean;
+            /**
+             * Invert Rotation
+             * @default false
+             */
+            invert_rotation: boolean;
+            /** Rotation */
+            rotation: string;
         };
         /** InstructionsTask */
         InstructionsTask: {
@@ -1101,6 +1250,16 @@ export interface components {
             /** Task */
             task: components["schemas"]["ConsentTask"] | components["schemas"]["InstructionsTask"] | components["schemas"]["WatchRobotTask"] | components["schemas"]["TeleopTask"] | components["schemas"]["ReviewTask"] | components["schemas"]["LabelTask"] | components["schemas"]["QuestionnaireTask"] | components["schemas"]["WaitingTask"] | components["schemas"]["DoneTask"] | components["schemas"]["StoppedTask"];
         };
+        /** PingMessage */
+        PingMessage: {
+            /** Id */
+            id: number;
+            /**
+             * Op
+             * @constant
+             */
+            op: "ping";
+        };
         /** PolicyOut */
         PolicyOut: {
             /** Code Version */
@@ -1134,6 +1293,17 @@ export interface components {
             };
             /** Weights Sha256 */
             weights_sha256: string;
+        };
+        /** PongMessage */
+        PongMessage: {
+            /** Id */
+            id: number;
+            /**
+             * Op
+             * @default pong
+             * @constant
+             */
+            op: "pong";
         };
         /**
          * PoseFrameOut
@@ -1430,6 +1600,23 @@ export interface components {
                 number,
                 number
             ][];
+        };
+        /**
+         * StartMessage
+         * @description Start the current teleoperation task's episode, or resume the one in progress.
+         */
+        StartMessage: {
+            input: components["schemas"]["InputDevice"];
+            /**
+             * Op
+             * @constant
+             */
+            op: "start";
+            /**
+             * V
+             * @constant
+             */
+            v: 1;
         };
         /** StatusIn */
         StatusIn: {

@@ -17,85 +17,24 @@ const FLAG_SUCCESS = 2;
 
 export type Vec2 = [number, number];
 
-export interface InputMapping {
-  rotation: string;
-  extension: string;
-  invert_rotation: boolean;
-  invert_extension: boolean;
-  dead_zone: number;
-}
-
-export interface InputDevice {
-  device: "gamepad" | "keyboard";
-  id: string;
-  mapping: InputMapping;
-}
-
-export interface StartMessage {
-  op: "start";
-  v: 1;
-  input: InputDevice;
-}
-export interface CommandMessage {
-  op: "command";
-  episode: number;
-  trajectory_id: number;
-  t: number;
-  u: [number, number];
-  raw: number[];
-}
-export interface PingMessage {
-  op: "ping";
-  id: number;
-}
+// The message shapes are generated from the server's models (`MESSAGE_MODELS` in
+// `protocol.py`, in the OpenAPI document's components): only the parsing is written here.
+type Schemas = components["schemas"];
+export type InputMapping = Schemas["InputMapping"];
+export type InputDevice = Schemas["InputDevice"];
+export type StartMessage = Schemas["StartMessage"];
+export type CommandMessage = Schemas["CommandMessage"];
+export type PingMessage = Schemas["PingMessage"];
 export type ClientMessage = StartMessage | CommandMessage | PingMessage;
 
 /** The same JSON as the HTTP API's SceneSpecOut (one source: the server's colour render). */
-export type SceneSpec = components["schemas"]["SceneSpecOut"];
-
-export interface EpisodeMessage {
-  op: "episode";
-  v: 1;
-  episode: number;
-  trajectory_id: number;
-  /** The step the episode stands at: the next command is for this t. */
-  t: number;
-  attempt: number;
-  task: string;
-  rate_hz: number;
-  horizon: number;
-  /** Highest step already committed (-1: none). */
-  acked_t: number;
-  scene: SceneSpec;
-}
-export interface AckMessage {
-  op: "ack";
-  trajectory_id: number;
-  t: number;
-}
-export interface EndMessage {
-  op: "end";
-  trajectory_id: number;
-  t: number;
-  success: boolean;
-  can_redo: boolean;
-}
-export interface PongMessage {
-  op: "pong";
-  id: number;
-}
-export interface ErrorMessage {
-  op: "error";
-  code: number;
-  error: string;
-  message: string;
-}
-export type ServerMessage =
-  | EpisodeMessage
-  | AckMessage
-  | EndMessage
-  | PongMessage
-  | ErrorMessage;
+export type SceneSpec = Schemas["SceneSpecOut"];
+export type EpisodeMessage = Schemas["EpisodeMessage"];
+export type AckMessage = Schemas["AckMessage"];
+export type EndMessage = Schemas["EndMessage"];
+export type PongMessage = Schemas["PongMessage"];
+export type ErrorMessage = Schemas["ErrorMessage"];
+export type ServerMessage = EpisodeMessage | AckMessage | EndMessage | PongMessage | ErrorMessage;
 
 export interface Frame {
   episode: number;

@@ -84,7 +84,14 @@ class ProtocolError(Exception):
 
 # ---------------------------------------------------------------------------- client → server
 
-_Strict = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+#: Defaults count as required in the schema the TypeScript types come from: the browser
+#: always sends every field (the server still accepts them missing).
+_Strict = ConfigDict(
+    extra="forbid",
+    strict=True,
+    allow_inf_nan=False,
+    json_schema_serialization_defaults_required=True,
+)
 Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
 Small = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
 
@@ -176,7 +183,13 @@ def _refuse_constant(name: str) -> float:
 # ---------------------------------------------------------------------------- server → client
 
 #: Strict both ways: the server cannot build a message the browser's parser would refuse.
-_Outgoing = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+_Outgoing = ConfigDict(
+    extra="forbid",
+    strict=True,
+    allow_inf_nan=False,
+    frozen=True,
+    json_schema_serialization_defaults_required=True,
+)
 Step = Annotated[int, Field(ge=0, le=100_000)]
 Id = Annotated[int, Field(ge=0, le=2**53)]
 
@@ -239,6 +252,18 @@ class ErrorMessage(BaseModel):
 
 
 ServerMessage = EpisodeMessage | AckMessage | EndMessage | PongMessage | ErrorMessage
+#: Every message model of the protocol, both ways: their schemas join the OpenAPI document
+#: (`lfd_study.api.openapi`) so that the TypeScript types are generated, not copied.
+MESSAGE_MODELS: tuple[type[BaseModel], ...] = (
+    StartMessage,
+    CommandMessage,
+    PingMessage,
+    EpisodeMessage,
+    AckMessage,
+    EndMessage,
+    PongMessage,
+    ErrorMessage,
+)
 #: Parses server messages as the browser does (the tests check the fixtures with it).
 server_message_adapter: TypeAdapter[ServerMessage] = TypeAdapter(
     Annotated[ServerMessage, Field(discriminator="op")]
