@@ -15,6 +15,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from api.test_admin_security import PASSWORD, AdminEnv, admin_env, fast_hasher, login
+from lfd_study.api.settings import ApiSettings
 from lfd_study.db import unit_of_work
 from lfd_study.db.models import AuditEvent, Job, JobKind, JobStatus, Policy
 from lfd_study.study.kernel.context import get_study
@@ -110,8 +111,9 @@ def test_enrol_gives_working_links_and_qr_codes(client: TestClient, admin_env: A
     assert [e["code"] for e in enrolled] == ["P002", "P003"]
     assert all(e["qr_svg"].startswith("<svg") for e in enrolled)
     link = enrolled[0]["link"]
+    assert link.startswith(ApiSettings().participant_base_url() + "/p/"), link
     with TestClient(admin_env.app) as participant:
-        path = link.split("testserver", 1)[1]
+        path = "/p/" + link.split("/p/", 1)[1]
         assert participant.get(path, follow_redirects=False).status_code == 303
     detail = client.get(f"/api/admin/studies/{admin_env.study_id}").json()
     rows = detail["counterbalance"]["rows"]

@@ -127,11 +127,21 @@ def test_wrong_phase_and_stale_pages(server: LiveServer) -> None:
 
 def test_oversize_bodies_are_refused(server: LiveServer) -> None:
     c = server.client(server.tokens[0])
-    big = json.dumps({"phase_index": 0, "answers": [{"item_id": "x", "text": "y" * 100_000}]})
+    before = snapshot(server)
+    # Within the route's bound but over the schema's: a 422 that names the limit.
+    long = json.dumps({"phase_index": 0, "answers": [{"item_id": "x", "text": "y" * 100_000}]})
+    r = c.post(
+        "/api/participant/questionnaire", content=long, headers={"Content-Type": "application/json"}
+    )
+    assert r.status_code == 422
+    assert "20000" in r.text
+    # Over the route's bound: 413 before anything is parsed.
+    big = json.dumps({"phase_index": 0, "answers": [{"item_id": "x", "text": "y" * 3_000_000}]})
     r = c.post(
         "/api/participant/questionnaire", content=big, headers={"Content-Type": "application/json"}
     )
     assert r.status_code == 413
+    assert snapshot(server) == before
 
 
 def test_questionnaire_validation(server: LiveServer) -> None:

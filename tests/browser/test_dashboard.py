@@ -23,6 +23,7 @@ from playwright.sync_api import Browser, expect
 from sqlalchemy.orm import Session, sessionmaker
 
 from api.live import FRONTEND_DIST, free_port, start_uvicorn, stop_uvicorn
+from browser.waiting import csp_violations, wait_for_js
 from lfd_study.api.admin import auth
 from lfd_study.api.app import create_app
 from lfd_study.api.settings import ApiSettings
@@ -101,6 +102,7 @@ def test_experimenter_runs_a_study_from_the_dashboard(
     context = browser.new_context(accept_downloads=True, viewport={"width": 1366, "height": 900})
     try:
         page = context.new_page()
+        refused = csp_violations(page)
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
 
@@ -181,9 +183,7 @@ def test_experimenter_runs_a_study_from_the_dashboard(
         figure = page.locator("img[data-figure=fig5_success_vs_demos]")
         expect(figure).to_be_visible()
         figure_loaded = "(img) => img.complete && img.naturalWidth > 0"
-        page.wait_for_function(
-            f"() => ({figure_loaded})(document.querySelector('img[data-figure]'))"
-        )
+        wait_for_js(page, f"() => ({figure_loaded})(document.querySelector('img[data-figure]'))")
 
         page.click("[data-tab=exports]")
         with page.expect_download() as info:
@@ -197,6 +197,7 @@ def test_experimenter_runs_a_study_from_the_dashboard(
         page.click("[data-tab=audit]")
         expect(page.get_by_test_id("audit").first).to_contain_text("export.csv")
         assert errors == []
+        assert refused == []
     finally:
         stop.set()
         if driver is not None:

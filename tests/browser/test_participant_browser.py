@@ -19,6 +19,7 @@ from playwright.sync_api import Browser, Page, expect
 from sqlalchemy import func, select
 
 from api.live import REPO_ROOT, LiveServer
+from browser.waiting import csp_violations, wait_for_js
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Label, Step, Trajectory, TrajectoryKind
 
@@ -200,6 +201,7 @@ def test_participant_completes_pilot_in_chromium(
     context = browser.new_context(viewport={"width": 1366, "height": 768})
     context.add_init_script(FAKE_GAMEPAD)
     page = context.new_page()
+    refused = csp_violations(page)
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(f"{browser_server.base_url}/p/{browser_server.tokens[0]}")
@@ -220,7 +222,7 @@ def test_participant_completes_pilot_in_chromium(
     gamepad_check(page)
     page.locator("#begin").click()
     set_pad(page, axes=[-0.6, -1.0, 0, 0])
-    page.wait_for_function("Number(document.querySelector('#app').dataset.step || 0) >= 12")
+    wait_for_js(page, "Number(document.querySelector('#app').dataset.step || 0) >= 12")
     page.screenshot(path=str(SHOTS / "teleop.png"))
     trajectory_id = data_int(page, "episode")
     set_pad(page, axes=[0, 0, 0, 0])
@@ -228,7 +230,7 @@ def test_participant_completes_pilot_in_chromium(
     page.reload()
     _seen["render"] = 0
     wait_page(page, ("teleop",))
-    page.wait_for_function("document.querySelector('#app').dataset.episode !== undefined")
+    wait_for_js(page, "document.querySelector('#app').dataset.episode !== undefined")
     assert data_int(page, "episode") == trajectory_id
     # The step the server resumed the episode at.
     resumed = data_int(page, "episode-start")
@@ -260,15 +262,14 @@ def test_participant_completes_pilot_in_chromium(
             for fieldset in page.locator("fieldset.question").all():
                 fieldset.locator("input[type=radio]").last.check()
             page.get_by_role("button", name="Submit answers").click()
-            page.wait_for_function(
-                "document.querySelector('#app').dataset.page !== 'questionnaire'"
-            )
+            wait_for_js(page, "document.querySelector('#app').dataset.page !== 'questionnaire'")
         elif kind == "waiting":
             pass  # the waiting page turns into the next page by itself
         else:
             break
     expect(page.get_by_role("heading", name="Thank you")).to_be_visible()
     assert errors == []
+    assert refused == []
 
     with unit_of_work(browser_server.factory) as db:
         trajectories = db.scalars(select(Trajectory)).all()
@@ -308,6 +309,7 @@ def test_server_restart_mid_demo_reconnects_without_replaying(
     restarts as a new attempt (the engine's rule for a crash or restart)."""
     context = browser.new_context(viewport={"width": 1366, "height": 768})
     page = context.new_page()
+    refused = csp_violations(page)
     _seen["render"] = 0
     page.goto(f"{browser_server.base_url}/p/{browser_server.tokens[1]}")
     consent_to_first_demo(page)
@@ -315,18 +317,19 @@ def test_server_restart_mid_demo_reconnects_without_replaying(
     page.locator("#use-keyboard").click()
     page.locator("#begin").click()
     page.keyboard.down("ArrowUp")
-    page.wait_for_function("Number(document.querySelector('#app').dataset.step || 0) >= 6")
+    wait_for_js(page, "Number(document.querySelector('#app').dataset.step || 0) >= 6")
     first = data_int(page, "episode")
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     browser_server.restart()  # the key stays held: the page must not send while offline
     expect(page.locator("#conn")).to_contain_text("Connected.", timeout=30_000)
-    page.wait_for_function(
-        f"document.querySelector('#app').dataset.episode !== '{first}'", timeout=30_000
+    wait_for_js(
+        page, f"document.querySelector('#app').dataset.episode !== '{first}'", timeout=30_000
     )
-    page.wait_for_function("Number(document.querySelector('#app').dataset.step || 0) >= 3")
+    wait_for_js(page, "Number(document.querySelector('#app').dataset.step || 0) >= 3")
     page.keyboard.up("ArrowUp")
     assert errors == []
+    assert refused == []
     second = data_int(page, "episode")
     with unit_of_work(browser_server.factory) as db:
         old = db.get(Trajectory, first)

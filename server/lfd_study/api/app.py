@@ -20,6 +20,7 @@ from fastapi import FastAPI
 from lfd_study.api.admin import admin_router
 from lfd_study.api.errors import install_error_handlers
 from lfd_study.api.gc_pacing import GcPacer
+from lfd_study.api.http_headers import SecurityHeaders
 from lfd_study.api.limits import BodyLimit
 from lfd_study.api.participant import views
 from lfd_study.api.services import AppServices, make_rollout_runtime
@@ -105,6 +106,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
     )
     app.state.settings = settings
     app.add_middleware(BodyLimit)
+    app.add_middleware(SecurityHeaders)
     install_error_handlers(app)
     app.include_router(views.link_router)
     app.include_router(views.router)

@@ -24,6 +24,13 @@ class ApiSettings(BaseSettings):
     port: int = Field(default=8000, ge=1, le=65535)
     #: Origins allowed to open the teleop socket; empty means "same host as the request".
     allowed_origins: list[str] = Field(default_factory=list)
+    #: The address participants reach the app at, e.g. "https://study.lab.example"; links
+    #: and QR codes are built from it, never from the request's Host header (which any
+    #: client may forge). Unset: "http://{host}:{port}".
+    public_base_url: str | None = Field(default=None, pattern=r"^https?://[^/?#]+(/[^?#]*)?$")
+    #: Addresses of reverse proxies whose X-Forwarded-For/-Proto headers are believed
+    #: (the per-address login limit keys on the client address). Empty: none are.
+    trusted_proxies: list[str] = Field(default_factory=list)
     #: Mark cookies Secure (set when served behind TLS).
     cookie_secure: bool = False
     cookie_name: str = "lfd_participant"
@@ -36,3 +43,9 @@ class ApiSettings(BaseSettings):
     #: Learner behind RC rollouts and training: "torch" (the paper's CNN) or "feature_ridge".
     learning_backend: str = "torch"
     policy_dir: Path = Path("data") / "policies"
+
+    def participant_base_url(self) -> str:
+        """Where enrolment links point: the configured public address, else host and port."""
+        if self.public_base_url:
+            return self.public_base_url.rstrip("/")
+        return f"http://{self.host}:{self.port}"

@@ -6,10 +6,14 @@ stale or hand-edited URL under /app/ still lands on the participant's current pa
 
 from __future__ import annotations
 
+import functools
+import struct
 from pathlib import Path
 
+import cv2
+import numpy as np
 from fastapi import FastAPI
-from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse
+from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 _MISSING = """<!doctype html><meta charset="utf-8"><title>lfd-study</title>
@@ -23,6 +27,14 @@ def mount_frontend(app: FastAPI, dist: Path) -> None:
         app.mount("/app/assets", StaticFiles(directory=assets), name="assets")
     index = dist / "index.html"
 
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon() -> Response:
+        return Response(
+            favicon_ico(),
+            media_type="image/x-icon",
+            headers={"Cache-Control": "public, max-age=86400"},
+        )
+
     @app.get("/", include_in_schema=False)
     def root() -> RedirectResponse:
         return RedirectResponse("/app/", status_code=307)
@@ -32,3 +44,22 @@ def mount_frontend(app: FastAPI, dist: Path) -> None:
         if not index.is_file():
             return HTMLResponse(_MISSING, status_code=503)
         return FileResponse(index, headers={"Cache-Control": "no-cache"})
+
+
+@functools.cache
+def favicon_ico(size: int = 32) -> bytes:
+    """The tab icon: a red object beside a grey one, the task's colours, as a PNG-in-ICO.
+
+    Drawn rather than shipped so the package carries no binary asset; browsers ask for
+    `/favicon.ico` on every page, and a 404 there fills the server's log.
+    """
+    image = np.full((size, size, 4), 0, np.uint8)
+    cv2.circle(image, (size // 3, size // 2), size // 4, (150, 150, 150, 255), -1, cv2.LINE_AA)
+    cv2.circle(image, (2 * size // 3, size // 2), size // 4, (40, 40, 200, 255), -1, cv2.LINE_AA)
+    ok, png = cv2.imencode(".png", image)
+    if not ok:  # pragma: no cover - encoding a fixed image cannot fail
+        raise RuntimeError("could not encode the favicon")
+    data = png.tobytes()
+    header = struct.pack("<HHH", 0, 1, 1)
+    entry = struct.pack("<BBBBHHII", size, size, 0, 0, 1, 32, len(data), 6 + 16)
+    return header + entry + data

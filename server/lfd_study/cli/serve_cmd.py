@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import signal
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -21,6 +22,7 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
 
     from lfd_study.api.app import create_app
     from lfd_study.api.logging_setup import configure_logging
+    from lfd_study.api.serving import uvicorn_config
     from lfd_study.api.settings import ApiSettings
 
     assert isinstance(settings, ApiSettings)
@@ -29,23 +31,28 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
     # loop (the per-step path) take the interpreter back within a fraction of a millisecond
     # instead of the default 5 ms.
     sys.setswitchinterval(0.0005)
-    config = uvicorn.Config(
-        create_app(settings),
-        host=host,
-        port=port,
-        log_config=None,
-        # Above the app's own limit, so oversize messages get the app's clear error first.
-        ws_max_size=1 << 20,
-        ws_ping_interval=10,
-        timeout_graceful_shutdown=5,
-    )
-    uvicorn.Server(config).run()
+    settings = settings.model_copy(update={"host": host, "port": port})
+    uvicorn.Server(uvicorn_config(create_app(settings), settings, host, port)).run()
+
+
+def _exit_on_sigterm(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)
 
 
 @contextlib.contextmanager
 def _worker(database_url: str, backend: str, policy_dir: Path) -> Iterator[None]:
     """A training worker (`lfd-study worker`) in its own process: torch there cannot starve
-    the event loop."""
+    the event loop.
+
+    It must not outlive the server. uvicorn shuts down gracefully on SIGTERM and then
+    raises the signal again with the previous handler in place; with Python's default
+    handler the process would die right there, before the `finally` below could stop the
+    worker (systemd's and `docker stop`'s SIGTERM used to leave it polling the database,
+    re-parented to init). A handler that raises SystemExit lets the `finally` run. For a
+    SIGKILL or a crash, which run no code, the worker watches for its parent's death
+    itself (`--exit-with-parent`, see `cli.parent_watch`).
+    """
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -58,6 +65,7 @@ def _worker(database_url: str, backend: str, policy_dir: Path) -> Iterator[None]
             backend,
             "--policy-dir",
             str(policy_dir),
+            "--exit-with-parent",
         ]
     )
     try:

@@ -175,6 +175,9 @@ def register(app: typer.Typer) -> None:
         lease: Annotated[float, typer.Option(help="lease seconds (heartbeat every third)")] = 30.0,
         exit_when_idle: Annotated[bool, typer.Option(help="stop when the queue is empty")] = False,
         threads: Annotated[int, typer.Option(help="torch threads")] = 1,
+        exit_with_parent: Annotated[
+            bool, typer.Option(help="stop when the starting process dies (serve sets it)")
+        ] = False,
     ) -> None:
         """Claim and run training/evaluation jobs until stopped (SIGTERM finishes cleanly).
 
@@ -195,6 +198,10 @@ def register(app: typer.Typer) -> None:
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         signal.signal(signal.SIGINT, lambda *_: stop.set())
+        if exit_with_parent:
+            from lfd_study.cli.parent_watch import exit_with_parent as watch
+
+            watch(stop)
         policy_dir.mkdir(parents=True, exist_ok=True)
         ctx = WorkerContext(session_factory(db), load_backend(backend), policy_dir, lease_s=lease)
         done = run_worker(ctx, stop=stop, exit_when_idle=exit_when_idle, poll_s=0.5)

@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from lfd_study.api.limits import MAX_PROTOCOL_TEXT_CHARS
 from lfd_study.api.participant.schemas import PoseFrameOut, SceneSpecOut
 
 
@@ -61,7 +62,7 @@ class CreateStudyIn(_In):
 
     library_file: str | None = Field(default=None, max_length=200)
     upload_name: str | None = Field(default=None, max_length=200)
-    upload_text: str | None = Field(default=None, max_length=256_000)
+    upload_text: str | None = Field(default=None, max_length=MAX_PROTOCOL_TEXT_CHARS)
     name: str | None = Field(default=None, max_length=200)
 
 

@@ -170,10 +170,17 @@ def get_study(study_id: Id, session: AdminSessionDep) -> StudyDetailOut:
 
 @api_router.post("/studies/{study_id}/participants", operation_id="adminEnrol")
 def enrol(
-    study_id: Id, body: EnrolIn, request: Request, admin: CurrentAdmin, session: AdminSessionDep
+    study_id: Id,
+    body: EnrolIn,
+    admin: CurrentAdmin,
+    session: AdminSessionDep,
+    settings: SettingsDep,
 ) -> EnrolOut:
     """Enrol participants; their links and QR codes are shown once (only hashes are kept)."""
-    enrolled = service.enrol(session, admin, study_id, body.n, str(request.base_url))
+    # Links use the configured public address, not the request's Host header: a forged
+    # Host would otherwise print links (and QR codes) that send participants elsewhere.
+    base_url = settings.participant_base_url()
+    enrolled = service.enrol(session, admin, study_id, body.n, base_url)
     return EnrolOut(enrolled=enrolled)
 
 
@@ -359,15 +366,8 @@ def dashboard_page(settings: SettingsDep) -> FileResponse | HTMLResponse:
     page = settings.frontend_dist / "admin.html"
     if not page.is_file():
         return HTMLResponse(_NOT_BUILT, status_code=503)
-    return FileResponse(
-        page,
-        headers={
-            "Cache-Control": "no-cache",
-            "Referrer-Policy": "no-referrer",
-            "X-Frame-Options": "DENY",
-            "Content-Security-Policy": "frame-ancestors 'none'",
-        },
-    )
+    # Framing, sniffing and referrer headers come from `api.http_headers` like every page's.
+    return FileResponse(page, headers={"Cache-Control": "no-cache"})
 
 
 admin_router = APIRouter()

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from lfd_study.api.limits import (
+    MAX_ANSWER_TEXT_CHARS,
+    MAX_ANSWERS,
+    MAX_ANSWERS_TOTAL_TEXT_CHARS,
+    MAX_ITEM_ID_CHARS,
+)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
@@ -205,14 +212,26 @@ class AdvanceIn(_In):
 
 
 class AnswerIn(_In):
-    item_id: str = Field(max_length=100)
+    item_id: str = Field(max_length=MAX_ITEM_ID_CHARS)
     value: Finite | None = Field(default=None, ge=-1e6, le=1e6)
-    text: str | None = Field(default=None, max_length=20_000)
+    text: str | None = Field(default=None, max_length=MAX_ANSWER_TEXT_CHARS)
 
 
 class QuestionnaireIn(_In):
+    # `api.limits` sizes this route's body bound from these bounds (no docstring: it would
+    # change the published schema for a comment).
     phase_index: int = Field(ge=0, le=10_000)
-    answers: list[AnswerIn] = Field(max_length=200)
+    answers: list[AnswerIn] = Field(max_length=MAX_ANSWERS)
+
+    @model_validator(mode="after")
+    def _bounded_text(self) -> QuestionnaireIn:
+        total = sum(len(a.text or "") for a in self.answers)
+        if total > MAX_ANSWERS_TOTAL_TEXT_CHARS:
+            raise ValueError(
+                f"the answers' texts are {total} characters together; "
+                f"at most {MAX_ANSWERS_TOTAL_TEXT_CHARS} are accepted at once"
+            )
+        return self
 
 
 class LabelIn(_In):

@@ -1,0 +1,37 @@
+"""How the product runs its ASGI server: one uvicorn configuration for the CLI and the tests.
+
+Two of its settings are security decisions rather than tuning:
+
+- Forwarded headers: uvicorn believes ``X-Forwarded-For`` from 127.0.0.1 by default, so
+  any local client (or a proxy-less deployment's own host) could pick the address that the
+  per-address login limit counts. Here they are believed only from the proxies listed in
+  ``LFD_TRUSTED_PROXIES``; with none listed, the socket's peer address is the client.
+- The WebSocket size bound sits above the app's own, so an oversize message gets the app's
+  clear error first rather than a bare protocol close.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import uvicorn
+
+from lfd_study.api.settings import ApiSettings
+
+
+def uvicorn_config(
+    app: Any, settings: ApiSettings, host: str, port: int, **extra: Any
+) -> uvicorn.Config:
+    trusted = ",".join(settings.trusted_proxies)
+    options: dict[str, Any] = {
+        "host": host,
+        "port": port,
+        "log_config": None,
+        "ws_max_size": 1 << 20,
+        "ws_ping_interval": 10,
+        "timeout_graceful_shutdown": 5,
+        "proxy_headers": bool(trusted),
+        "forwarded_allow_ips": trusted or "",
+    }
+    options.update(extra)
+    return uvicorn.Config(app, **options)

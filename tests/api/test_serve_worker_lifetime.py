@@ -1,0 +1,90 @@
+"""`lfd-study serve` never leaves its training worker behind: not on SIGTERM (systemd,
+`docker stop`), not on SIGINT, not when the server is killed outright."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from api.live import free_port
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        out += [int(c) for c in text]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has exited
+
+
+def _wait_gone(pid: int, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not _alive(pid):
+            return True
+        time.sleep(0.1)
+    return not _alive(pid)
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+@pytest.mark.parametrize(
+    "how", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL], ids=lambda s: s.name
+)
+def test_no_worker_outlives_the_server(tmp_path: Path, how: signal.Signals) -> None:
+    port = free_port()
+    env = {
+        **os.environ,
+        "LFD_DATABASE_URL": f"sqlite:///{tmp_path / 'serve.sqlite3'}",
+        "LFD_POLICY_DIR": str(tmp_path / "policies"),
+        "LFD_LEARNING_BACKEND": "feature_ridge",
+        "LFD_LOG_LEVEL": "warning",
+    }
+    serve = subprocess.Popen(
+        [sys.executable, "-m", "lfd_study.cli.main", "serve", "--port", str(port)],
+        env=env,
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    worker = None
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            assert serve.poll() is None, serve.stderr.read().decode() if serve.stderr else ""
+            assert time.monotonic() < deadline, "the server did not come up"
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/api/participant/ping").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            time.sleep(0.2)
+        workers = _children(serve.pid)
+        assert len(workers) == 1, workers
+        worker = workers[0]
+        assert "worker" in Path(f"/proc/{worker}/cmdline").read_text().split("\0")
+        # Give the worker time to reach its polling loop (and set up its parent watch).
+        time.sleep(3)
+        os.kill(serve.pid, how)
+        serve.wait(timeout=30)
+        assert _wait_gone(worker, timeout=15), f"worker {worker} outlived the server ({how.name})"
+    finally:
+        if serve.poll() is None:
+            serve.kill()
+            serve.wait()
+        if worker is not None and _alive(worker):
+            os.kill(worker, signal.SIGKILL)
