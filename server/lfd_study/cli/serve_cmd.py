@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import contextlib
 import signal
-import subprocess
 import sys
-from collections.abc import Iterator
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from lfd_study.cli.database import DbOption, resolve_url
+from lfd_study.cli.workers import worker_processes
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 
@@ -39,43 +38,18 @@ def _exit_on_sigterm(signum: int, _frame: object) -> None:
     raise SystemExit(128 + signum)
 
 
-@contextlib.contextmanager
-def _worker(database_url: str, backend: str, policy_dir: Path) -> Iterator[None]:
-    """A training worker (`lfd-study worker`) in its own process: torch there cannot starve
-    the event loop.
+def _worker(database_url: str, backend: str, policy_dir: Path) -> AbstractContextManager[None]:
+    """The server's training worker, which must not outlive the server.
 
-    It must not outlive the server. uvicorn shuts down gracefully on SIGTERM and then
-    raises the signal again with the previous handler in place; with Python's default
-    handler the process would die right there, before the `finally` below could stop the
-    worker (systemd's and `docker stop`'s SIGTERM used to leave it polling the database,
-    re-parented to init). A handler that raises SystemExit lets the `finally` run. For a
-    SIGKILL or a crash, which run no code, the worker watches for its parent's death
-    itself (`--exit-with-parent`, see `cli.parent_watch`).
+    uvicorn shuts down gracefully on SIGTERM and then raises the signal again with the
+    previous handler in place; with Python's default handler the process would die right
+    there, before `worker_processes` could stop the worker (systemd's and `docker stop`'s
+    SIGTERM used to leave it polling the database, re-parented to init). A handler that
+    raises SystemExit lets its `finally` run. For a SIGKILL or a crash, which run no code,
+    the worker watches for its parent's death itself (`--exit-with-parent`).
     """
     signal.signal(signal.SIGTERM, _exit_on_sigterm)
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "lfd_study.cli.main",
-            "worker",
-            "--db",
-            database_url,
-            "--backend",
-            backend,
-            "--policy-dir",
-            str(policy_dir),
-            "--exit-with-parent",
-        ]
-    )
-    try:
-        yield
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+    return worker_processes(database_url, backend=backend, policy_dir=policy_dir)
 
 
 def register(app: typer.Typer) -> None:

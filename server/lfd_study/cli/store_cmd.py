@@ -12,8 +12,6 @@ import json
 import logging
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -22,6 +20,7 @@ from typing import Annotated, Any
 import typer
 
 from lfd_study.cli.database import DbOption, StudyOption, fail, resolve_url, session_factory
+from lfd_study.cli.workers import worker_processes
 
 DEFAULT_POLICY_DIR = Path("data") / "policies"
 
@@ -250,68 +249,46 @@ def register(app: typer.Typer) -> None:
         migrate.upgrade(url)
         factory = make_session_factory(make_engine(url))
         policy_dir.mkdir(parents=True, exist_ok=True)
-        env = {**os.environ, "LFD_DATABASE_URL": url, "OMP_NUM_THREADS": "1"}
-        procs = [
-            subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "lfd_study.cli.main",
-                    "worker",
-                    "--backend",
-                    backend,
-                    "--policy-dir",
-                    str(policy_dir),
-                ],
-                env=env,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
-            for _ in range(workers)
-        ]
         console = Console()
         n_phases = len(proto.plan(proto.block_ids))
         started = time.perf_counter()
-        try:
-            with Progress(
+        workers_running = worker_processes(
+            url, backend=backend, policy_dir=policy_dir, count=workers, quiet=True, grace_s=30
+        )
+        with (
+            workers_running,
+            Progress(
                 TextColumn("{task.description}"),
                 BarColumn(),
                 MofNCompleteColumn(),
                 TextColumn("{task.fields[phase]}"),
                 TimeElapsedColumn(),
                 console=console,
-            ) as bar:
-                rows: dict[str, Any] = {}
-                jobs_row = bar.add_task("training jobs", total=None, phase="")
+            ) as bar,
+        ):
+            rows: dict[str, Any] = {}
+            jobs_row = bar.add_task("training jobs", total=None, phase="")
 
-                def progress(code: str, phase_index: int, phase: str) -> None:
-                    if code not in rows:
-                        rows[code] = bar.add_task(code, total=n_phases, phase="")
-                    done = phase in ("done", "withdrawn")
-                    bar.update(rows[code], completed=n_phases if done else phase_index, phase=phase)
+            def progress(code: str, phase_index: int, phase: str) -> None:
+                if code not in rows:
+                    rows[code] = bar.add_task(code, total=n_phases, phase="")
+                done = phase in ("done", "withdrawn")
+                bar.update(rows[code], completed=n_phases if done else phase_index, phase=phase)
 
-                def jobs_progress(done: int, total: int, running: str) -> None:
-                    bar.update(jobs_row, completed=done, total=total, phase=running)
+            def jobs_progress(done: int, total: int, running: str) -> None:
+                bar.update(jobs_row, completed=done, total=total, phase=running)
 
-                result = simulate_study(
-                    factory,
-                    proto,
-                    source,
-                    n_participants=participants,
-                    backend=backend,
-                    drivers=drivers,
-                    seed=seed,
-                    progress=progress,
-                    jobs_progress=jobs_progress,
-                )
-        finally:
-            for proc in procs:
-                proc.terminate()
-            for proc in procs:
-                try:
-                    proc.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+            result = simulate_study(
+                factory,
+                proto,
+                source,
+                n_participants=participants,
+                backend=backend,
+                drivers=drivers,
+                seed=seed,
+                progress=progress,
+                jobs_progress=jobs_progress,
+            )
         wall = time.perf_counter() - started
         console.print(
             f"study {result.study_id}: {participants} participants in {wall:.0f} s; "
