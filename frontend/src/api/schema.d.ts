@@ -948,6 +948,8 @@ export interface components {
          * @description The body of every non-2xx answer.
          */
         ErrorBody: {
+            /** Code */
+            code: string;
             /** Detail */
             detail: string;
             /** Error */
@@ -1346,6 +1348,12 @@ export interface components {
         };
         /** ProtocolErrorOut */
         ProtocolErrorOut: {
+            /**
+             * Code
+             * @default protocol_invalid
+             * @constant
+             */
+            code: "protocol_invalid";
             /** Detail */
             detail: string;
             /**

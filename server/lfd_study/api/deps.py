@@ -13,12 +13,7 @@ from lfd_study.api.services import AppServices, services_of
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant
-from lfd_study.study.errors import AppError, NotFound
-
-
-class NotAuthenticated(AppError):  # noqa: N818 - the HTTP vocabulary, as in study.errors
-    status_code = 401
-    code = "not_authenticated"
+from lfd_study.study.errors import NotAuthenticated, NotFound
 
 
 def get_settings(request: Request) -> ApiSettings:

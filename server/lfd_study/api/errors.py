@@ -9,7 +9,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 
-from lfd_study.study.errors import AppError
+from lfd_study.study.errors import AppError, InvalidInput
 
 log = logging.getLogger(__name__)
 
@@ -18,7 +18,10 @@ class ErrorBody(BaseModel):
     """The body of every non-2xx answer."""
 
     detail: str
+    #: The error's class name (kept for older clients).
     error: str
+    #: The error's stable name, the same as a WebSocket error message's (`AppError.code`).
+    code: str
 
 
 def install_error_handlers(app: FastAPI) -> None:
@@ -26,7 +29,9 @@ def install_error_handlers(app: FastAPI) -> None:
     async def app_error(request: Request, exc: AppError) -> JSONResponse:
         return JSONResponse(
             status_code=exc.status_code,
-            content={"detail": exc.message, "error": type(exc).__name__},
+            content=ErrorBody(
+                detail=exc.message, error=type(exc).__name__, code=exc.code
+            ).model_dump(),
         )
 
     @app.exception_handler(RequestValidationError)
@@ -36,5 +41,9 @@ def install_error_handlers(app: FastAPI) -> None:
         where = ".".join(str(p) for p in first.get("loc", ()) if p != "body") or "request"
         return JSONResponse(
             status_code=422,
-            content={"detail": f"{where}: {first.get('msg')}"[:300], "error": "ValidationError"},
+            content=ErrorBody(
+                detail=f"{where}: {first.get('msg')}"[:300],
+                error="ValidationError",
+                code=InvalidInput.code,
+            ).model_dump(),
         )

@@ -1,7 +1,9 @@
 """Expected errors of the study engine, each with the HTTP status it maps to.
 
 The web layer renders any :class:`AppError` with one handler (``status_code`` and
-``message``; ``code`` is a stable machine-readable name for WebSocket error messages).
+``message``). ``code`` is the error's stable machine-readable name, the same on both
+transports: the ``code`` of an HTTP error body and the ``error`` of a WebSocket error
+message (sent before the socket closes with its 4000–4999 code).
 An AppError always means that nothing was written: engine functions validate before they
 write, and the caller's unit of work rolls back on the exception.
 """
@@ -40,6 +42,13 @@ class SessionConflict(Conflict):
     """Another session (a second tab or device) is active for this participant."""
 
     code = "session_active"
+
+
+class NotAuthenticated(AppError):  # noqa: N818
+    """No valid participant link cookie, or no dashboard session."""
+
+    status_code = 401
+    code = "unauthenticated"
 
 
 class InvalidInput(AppError):  # noqa: N818

@@ -20,7 +20,16 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from lfd_study.sim.initial_states import HELD_OUT_SET
 
 Condition = Literal["hc", "rc"]
 CONDITIONS: tuple[Condition, ...] = ("hc", "rc")
@@ -53,9 +62,17 @@ class Settings(_Model):
     allow_hc_redo: bool = True
     max_hc_attempts: int = Field(3, ge=1, le=20)
     policy_preset: str = Field("fast", min_length=1)
-    evaluation_set: Literal["held_out_30"] = "held_out_30"
+    #: The simulator's held-out set, the only evaluation set there is (named by the sim).
+    evaluation_set: str = HELD_OUT_SET
     labelling: LabellingRule = LabellingRule()
     seed: int = Field(2017, ge=0, lt=2**31)
+
+    @field_validator("evaluation_set")
+    @classmethod
+    def _known_set(cls, value: str) -> str:
+        if value != HELD_OUT_SET:
+            raise ValueError(f"the evaluation set is {HELD_OUT_SET!r}")
+        return value
 
 
 class _Phase(_Model):

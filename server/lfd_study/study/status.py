@@ -1,19 +1,73 @@
-"""Read models of a study's progress (the CLI's ``study status`` and the dashboard)."""
+"""Read models of a study's progress (the CLI's ``study status`` and the dashboard).
+
+The counts shown here are the ones the phase machine acts on (:mod:`kernel.slots`), so
+the dashboard can never say a participant has more demos than their policies were
+trained on.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from sqlalchemy.orm import Session
 
+from lfd_study.db.models import Job, JobKind, JobStatus, Participant, ParticipantStatus
 from lfd_study.study import repository as repo
-from lfd_study.study.kernel.context import (
-    context_of,
-    get_study,
-)
-from lfd_study.study.kernel.slots import (
-    demo_counts,
-)
+from lfd_study.study.kernel.context import ParticipantContext, context_of, get_study
+from lfd_study.study.kernel.slots import demo_counts
+from lfd_study.study.protocol import PlannedPhase, RcIterationsPhase, TrainEvaluatePhase
+
+OPEN_JOB_STATUSES = (JobStatus.QUEUED, JobStatus.RUNNING)
+
+
+def order_key(order: Sequence[str]) -> str:
+    """A block order as the counterbalancing tables count it."""
+    return " → ".join(order) or "-"
+
+
+@dataclass(frozen=True)
+class ParticipantProgress:
+    """Where a participant stands, as the dashboard's progress table shows it."""
+
+    participant: Participant
+    block_order: list[str]
+    phases_total: int
+    current: PlannedPhase | None
+    demos: dict[str, int]
+    #: Slots of the current phase filled so far.
+    demos_in_phase: int
+    #: Active, in a phase that needs a policy, and a job of theirs is still open.
+    waiting_for_training: bool
+    #: Their training jobs still queued or running.
+    training: list[Job]
+    has_session: bool
+
+
+def participant_progress(
+    session: Session, participant: Participant, jobs: Sequence[Job]
+) -> ParticipantProgress:
+    """`participant`'s progress; `jobs` are all of their jobs (fetched once per page)."""
+    ctx: ParticipantContext = context_of(session, participant)
+    current = ctx.current
+    open_jobs = [j for j in jobs if j.status in OPEN_JOB_STATUSES]
+    needs_policy = current is not None and isinstance(
+        current.phase, RcIterationsPhase | TrainEvaluatePhase
+    )
+    in_phase = repo.phase_trajectories(session, participant.id, participant.phase_index)
+    return ParticipantProgress(
+        participant=participant,
+        block_order=ctx.order,
+        phases_total=len(ctx.plan),
+        current=current,
+        demos=demo_counts(session, participant.id),
+        demos_in_phase=sum(1 for t in in_phase if t.kept),
+        waiting_for_training=(
+            participant.status == ParticipantStatus.ACTIVE and needs_policy and bool(open_jobs)
+        ),
+        training=[j for j in open_jobs if j.kind == JobKind.TRAIN_POLICY],
+        has_session=repo.active_session(session, participant.id) is not None,
+    )
 
 
 @dataclass(frozen=True)
@@ -47,7 +101,7 @@ def study_status(session: Session, study_id: int) -> StudyStatus:
     jobs: dict[str, int] = {}
     for participant in repo.participants_of(session, study_id):
         ctx = context_of(session, participant)
-        key = " → ".join(ctx.order) or "-"
+        key = order_key(ctx.order)
         order_counts[key] = order_counts.get(key, 0) + 1
         policies = repo.participant_policies(session, participant.id)
         evaluated = sum(1 for p in policies if repo.evaluation_count(session, p.id) > 0)

@@ -43,7 +43,7 @@ from lfd_study.api.deps import SettingsDep, get_session
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.admin_models import AdminSession, ExperimenterAccount
 from lfd_study.db.models import utcnow
-from lfd_study.study.errors import AppError, Conflict, Forbidden, InvalidInput
+from lfd_study.study.errors import AppError, Conflict, Forbidden, InvalidInput, NotAuthenticated
 from lfd_study.study.kernel.audit import audit
 
 SESSION_COOKIE = "lfd_admin_session"
@@ -66,11 +66,6 @@ _dummy_hash: str | None = None
 #: "request" scope would commit after it: the browser could hear of a write that then failed,
 #: and a streamed download would hold SQLite's write lock while it streams).
 AdminSessionDep = Annotated[Session, Depends(get_session, scope="function")]
-
-
-class NotAuthenticated(AppError):  # noqa: N818 - the store's HTTP vocabulary
-    status_code = 401
-    code = "not_authenticated"
 
 
 class TooManyAttempts(AppError):  # noqa: N818

@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.admin import repository as repo
 from lfd_study.api.admin.auth import AdminIdentity
+from lfd_study.sim.initial_states import HELD_OUT_SET
 from lfd_study.study import repository as study_repo
 from lfd_study.study.errors import Conflict, NotFound
 from lfd_study.study.kernel.audit import audit
@@ -176,7 +177,7 @@ def policy_bundle(session: Session, admin: AdminIdentity, policy_id: int) -> Dow
         "training_metrics": policy.training_metrics,
         "code_version": policy.code_version,
         "created_at": policy.created_at.isoformat(),
-        "evaluation": {"set": "held_out_30", "evaluated": stats[0], "successes": stats[1]},
+        "evaluation": {"set": HELD_OUT_SET, "evaluated": stats[0], "successes": stats[1]},
     }
     with _workdir() as work:
         target = work / f"policy_{policy.id}_{participant.code}_{policy.condition}.zip"

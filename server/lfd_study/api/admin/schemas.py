@@ -54,6 +54,7 @@ class ProtocolProblem(BaseModel):
 class ProtocolErrorOut(BaseModel):
     detail: str
     error: Literal["ProtocolError"] = "ProtocolError"
+    code: Literal["protocol_invalid"] = "protocol_invalid"
     problems: list[ProtocolProblem]
 
 

@@ -1,21 +1,20 @@
-"""What the dashboard does, over the study engine: studies, enrolment, progress, replays.
+"""What the dashboard does, over the study: studies, enrolment, progress, replays.
 
-Writes go through `lfd_study.study.engine` (which validates and audits); this module adds
-the read models the dashboard shows. Like the engine, nothing here commits: the request's
-session dependency does, after the handler returned.
+Writes and rules go through `lfd_study.study` (which validates and audits); this module
+maps its read models onto the dashboard's schemas. Like the study, nothing here commits:
+the request's session dependency does, after the handler returned.
 """
 
 from __future__ import annotations
 
 import io
 from collections.abc import Collection, Sequence
-from pathlib import Path
 from typing import Any, Literal
 
 import segno
-from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
+from lfd_study.api.admin import protocols
 from lfd_study.api.admin import repository as repo
 from lfd_study.api.admin.auth import AdminIdentity
 from lfd_study.api.admin.schemas import (
@@ -31,8 +30,6 @@ from lfd_study.api.admin.schemas import (
     ParticipantProgressOut,
     PolicyOut,
     ProgressOut,
-    ProtocolFileOut,
-    ProtocolProblem,
     ReplayFrameOut,
     ReplayOut,
     StudyDetailOut,
@@ -40,7 +37,6 @@ from lfd_study.api.admin.schemas import (
     TrajectoryRowOut,
 )
 from lfd_study.api.scene import pose_frame, scene_spec
-from lfd_study.api.settings import REPO_ROOT
 from lfd_study.db.models import (
     Job,
     JobKind,
@@ -52,102 +48,20 @@ from lfd_study.db.models import (
     Study,
     utcnow,
 )
-from lfd_study.sim.initial_states import HELD_OUT_SIZE
 from lfd_study.sim.state import SceneState
 from lfd_study.study import enrolment
 from lfd_study.study import repository as study_repo
 from lfd_study.study.enrolment import set_participant_status
-from lfd_study.study.errors import AppError, Conflict, InvalidInput, NotFound
+from lfd_study.study.errors import Conflict, InvalidInput, NotFound
 from lfd_study.study.kernel.audit import audit
 from lfd_study.study.kernel.context import get_study
-from lfd_study.study.kernel.plans import study_plan, study_protocol
-from lfd_study.study.protocol import (
-    CONDITIONS,
-    PlannedPhase,
-    Protocol,
-    ProtocolError,
-    RcIterationsPhase,
-    TrainEvaluatePhase,
-    parse_protocol,
-)
-from lfd_study.study.training.policies import enqueue_evaluation
+from lfd_study.study.kernel.plans import study_protocol
+from lfd_study.study.status import order_key, participant_progress
+from lfd_study.study.training.policies import request_evaluation
 from lfd_study.study.world import world_config
 
-PROTOCOL_DIR = REPO_ROOT / "study_protocols"
 MAX_LIVE_FRAMES = 300
 MAX_REPLAY_STEPS = 5000
-
-
-class ProtocolInvalid(AppError):  # noqa: N818 - the store's HTTP vocabulary
-    """A protocol file did not validate; `problems` name file, field and problem."""
-
-    status_code = 422
-    code = "protocol_invalid"
-
-    def __init__(self, message: str, problems: list[ProtocolProblem]) -> None:
-        super().__init__(message)
-        self.problems = problems
-
-
-# -------------------------------------------------------------------------------- protocols
-
-
-def protocol_files(directory: Path = PROTOCOL_DIR) -> list[ProtocolFileOut]:
-    """The shipped protocols; only these names can be picked (no user-chosen paths)."""
-    out: list[ProtocolFileOut] = []
-    for path in sorted(directory.glob("*.yaml")):
-        try:
-            protocol = parse_protocol(path.read_text(encoding="utf-8"), path.name)
-            out.append(ProtocolFileOut(name=path.name, title=protocol.title, valid=True))
-        except (ProtocolError, OSError):
-            out.append(ProtocolFileOut(name=path.name, title=None, valid=False))
-    return out
-
-
-def _problems(exc: ProtocolError, source: str) -> list[ProtocolProblem]:
-    cause = exc.__cause__
-    if isinstance(cause, ValidationError):
-        problems = []
-        for err in cause.errors():
-            loc = ""
-            for part in err["loc"]:
-                loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
-            problems.append(ProtocolProblem(file=source, field=loc or None, problem=err["msg"]))
-        return problems
-    message = str(exc)
-    prefix = f"{source}: "
-    return [
-        ProtocolProblem(
-            file=source,
-            field=None,
-            problem=message[len(prefix) :] if message.startswith(prefix) else message,
-        )
-    ]
-
-
-def load_protocol_choice(
-    library_file: str | None,
-    upload_name: str | None,
-    upload_text: str | None,
-    directory: Path = PROTOCOL_DIR,
-) -> tuple[Protocol, str]:
-    if (library_file is None) == (upload_text is None):
-        raise InvalidInput("give either library_file or upload_text")
-    if library_file is not None:
-        by_name = {p.name: p for p in directory.glob("*.yaml")}
-        path = by_name.get(library_file)
-        if path is None:
-            raise NotFound(f"no protocol {library_file!r} in study_protocols/")
-        text, source = path.read_text(encoding="utf-8"), path.name
-    else:
-        assert upload_text is not None
-        text = upload_text
-        source = Path(upload_name or "upload.yaml").name or "upload.yaml"
-    try:
-        return parse_protocol(text, source), text
-    except ProtocolError as exc:
-        problems = _problems(exc, source)
-        raise ProtocolInvalid(f"{source}: invalid protocol", problems) from exc
 
 
 # ---------------------------------------------------------------------------------- studies
@@ -180,7 +94,7 @@ def create_study(
     upload_text: str | None,
     name: str | None,
 ) -> StudyOut:
-    protocol, text = load_protocol_choice(library_file, upload_name, upload_text)
+    protocol, text = protocols.load_protocol_choice(library_file, upload_name, upload_text)
     study = enrolment.create_study(
         session, protocol, text, name=(name or "").strip() or None, actor=admin.actor
     )
@@ -210,7 +124,7 @@ def counterbalance(session: Session, study: Study) -> CounterbalanceOut:
     rows.sort(key=lambda r: r.enrol_seq)
     counts: dict[str, int] = {}
     for r in rows:
-        key = " → ".join(r.block_order) or "-"
+        key = order_key(r.block_order)
         counts[key] = counts.get(key, 0) + 1
     return CounterbalanceOut(
         blocks=list(study_protocol(study).block_ids), rows=rows, order_counts=counts
@@ -280,58 +194,32 @@ def _job_out(job: Job) -> JobOut:
     )
 
 
-def _plan(session: Session, study: Study, participant_id: int) -> list[PlannedPhase]:
-    order = study_repo.current_order(session, participant_id)
-    blocks = [str(b) for b in order.block_order] if order else []
-    return list(study_plan(study, blocks))
-
-
 def _progress(
-    session: Session,
-    study: Study,
-    p: Participant,
-    jobs: Sequence[Job],
-    live_ids: Collection[int],
+    session: Session, p: Participant, jobs: Sequence[Job], live_ids: Collection[int]
 ) -> ParticipantProgressOut:
-    plan = _plan(session, study, p.id)
-    current = plan[p.phase_index] if p.phase_index < len(plan) else None
-    demos: dict[str, int] = dict.fromkeys(CONDITIONS, 0)
-    for t in study_repo.kept_demos(session, p.id):
-        for c in t.conditions:
-            demos[str(c)] = demos.get(str(c), 0) + 1
-    in_phase = sum(1 for t in study_repo.phase_trajectories(session, p.id, p.phase_index) if t.kept)
-    training = [
-        j
-        for j in jobs
-        if j.kind == JobKind.TRAIN_POLICY and j.status in (JobStatus.QUEUED, JobStatus.RUNNING)
-    ]
-    needs_policy = current is not None and isinstance(
-        current.phase, RcIterationsPhase | TrainEvaluatePhase
-    )
-    open_jobs = [j for j in jobs if j.status in (JobStatus.QUEUED, JobStatus.RUNNING)]
-    waiting = p.status == ParticipantStatus.ACTIVE and needs_policy and bool(open_jobs)
-    recording = repo.recording_trajectory(session, p.id)
+    view = participant_progress(session, p, jobs)
+    current = view.current
     if p.id in live_ids:
         connection: Literal["teleop", "session", "offline"] = "teleop"
-    elif study_repo.active_session(session, p.id) is not None:
+    elif view.has_session:
         connection = "session"
     else:
         connection = "offline"
-    order = study_repo.current_order(session, p.id)
+    recording = repo.recording_trajectory(session, p.id)
     return ParticipantProgressOut(
         participant_id=p.id,
         code=p.code,
         status=p.status.value,
-        block_order=[str(b) for b in order.block_order] if order else [],
+        block_order=view.block_order,
         phase_index=p.phase_index,
-        phases_total=len(plan),
+        phases_total=view.phases_total,
         phase_id=current.phase.id if current else None,
         phase_kind=current.phase.kind if current else None,
         block_id=current.block_id if current else None,
-        demos=demos,
-        demos_in_phase=in_phase,
-        waiting_for_training=waiting,
-        training=[_job_out(j) for j in training],
+        demos=view.demos,
+        demos_in_phase=view.demos_in_phase,
+        waiting_for_training=view.waiting_for_training,
+        training=[_job_out(j) for j in view.training],
         last_activity_at=p.last_activity_at,
         connection=connection,
         recording_trajectory_id=recording.id if recording else None,
@@ -339,7 +227,7 @@ def _progress(
 
 
 def progress(session: Session, study_id: int, live_ids: Collection[int]) -> ProgressOut:
-    study = get_study(session, study_id)
+    get_study(session, study_id)  # 404 for an unknown study
     participants = study_repo.participants_of(session, study_id)
     jobs = repo.jobs_of_participants(session, [p.id for p in participants])
     by_participant: dict[int, list[Job]] = {}
@@ -352,8 +240,7 @@ def progress(session: Session, study_id: int, live_ids: Collection[int]) -> Prog
         study_id=study_id,
         at=utcnow(),
         participants=[
-            _progress(session, study, p, by_participant.get(p.id, []), live_ids)
-            for p in participants
+            _progress(session, p, by_participant.get(p.id, []), live_ids) for p in participants
         ],
         jobs=counts,
     )
@@ -370,7 +257,7 @@ def _participant(session: Session, participant_id: int) -> tuple[Participant, St
 def participant_detail(
     session: Session, participant_id: int, live_ids: Collection[int]
 ) -> ParticipantDetailOut:
-    p, study = _participant(session, participant_id)
+    p, _ = _participant(session, participant_id)
     jobs = study_repo.participant_jobs(session, p.id)
     trajectories = study_repo.participant_trajectories(session, p.id)
     ids = [t.id for t in trajectories]
@@ -381,7 +268,7 @@ def participant_detail(
     eval_jobs = [j for j in jobs if j.kind == JobKind.EVALUATE_POLICY]
     history = [_order_row(p, a) for a in repo.order_history(session, [p.id])]
     return ParticipantDetailOut(
-        progress=_progress(session, study, p, jobs, live_ids),
+        progress=_progress(session, p, jobs, live_ids),
         order_history=history,
         trajectories=[
             TrajectoryRowOut(
@@ -567,40 +454,11 @@ def live(session: Session, participant_id: int, trajectory_id: int | None, after
 
 
 def rerun_evaluation(session: Session, admin: AdminIdentity, policy_id: int) -> EvaluateOut:
-    """Enqueue the store's evaluation job for a policy (audited).
-
-    Evaluation is deterministic (fixed held-out states, a deterministic policy), so a
-    complete evaluation is not repeated: 409. A failed job is queued again; a missing one
-    is created through the store's `enqueue_evaluation`.
-    """
-
+    """Ask for a policy's evaluation (audited; the rule is `request_evaluation`'s)."""
     policy = repo.get_policy(session, policy_id)
     if policy is None:
         raise NotFound(f"policy {policy_id} does not exist")
-    participant, _ = _participant(session, policy.participant_id)
-    done = study_repo.evaluation_count(session, policy.id)
-    if done >= HELD_OUT_SIZE:
-        raise Conflict(f"policy {policy_id} is already evaluated on all {done} held-out states")
-    job = enqueue_evaluation(session, [policy])
-    queued = job.status == JobStatus.QUEUED
-    if job.status == JobStatus.FAILED or (job.status == JobStatus.DONE and done == 0):
-        job.status = JobStatus.QUEUED
-        job.attempts = 0
-        job.error = None
-        job.lease_owner = None
-        job.lease_expires_at = None
-        job.finished_at = None
-        queued = True
-    audit(
-        session,
-        admin.actor,
-        "policy.evaluate",
-        study_id=participant.study_id,
-        participant_id=participant.id,
-        policy_id=policy.id,
-        job_id=job.id,
-    )
-    session.flush()
+    job, queued = request_evaluation(session, policy, actor=admin.actor)
     return EvaluateOut(job=_job_out(job), queued=queued)
 
 

@@ -15,7 +15,7 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
 
 from lfd_study.api.admin import analysis as analysis_service
-from lfd_study.api.admin import auth, exports, service
+from lfd_study.api.admin import auth, exports, protocols, service
 from lfd_study.api.admin.auth import AdminSessionDep, CurrentAdmin
 from lfd_study.api.admin.schemas import (
     AnalysisOut,
@@ -44,6 +44,7 @@ from lfd_study.api.deps import SettingsDep
 from lfd_study.api.errors import ErrorBody
 from lfd_study.api.services import services_of
 from lfd_study.db.engine import unit_of_work
+from lfd_study.study.errors import NotAuthenticated
 
 ERRORS: dict[int | str, dict[str, Any]] = {
     code: {"model": ErrorBody} for code in (401, 403, 404, 409, 422, 429)
@@ -95,7 +96,7 @@ def login(body: LoginIn, request: Request, response: Response, settings: Setting
             client=auth.client_key(request),
         )
     if result is None:
-        raise auth.NotAuthenticated("wrong username or password")
+        raise NotAuthenticated("wrong username or password")
     auth.set_session_cookie(response, result.token, settings)
     response.headers["Cache-Control"] = "no-store"
     ident = result.identity
@@ -128,7 +129,7 @@ def logout(
 @api_router.get("/protocols", operation_id="adminListProtocols")
 def list_protocols() -> list[ProtocolFileOut]:
     """The protocol files shipped in `study_protocols/`."""
-    return service.protocol_files()
+    return protocols.protocol_files()
 
 
 @api_router.get("/studies", operation_id="adminListStudies")
@@ -155,7 +156,7 @@ def create_study(
             upload_text=body.upload_text,
             name=body.name,
         )
-    except service.ProtocolInvalid as exc:
+    except protocols.ProtocolInvalid as exc:
         return JSONResponse(
             status_code=422,
             content=ProtocolErrorOut(detail=exc.message, problems=exc.problems).model_dump(),

@@ -16,7 +16,38 @@ from sqlalchemy.orm import Session
 from lfd_study.db.models import Evaluation, Job, JobKind, JobStatus, Policy
 from lfd_study.sim.initial_states import HELD_OUT_SET, HELD_OUT_SIZE
 from lfd_study.study import repository as repo
+from lfd_study.study.errors import Conflict
+from lfd_study.study.kernel.audit import audit
 from lfd_study.study.training.queue import EVALUATE_PRIORITY, TRAIN_PRIORITY, insert_job, requeue
+
+
+def request_evaluation(session: Session, policy: Policy, *, actor: str) -> tuple[Job, bool]:
+    """An experimenter asks for a policy's evaluation (audited); returns (job, queued).
+
+    Evaluation is deterministic (fixed held-out states, a deterministic policy), so a
+    complete evaluation is not repeated (:class:`Conflict`). A failed job, or a done one
+    whose rows are missing, is queued again; a missing job is created.
+    """
+    done = repo.evaluation_count(session, policy.id)
+    if done >= HELD_OUT_SIZE:
+        raise Conflict(f"policy {policy.id} is already evaluated on all {done} held-out states")
+    job = enqueue_evaluation(session, [policy])
+    queued = job.status == JobStatus.QUEUED
+    if job.status == JobStatus.FAILED or (job.status == JobStatus.DONE and done == 0):
+        requeue(job)
+        queued = True
+    participant = repo.get_participant(session, policy.participant_id)
+    audit(
+        session,
+        actor,
+        "policy.evaluate",
+        study_id=participant.study_id if participant else None,
+        participant_id=policy.participant_id,
+        policy_id=policy.id,
+        job_id=job.id,
+    )
+    session.flush()
+    return job, queued
 
 
 def evaluation_complete(session: Session, policy_id: int) -> bool:
