@@ -71,17 +71,18 @@ def test_training_is_deterministic_and_seeded(blob_dataset: Blobs) -> None:
 
 def test_early_stopping_and_progress_reports(blob_dataset: Blobs) -> None:
     data = blob_dataset(10, 8, 24, np.random.default_rng(2))
+    selection = blob_dataset(4, 8, 24, np.random.default_rng(3))
     config = CnnConfig(
         name="es",
         resolution=24,
         max_epochs=200,
         patience=2,
+        selection="best",
         input_scale=10.0,
-        validation_fraction=0.3,
         learning_rate=0.05,
     )
     reports: list[TrainingProgress] = []
-    policy = train_policy(data, config, seed=0, progress=reports.append)
+    policy = train_policy(data, config, seed=0, progress=reports.append, selection=selection)
     assert reports[0].epoch == 0
     assert [r.epoch for r in reports] == list(range(len(reports)))
     assert all(r.validation_loss is not None for r in reports[1:])
@@ -151,10 +152,11 @@ def test_early_stopping_waits_for_min_epochs(blob_dataset: Blobs) -> None:
         max_epochs=200,
         min_epochs=12,
         patience=1,
+        selection="best",
         input_scale=10.0,
-        validation_fraction=0.3,
         learning_rate=0.05,
     )
-    meta = train_policy(data, config, seed=0).metadata
+    selection = blob_dataset(4, 8, 24, np.random.default_rng(3))
+    meta = train_policy(data, config, seed=0, selection=selection).metadata
     assert 12 <= meta.epochs < 200
     assert meta.best_epoch <= meta.epochs

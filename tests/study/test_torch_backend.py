@@ -1,4 +1,5 @@
-"""The torch backend stores Table I's held-out surrogate loss where the analysis reads it."""
+"""The torch backend stores Table I's held-out surrogate loss where the analysis reads it,
+and the loss on the common reference demonstrations beside it."""
 
 from __future__ import annotations
 
@@ -7,10 +8,18 @@ import math
 import numpy as np
 
 from lfd_study.analysis.loader import SURROGATE_METRICS_KEY
+from lfd_study.learning.observations import dataset_from_states
+from lfd_study.learning.presets import FAST
+from lfd_study.learning.training import splits
 from lfd_study.sim.initial_states import training_states
+from lfd_study.sim.state import SceneState
 from lfd_study.study.protocol import Settings
 from lfd_study.study.training.backends import DemoTrajectory, TrainProgress
-from lfd_study.study.training.torch_backend import HOLDOUT_SURROGATE_KEY, TorchBackend
+from lfd_study.study.training.torch_backend import (
+    HOLDOUT_SURROGATE_KEY,
+    REFERENCE_SURROGATE_KEY,
+    TorchBackend,
+)
 from lfd_study.study.world import world_config
 from lfd_study.supervisors import ScriptedSupervisor, rollout_supervisor
 
@@ -43,4 +52,20 @@ def test_training_metrics_carry_the_held_out_surrogate_loss() -> None:
     assert 0.0 < loss["translation_mm"] < 20.0
     assert 0.0 < loss["rotation_rad"] < 2 * math.radians(1.5)
     assert np.isfinite([loss["translation_mm"], loss["rotation_rad"]]).all()
+    # Table I's split: 2 of the 10 demonstrations (10 of 60), never trained on.
+    data = dataset_from_states(
+        [
+            ([SceneState.from_json(s) for s in d.states], [np.asarray(u) for u in d.controls])
+            for d in demos
+        ],
+        config,
+        FAST.resolution,
+    )
+    test = splits(data, FAST, 0).test
+    assert test is not None
+    assert test.n_trajectories == 2
+    assert loss["n_pairs"] == len(test)
+    reference = outcome.metrics[REFERENCE_SURROGATE_KEY]
+    assert reference["n_pairs"] > 0
+    assert 0.0 < reference["translation_mm"] < 20.0
     assert seen

@@ -42,6 +42,13 @@ def learn_curve(
     rollouts: Annotated[int, typer.Option(min=1, help="n: rollouts per iteration.")] = 20,
     beta: Annotated[float, typer.Option(min=0.0, max=1.0, help="DAgger β mixing.")] = 0.0,
     retrain: Annotated[str, typer.Option(help="scratch (paper) | finetune.")] = "scratch",
+    supervisor: Annotated[
+        str,
+        typer.Option(
+            help="Synthetic supervisor: planning (re-plans every state, may retreat) | "
+            "committed (keeps to its push, never retracts the arm)."
+        ),
+    ] = "planning",
     seed: Annotated[int, typer.Option(help="Seed of states, noise and training.")] = 0,
     threads: Annotated[int, typer.Option(min=1, help="Torch threads.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
@@ -51,17 +58,18 @@ def learn_curve(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from lfd_study.learning.curves import (
-        CurveSettings,
+    from lfd_study.learning.curve_report import (
         plot_curves,
         summarise,
-        timed,
         write_csv,
         write_summary,
     )
+    from lfd_study.learning.curves import SUPERVISORS, CurveSettings, timed
 
     if retrain not in ("scratch", "finetune"):
         raise typer.BadParameter("retrain must be scratch or finetune", param_hint="--retrain")
+    if supervisor not in SUPERVISORS:
+        raise typer.BadParameter(f"use one of {SUPERVISORS}", param_hint="--supervisor")
     try:
         settings = CurveSettings(
             supervisors=supervisors,
@@ -73,6 +81,7 @@ def learn_curve(
             rc_noise=rc_noise,
             beta=beta,
             retrain="scratch" if retrain == "scratch" else "finetune",
+            supervisor="planning" if supervisor == "planning" else "committed",
             seed=seed,
             threads=threads,
         )
@@ -98,7 +107,7 @@ def learn_curve(
     csv_path = write_csv(points, out / "curves.csv")
     summary = summarise(points)
     title = (
-        f"{supervisors} synthetic supervisors, preset {preset}\n"
+        f"{supervisors} synthetic {supervisor} supervisors, preset {preset}\n"
         f"HC noise {hc_noise}, RC noise {rc_noise}; mean ± SE"
     )
     png_path = plot_curves(summary, out / "curves.png", title)
@@ -108,16 +117,21 @@ def learn_curve(
         typer.echo(json.dumps({k: full[k] for k in ("settings", "wall_seconds", "curves")}))
         return
     table = Table(title=f"Success on 30 held-out states ({seconds:.0f} s)")
-    for column in ("algorithm", "demos", "success", "± SE", "transl. mm", "rot. rad"):
-        table.add_column(column, justify="right")
+    headers = ("algorithm", "demos", "success", "± SE", "stalled", "retreat")
+    for header in (*headers, "Table I mm / rad", "ref. demos mm / rad", "visited mm / rad"):
+        table.add_column(header, justify="right")
     for row in summary:
         table.add_row(
             row["algorithm"].upper(),
             str(row["n_demos"]),
             f"{row['success_mean']:.2f}",
             f"{row['success_se']:.2f}",
-            f"{row['translation_mm_mean']:.2f}",
-            f"{row['rotation_rad_mean']:.4f}",
+            f"{row['stalled_steps_mean']:.0f}",
+            f"{row['retreat_fraction_mean']:.3f}",
+            *(
+                f"{row[f'{p}translation_mm_mean']:.2f} / {row[f'{p}rotation_rad_mean']:.4f}"
+                for p in ("", "reference_", "visited_")
+            ),
         )
     Console().print(table)
     typer.echo(f"wrote {csv_path}, {png_path}, {out / 'summary.json'}")

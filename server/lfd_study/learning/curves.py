@@ -9,26 +9,29 @@ own training-state stream):
   noise model; policies at 40 and 60. RC's rollouts start from the same initial states as
   HC's demonstrations 21–60, so the comparison is paired.
 
-Every policy is evaluated on the 30 held-out states; the surrogate loss (Table 1) is
-measured on each policy's own held-out validation trajectories, as the paper held out
-trajectories of each participant's data set.
+Every policy is evaluated on the 30 held-out states. The surrogate loss is reported three
+ways: Table I's, on the test split of each policy's own trajectories (10 of 60, never
+trained or selected on, as the paper held out trajectories of each participant's data
+set), and on two common test sets (`reference.py`): supervisor demonstrations from
+reserved states, and the supervisor's labels of the states the policy itself visits. The
+diagnostics of `diagnostics.py` (stalled steps, retreat labels, label conflicts) come with
+each point. The supervisor is `planning` (`ScriptedSupervisor`, re-plans every state) or
+`committed` (`CommittedSupervisor`, never retreats).
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, fields
-from pathlib import Path
-from typing import Any, Literal
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from lfd_study.learning.dataset import Dataset
-from lfd_study.learning.evaluation import evaluate_policy, surrogate_loss_physical
+from lfd_study.learning.diagnostics import label_conflicts, retreat_fraction, stalled_steps
+from lfd_study.learning.evaluation import rollout_batch, surrogate_loss_physical
 from lfd_study.learning.loops import (
     Aggregate,
     Checkpoint,
@@ -39,17 +42,26 @@ from lfd_study.learning.loops import (
     learn_hc,
 )
 from lfd_study.learning.observations import StatePolicy
+from lfd_study.learning.presets import PolicyConfig
+from lfd_study.learning.reference import (
+    REFERENCE_STREAM,
+    SELECTION_STREAM,
+    ReferenceDemos,
+    visited_loss,
+)
 from lfd_study.learning.singulation import (
     CnnFitter,
     Control,
-    PolicyFitter,
     PolicyRoller,
+    Supervisor,
     SupervisorDemonstrator,
     SupervisorLabeller,
     TrainingStateStream,
+    act_batch_of,
 )
-from lfd_study.learning.training import TrainingProgress, torch_threads, validation_split
+from lfd_study.learning.training import ProgressCallback, TrainingProgress, splits, torch_threads
 from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.initial_states import held_out_states
 from lfd_study.sim.state import SceneState
 from lfd_study.supervisors import (
     GaussianLabelNoise,
@@ -58,6 +70,19 @@ from lfd_study.supervisors import (
     RetroactiveLabelNoise,
     ScriptedSupervisor,
 )
+from lfd_study.supervisors.committed import CommittedSupervisor
+
+SupervisorKind = Literal["planning", "committed"]
+SUPERVISORS: tuple[SupervisorKind, ...] = ("planning", "committed")
+
+
+def make_supervisor(kind: str, config: WorldConfig) -> Supervisor:
+    """`planning` (re-plans every state, may retreat) or `committed` (never retreats)."""
+    if kind == "planning":
+        return ScriptedSupervisor(config)
+    if kind == "committed":
+        return CommittedSupervisor(config)
+    raise ValueError(f"unknown supervisor {kind!r}; use one of {SUPERVISORS}")
 
 
 def make_noise(spec: str, rng: np.random.Generator) -> LabelNoise | None:
@@ -93,10 +118,15 @@ class CurveSettings:
     rc_noise: str = "gaussian:0.1"
     beta: float = 0.0
     retrain: Retrain = "scratch"
+    supervisor: SupervisorKind = "planning"
     seed: int = 0
     threads: int | None = 1
+    #: Every how many visited states the supervisor labels for the visited-states loss.
+    visited_stride: int = 5
 
     def __post_init__(self) -> None:
+        if self.supervisor not in SUPERVISORS:
+            raise ValueError(f"unknown supervisor {self.supervisor!r}; use one of {SUPERVISORS}")
         if self.supervisors < 1 or self.initial_demos < 1 or self.rollouts_per_iteration < 1:
             raise ValueError("supervisors, initial_demos and rollouts must be ≥ 1")
         if self.iterations < 0:
@@ -124,6 +154,14 @@ class CurvePoint:
     mean_steps_to_success: float | None
     translation_mm: float
     rotation_rad: float
+    reference_translation_mm: float
+    reference_rotation_rad: float
+    visited_translation_mm: float
+    visited_rotation_rad: float
+    stalled_steps: int
+    retreat_fraction: float
+    near_pairs: int
+    conflict_fraction: float
     epochs: int
     train_seconds: float
 
@@ -132,44 +170,90 @@ EventCallback = Callable[[str, int, int], None]
 """(description, checkpoints done, checkpoints in all): drives a progress bar."""
 
 
-class _SharedFirstFit(PolicyFitter):
-    """Fits once per exact list of trajectories, so HC and RC share the m-demo policy.
+class CurveFitter(Protocol):
+    """What the curve runner needs of a fitter (`PolicyFitter`, or an ablation's variant)."""
 
-    Fitting is deterministic in (data, preset, seed), so reusing the policy is what
-    retraining would give, minus the time.
-    """
+    preset: Any
+    seed: int
+    last_dataset: Dataset | None
 
-    def __init__(self, inner: PolicyFitter) -> None:
-        self.__dict__.update(inner.__dict__)
-        self._fits: dict[tuple[int, ...], tuple[list[object], StatePolicy, Dataset]] = {}
+    def signature(self) -> str: ...
 
     def fit(
         self,
         data: Aggregate[SceneState, Control],
         warm_start: Policy[SceneState, Control] | None,
-    ) -> StatePolicy:
+    ) -> Policy[SceneState, Control]: ...
+
+
+FitCache = dict[
+    tuple[int, ...],
+    tuple[
+        list[LabelledTrajectory[SceneState, Control]], Policy[SceneState, Control], Dataset | None
+    ],
+]
+FitterFactory = Callable[
+    [WorldConfig, int, ProgressCallback, Aggregate[SceneState, Control] | None], CurveFitter
+]
+
+
+class _SharedFirstFit:
+    """Fits once per exact list of trajectories, so HC and RC share the m-demo policy.
+
+    Fitting is deterministic in (data, fitter signature), so reusing the policy is what
+    retraining would give, minus the time. `fits` may be shared between runs whose
+    fitters have the same signature (`lfd-study ablate`).
+    """
+
+    def __init__(self, inner: CurveFitter, fits: FitCache | None = None) -> None:
+        self.inner = inner
+        self.preset = inner.preset
+        self.seed = inner.seed
+        self.last_dataset: Dataset | None = None
+        self.last_trajectories: list[LabelledTrajectory[SceneState, Control]] = []
+        self._fits: FitCache = {} if fits is None else fits
+
+    def fit(
+        self,
+        data: Aggregate[SceneState, Control],
+        warm_start: Policy[SceneState, Control] | None,
+    ) -> Policy[SceneState, Control]:
         key = tuple(id(t) for t in data.trajectories)
         hit = self._fits.get(key)
         if warm_start is None and hit is not None:
-            self.last_dataset = hit[2]
+            self.last_dataset, self.last_trajectories = hit[2], list(hit[0])
             return hit[1]
-        policy = super().fit(data, warm_start)
-        if warm_start is None and self.last_dataset is not None:
+        policy = self.inner.fit(data, warm_start)
+        self.last_dataset, self.last_trajectories = self.inner.last_dataset, list(data.trajectories)
+        if warm_start is None:
             self._fits[key] = (list(data.trajectories), policy, self.last_dataset)
         return policy
 
 
 class _Recording:
-    """Keeps the HC demonstrations so that RC can start from the same first m."""
+    """Keeps the HC demonstrations so that RC can start from the same first m.
 
-    def __init__(self, demonstrator: SupervisorDemonstrator) -> None:
+    With a `cache` list (shared between runs of the same supervisor, stream and noise)
+    demonstrations already made are handed out again instead of re-simulated.
+    """
+
+    def __init__(
+        self,
+        demonstrator: SupervisorDemonstrator,
+        cache: list[LabelledTrajectory[SceneState, Control]] | None = None,
+    ) -> None:
         self.demonstrator = demonstrator
         self.demos: list[LabelledTrajectory[SceneState, Control]] = []
+        self.cache = [] if cache is None else cache
 
     def demonstrate(
         self, count: int, rng: np.random.Generator
     ) -> list[LabelledTrajectory[SceneState, Control]]:
-        demos = self.demonstrator.demonstrate(count, rng)
+        start, end = len(self.demos), len(self.demos) + count
+        if end > len(self.cache):
+            self.demonstrator.states.next_index = len(self.cache)
+            self.cache.extend(self.demonstrator.demonstrate(end - len(self.cache), rng))
+        demos = self.cache[start:end]
         self.demos.extend(demos)
         return demos
 
@@ -178,54 +262,114 @@ def run_learning_curves(
     settings: CurveSettings,
     config: WorldConfig | None = None,
     on_event: EventCallback | None = None,
+    *,
+    fitter_factory: FitterFactory | None = None,
+    caches: CurveCaches | None = None,
 ) -> list[CurvePoint]:
     """All supervisors' HC and RC curves, in order of completion.
 
     Torch runs with `settings.threads` threads throughout (training and evaluation).
+    `fitter_factory(config, seed, progress, selection)` replaces the preset's CNN fitter
+    (the ablation's observation variants); `caches` share demonstrations and fits
+    between runs (noiseless demonstrations only: a noisy one depends on its generator).
     """
     with torch_threads(settings.threads):
-        return _run(settings, WorldConfig() if config is None else config, on_event)
+        return _run(
+            settings,
+            WorldConfig() if config is None else config,
+            on_event,
+            fitter_factory or cnn_fitter_factory(settings.preset, settings.threads),
+            caches,
+        )
+
+
+@dataclass
+class CurveCaches:
+    """Demonstrations by (supervisor, stream), fits by fitter signature, reference sets."""
+
+    demos: dict[tuple[str, int], list[LabelledTrajectory[SceneState, Control]]] = field(
+        default_factory=dict
+    )
+    fits: dict[str, FitCache] = field(default_factory=dict)
+    references: dict[tuple[str, int], ReferenceDemos] = field(default_factory=dict)
+
+    def reference(
+        self, kind: str, supervisor: Supervisor, config: WorldConfig, stream: int
+    ) -> ReferenceDemos:
+        key = (kind, stream)
+        if key not in self.references:
+            self.references[key] = ReferenceDemos.make(config, supervisor, stream)
+        return self.references[key]
+
+
+def cnn_fitter_factory(
+    preset: PolicyConfig | str, threads: int | None, kind: type[CnnFitter] = CnnFitter
+) -> FitterFactory:
+    """The CNN fitter of `preset` (a subclass `kind` changes what it sees)."""
+
+    def make(
+        config: WorldConfig,
+        seed: int,
+        progress: ProgressCallback,
+        selection: Aggregate[SceneState, Control] | None,
+    ) -> CurveFitter:
+        return kind(
+            config, preset, seed=seed, threads=threads, progress=progress, selection=selection
+        )
+
+    return make
 
 
 def _run(
-    settings: CurveSettings, config: WorldConfig, on_event: EventCallback | None
+    settings: CurveSettings,
+    config: WorldConfig,
+    on_event: EventCallback | None,
+    fitter_factory: FitterFactory,
+    caches: CurveCaches | None,
 ) -> list[CurvePoint]:
     counts = settings.demo_counts
     per_supervisor = 2 * len(counts)
     total = per_supervisor * settings.supervisors
     points: list[CurvePoint] = []
+    caches = CurveCaches() if caches is None else caches
+    cache_demos = settings.hc_noise.strip() == "none"
 
     def event(text: str) -> None:
         if on_event is not None:
             on_event(text, len(points), total)
 
+    supervisor = make_supervisor(settings.supervisor, config)
+    reference = caches.reference(settings.supervisor, supervisor, config, REFERENCE_STREAM)
     for s in range(settings.supervisors):
         stream_seed = settings.seed * 1000 + s
         noise_seed = np.random.SeedSequence([settings.seed, s])
         hc_rng, rc_rng, loop_rng = (np.random.default_rng(q) for q in noise_seed.spawn(3))
-        supervisor = ScriptedSupervisor(config)
         phase = [""]
 
         def training(p: TrainingProgress, phase: list[str] = phase) -> None:
             event(f"{phase[0]} training, epoch {p.epoch}/{p.max_epochs}")
 
-        fitter = _SharedFirstFit(
-            CnnFitter(
-                config,
-                settings.preset,
-                seed=stream_seed,
-                threads=settings.threads,
-                progress=training,
-            )
-        )
+        inner = fitter_factory(config, stream_seed, training, None)
+        selection = None
+        if getattr(inner.preset, "selection", "last") == "best":
+            event(f"supervisor {s + 1}: selection demonstrations")
+            demos = caches.reference(settings.supervisor, supervisor, config, SELECTION_STREAM)
+            selection = Aggregate(list(demos.trajectories))
+            inner = fitter_factory(config, stream_seed, training, selection)
+        signature = f"{settings.supervisor}/{stream_seed}/{settings.hc_noise}/{inner.signature()}"
+        fitter = _SharedFirstFit(inner, caches.fits.setdefault(signature, {}))
 
         def record(
-            checkpoint: Checkpoint[SceneState, Control], s: int = s, fitter: PolicyFitter = fitter
+            checkpoint: Checkpoint[SceneState, Control],
+            s: int = s,
+            fitter: _SharedFirstFit = fitter,
         ) -> None:
-            policy = checkpoint.policy
-            assert isinstance(policy, StatePolicy)
             event(f"supervisor {s + 1}: evaluating {checkpoint.algorithm} @ {checkpoint.n_demos}")
-            points.append(_point(s, checkpoint, policy, fitter, config))
+            points.append(
+                _point(
+                    s, checkpoint, fitter, supervisor, reference, config, settings.visited_stride
+                )
+            )
             event(f"supervisor {s + 1}: {checkpoint.algorithm} @ {checkpoint.n_demos} done")
 
         demonstrator = SupervisorDemonstrator(
@@ -236,7 +380,10 @@ def _run(
         )
         phase[0] = f"supervisor {s + 1}: HC"
         event(f"{phase[0]} demonstrations")
-        recording = _Recording(demonstrator)
+        cache = (
+            caches.demos.setdefault((settings.supervisor, stream_seed), []) if cache_demos else None
+        )
+        recording = _Recording(demonstrator, cache)
         learn_hc(recording, fitter, counts, loop_rng, on_checkpoint=record)
         phase[0] = f"supervisor {s + 1}: RC"
         event(f"{phase[0]} rollouts and labels")
@@ -261,118 +408,52 @@ def _run(
 
 
 def _point(
-    supervisor: int,
+    index: int,
     checkpoint: Checkpoint[SceneState, Control],
-    policy: StatePolicy,
-    fitter: PolicyFitter,
+    fitter: _SharedFirstFit,
+    supervisor: Supervisor,
+    reference: ReferenceDemos,
     config: WorldConfig,
+    visited_stride: int,
 ) -> CurvePoint:
-    result = evaluate_policy(policy.policy, config)
-    meta = policy.policy.metadata
-    translation = rotation = math.nan
-    if fitter.last_dataset is not None:
-        _, held_out = validation_split(fitter.last_dataset, fitter.preset, meta.seed)
-        if held_out is not None:
-            loss = surrogate_loss_physical(policy.policy, held_out, config.bounds)
-            translation, rotation = loss.translation_mm, loss.rotation_rad
+    policy = checkpoint.policy
+    act = act_batch_of(policy)
+    rollouts = rollout_batch(act, config, held_out_states(config))
+    successes = [r.success_step for r in rollouts if r.success_step is not None]
+    table1 = math.nan, math.nan
+    if isinstance(policy, StatePolicy) and fitter.last_dataset is not None:
+        test = splits(fitter.last_dataset, fitter.preset, fitter.seed).test
+        if test is not None:
+            loss = surrogate_loss_physical(policy.policy, test, config.bounds)
+            table1 = loss.translation_mm, loss.rotation_rad
+    common = reference.loss(act, config)
+    visited = visited_loss(act, rollouts, supervisor, config, visited_stride)
+    trajectories = fitter.last_trajectories
+    conflicts = label_conflicts(trajectories, config)
+    meta = policy.policy.metadata if isinstance(policy, StatePolicy) else None
+    meta = getattr(policy, "metadata", None) if meta is None else meta
     return CurvePoint(
-        supervisor=supervisor,
+        supervisor=index,
         algorithm=checkpoint.algorithm,
         n_demos=checkpoint.n_demos,
         n_pairs=checkpoint.n_pairs,
-        success_rate=result.success_rate,
-        n_successes=result.n_successes,
-        n_states=result.n_states,
-        mean_steps_to_success=result.mean_steps_to_success,
-        translation_mm=translation,
-        rotation_rad=rotation,
-        epochs=meta.epochs,
-        train_seconds=meta.train_seconds,
+        success_rate=len(successes) / len(rollouts),
+        n_successes=len(successes),
+        n_states=len(rollouts),
+        mean_steps_to_success=float(np.mean(successes)) if successes else None,
+        translation_mm=table1[0],
+        rotation_rad=table1[1],
+        reference_translation_mm=common.translation_mm,
+        reference_rotation_rad=common.rotation_rad,
+        visited_translation_mm=visited.translation_mm,
+        visited_rotation_rad=visited.rotation_rad,
+        stalled_steps=stalled_steps(rollouts),
+        retreat_fraction=retreat_fraction(trajectories),
+        near_pairs=conflicts.near_pairs,
+        conflict_fraction=conflicts.fraction,
+        epochs=meta.epochs if meta is not None else 0,
+        train_seconds=meta.train_seconds if meta is not None else math.nan,
     )
-
-
-def summarise(points: Sequence[CurvePoint]) -> list[dict[str, Any]]:
-    """Mean ± standard error over supervisors, per algorithm and demonstration count."""
-    groups: dict[tuple[str, int], list[CurvePoint]] = {}
-    for p in points:
-        groups.setdefault((p.algorithm, p.n_demos), []).append(p)
-    out = []
-    for (algorithm, n_demos), group in sorted(groups.items()):
-        out.append(
-            {
-                "algorithm": algorithm,
-                "n_demos": n_demos,
-                "n_supervisors": len(group),
-                **_mean_se("success", [p.success_rate for p in group]),
-                **_mean_se("translation_mm", [p.translation_mm for p in group]),
-                **_mean_se("rotation_rad", [p.rotation_rad for p in group]),
-            }
-        )
-    return out
-
-
-def _mean_se(name: str, values: Sequence[float]) -> dict[str, float]:
-    arr = np.asarray([v for v in values if not math.isnan(v)], dtype=np.float64)
-    mean = float(arr.mean()) if arr.size else math.nan
-    se = float(arr.std(ddof=1) / math.sqrt(arr.size)) if arr.size > 1 else 0.0
-    return {f"{name}_mean": mean, f"{name}_se": se}
-
-
-def write_csv(points: Sequence[CurvePoint], path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=[f.name for f in fields(CurvePoint)])
-        writer.writeheader()
-        for p in points:
-            writer.writerow(asdict(p))
-    return path
-
-
-def plot_curves(summary: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
-    """Success vs demonstrations, HC and RC, mean ± standard error (the paper's Fig. 6)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=120)
-    styles = {
-        "hc": ("HC (teleoperation)", "tab:blue", "o"),
-        "rc": ("RC (DAgger)", "tab:orange", "s"),
-    }
-    for algorithm, (label, colour, marker) in styles.items():
-        rows = [r for r in summary if r["algorithm"] == algorithm]
-        if not rows:
-            continue
-        x = [r["n_demos"] for r in rows]
-        y = [r["success_mean"] for r in rows]
-        e = [r["success_se"] for r in rows]
-        ax.errorbar(x, y, yerr=e, label=label, color=colour, marker=marker, capsize=4, lw=1.8)
-    ax.set_xlabel("demonstrations")
-    ax.set_ylabel("success on 30 held-out states")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_xticks(sorted({r["n_demos"] for r in summary}))
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
-
-
-def write_summary(
-    settings: CurveSettings, points: Sequence[CurvePoint], seconds: float, path: Path
-) -> dict[str, Any]:
-    summary = {
-        "settings": asdict(settings),
-        "wall_seconds": seconds,
-        "curves": summarise(points),
-        "points": [asdict(p) for p in points],
-    }
-    path.write_text(json.dumps(summary, indent=2, default=str))
-    return summary
 
 
 def timed(

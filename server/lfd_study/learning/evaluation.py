@@ -186,6 +186,18 @@ class SurrogateLoss:
     rotation_rad: float
     n_pairs: int
 
+    @classmethod
+    def of(
+        cls, predicted: NDArray[np.floating], target: NDArray[np.floating], bounds: ControlBounds
+    ) -> SurrogateLoss:
+        """|predicted − target| of normalised (N, 2) controls, scaled to mm and rad."""
+        if len(target) == 0:
+            return cls(math.nan, math.nan, 0)
+        error = np.abs(np.asarray(predicted, np.float64) - np.asarray(target, np.float64))
+        rotation = float(error[:, 0].mean()) * math.radians(bounds.rotation_deg)
+        translation = float(error[:, 1].mean()) * bounds.extension_cm * 10.0
+        return cls(translation, rotation, len(target))
+
     def to_dict(self) -> dict[str, float | int]:
         return vars(self).copy()
 
@@ -201,7 +213,4 @@ def surrogate_loss_physical(
     if len(data) == 0:
         return SurrogateLoss(math.nan, math.nan, 0)
     chunks = [policy.predict(data.observations[i : i + 500]) for i in range(0, len(data), 500)]
-    error = np.abs(np.concatenate(chunks).astype(np.float64) - data.controls)
-    rotation = float(error[:, 0].mean()) * math.radians(bounds.rotation_deg)
-    translation = float(error[:, 1].mean()) * bounds.extension_cm * 10.0
-    return SurrogateLoss(translation, rotation, len(data))
+    return SurrogateLoss.of(np.concatenate(chunks), data.controls, bounds)

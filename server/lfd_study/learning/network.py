@@ -1,7 +1,14 @@
 """The paper's policy network (vision-amt `net6`) in torch.
 
 binary image → conv 11×11, 5 filters, stride 1, 'same' padding, ReLU (no pooling)
-→ fully connected 128, ReLU → 2 outputs, tanh (normalised rotation, extension).
+→ fully connected 128, ReLU → head.
+
+The paper's head is 2 outputs, tanh (normalised rotation, extension), trained under
+0.5·MSE: a regression that can only answer the *mean* of what its labels say in similar
+images. Where the supervisor says "back off" in some and "advance" in others, that mean
+is a stall. The `bins` head classifies each axis into equal bins over [-1, 1] instead and
+answers the most probable bin (refined by the probability mass of its two neighbours), so
+it keeps one mode rather than averaging two. Axes are decoded independently.
 """
 
 from __future__ import annotations
@@ -17,13 +24,14 @@ class Net6(nn.Module):
 
     def __init__(self, config: CnnConfig) -> None:
         super().__init__()
+        self.config = config
         self.input_scale = config.input_scale
         self.conv = nn.Conv2d(
             1, config.conv_filters, config.kernel_size, stride=1, padding=config.kernel_size // 2
         )
         flat = config.conv_filters * config.resolution * config.resolution
         self.fc = nn.Linear(flat, config.hidden)
-        self.out = nn.Linear(config.hidden, 2)
+        self.out = nn.Linear(config.hidden, 2 * config.bins if config.head == "bins" else 2)
 
     def features(self, images: torch.Tensor) -> torch.Tensor:
         """The flattened convolution activations (B, filters·R·R)."""
@@ -32,10 +40,50 @@ class Net6(nn.Module):
             x = x * self.input_scale
         return torch.relu(self.conv(x)).flatten(1)
 
+    def raw(self, images: torch.Tensor) -> torch.Tensor:
+        """The head's pre-activation output: what `training_loss` compares with labels."""
+        out: torch.Tensor = self.out(torch.relu(self.fc(self.features(images))))
+        return out
+
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        """`images`: uint8 or float (B, R, R) binary images with values in {0, 1}."""
-        h = torch.relu(self.fc(self.features(images)))
-        return torch.tanh(self.out(h))
+        """`images`: uint8 or float (B, R, R) binary images → normalised controls (B, 2)."""
+        return decode(self.config, self.raw(images))
+
+
+def bin_centres(bins: int, device: torch.device | None = None) -> torch.Tensor:
+    """Centres of `bins` equal bins covering [-1, 1] (both ends are centres)."""
+    return torch.linspace(-1.0, 1.0, bins, device=device)
+
+
+def decode(config: CnnConfig, raw: torch.Tensor) -> torch.Tensor:
+    """Normalised controls (B, 2) from the head's raw output.
+
+    `bins`: per axis, the probability-weighted mean of the most probable bin and its two
+    neighbours, so that a sharp mode decodes to sub-bin precision and two far-apart modes
+    are never averaged (the neighbours of the winner are all that is mixed in).
+    """
+    if config.head == "mse":
+        return torch.tanh(raw)
+    probs = torch.softmax(raw.reshape(raw.shape[0], 2, config.bins), dim=2)
+    centres = bin_centres(config.bins, raw.device)
+    window = probs.argmax(dim=2, keepdim=True) + torch.arange(-1, 2, device=raw.device)
+    inside = (window >= 0) & (window < config.bins)
+    window = window.clamp(0, config.bins - 1)
+    mass = probs.gather(2, window) * inside
+    return (mass * centres[window]).sum(dim=2) / mass.sum(dim=2)
+
+
+def training_loss(config: CnnConfig, raw: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The head's training loss: the paper's 0.5·MSE, or per-axis cross-entropy on bins.
+
+    A bin label is the bin nearest the control; the bins are 2/(bins-1) wide, so at 21
+    bins a label is quantised by at most 0.05 (0.075° of rotation, 0.5 mm of extension).
+    """
+    if config.head == "mse":
+        return surrogate_loss(torch.tanh(raw), target)
+    index = torch.round((target.clamp(-1.0, 1.0) + 1.0) * 0.5 * (config.bins - 1)).long()
+    logits = raw.reshape(raw.shape[0], 2, config.bins)
+    return nn.functional.cross_entropy(logits.reshape(-1, config.bins), index.reshape(-1))
 
 
 #: Rows per GEMM tile of `TiledHead`: the best measured throughput for the 20–30 worlds of
@@ -81,7 +129,7 @@ class TiledHead:
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
         h = self.net.features(images)
         z = torch.relu(_tiled_addmm(self.fc_bias, h, self.fc_weight))
-        return torch.tanh(_tiled_addmm(self.out_bias, z, self.out_weight))
+        return decode(self.net.config, _tiled_addmm(self.out_bias, z, self.out_weight))
 
 
 def init_net6(net: Net6, config: CnnConfig, generator: torch.Generator) -> None:

@@ -173,6 +173,7 @@ class PolicyFitter:
         threads: int | None = None,
         device: str | torch.device | None = None,
         progress: ProgressCallback | None = None,
+        selection: Aggregate[SceneState, Control] | None = None,
     ) -> None:
         chosen = self.default_preset if preset is None else preset
         self.config = config
@@ -183,6 +184,13 @@ class PolicyFitter:
         self.progress = progress
         self._cache: dict[int, tuple[Trajectory, NDArray[np.uint8], NDArray[np.float32]]] = {}
         self.last_dataset: Dataset | None = None
+        self.last_trajectories: list[Trajectory] = []
+        # Rendered once: the selection set of presets that select their epoch on one.
+        self.selection = self.dataset(selection) if selection is not None else None
+
+    def signature(self) -> str:
+        """What decides a fit besides its data: equal signatures give equal policies."""
+        return f"{type(self).__name__}/{self.preset!r}/{self.seed}/{self.device}"
 
     def dataset(self, data: Aggregate[SceneState, Control]) -> Dataset:
         """The aggregate as arrays (what the study engine trains on, too)."""
@@ -208,6 +216,7 @@ class PolicyFitter:
     ) -> StatePolicy:
         previous = warm_start.policy if isinstance(warm_start, StatePolicy) else None
         self.last_dataset = self.dataset(data)
+        self.last_trajectories = list(data.trajectories)
         policy = train_policy(
             self.last_dataset,
             self.preset,
@@ -216,6 +225,7 @@ class PolicyFitter:
             threads=self.threads,
             device=self.device,
             warm_start=previous if isinstance(previous, CnnPolicy | LinearPolicy) else None,
+            selection=self.selection,
         )
         return StatePolicy(policy, self.config)
 

@@ -2,14 +2,20 @@
 
 `train_policy` is what the study's worker calls, typically in its own process with
 `threads=1` so that training never starves the live sessions on a 2-core machine. On CPU
-the result is a deterministic function of (dataset, preset, seed): one `torch.Generator`
-seeded from `seed` draws the initial weights and every minibatch order, and a
-`numpy.random.Generator` from the same seed picks the validation trajectories. On CUDA,
-cuDNN's convolution kernels may make the last bits differ between runs.
+the result is a deterministic function of (dataset, preset, seed, selection set): one
+`torch.Generator` seeded from `seed` draws the initial weights and every minibatch order,
+and `numpy.random.Generator`s from the same seed pick the test and validation
+trajectories (`splits`). On CUDA, cuDNN's convolution kernels may make the last bits
+differ between runs.
+
+Model selection never reads the policy's own data (see `CnnConfig`): either the last
+epoch is kept, or the best epoch on a caller's selection set, never before the preset's
+`min_restore_epoch`.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -21,7 +27,7 @@ import torch
 from numpy.typing import NDArray
 
 from lfd_study.learning.dataset import Dataset
-from lfd_study.learning.network import Net6, init_net6, surrogate_loss
+from lfd_study.learning.network import Net6, init_net6, training_loss
 from lfd_study.learning.policies import (
     CnnPolicy,
     LinearPolicy,
@@ -71,11 +77,40 @@ def default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
-def validation_split(
-    dataset: Dataset, preset: PolicyConfig, seed: int
-) -> tuple[Dataset, Dataset | None]:
-    """The (train, validation) trajectories `train_policy` uses for this preset and seed."""
-    return dataset.split_by_trajectory(preset.validation_fraction, np.random.default_rng(seed))
+@dataclass(frozen=True)
+class Splits:
+    """Trajectory-level splits of one policy's data set.
+
+    `test` is the paper's Table I hold-out (never trained, validated or selected on);
+    `validation` is a monitor carved from the rest (never selected on). Either is `None`
+    when the preset asks for none or the data set has too few trajectories.
+    """
+
+    train: Dataset
+    validation: Dataset | None
+    test: Dataset | None
+
+
+def splits(dataset: Dataset, preset: PolicyConfig, seed: int) -> Splits:
+    """The (train, validation, test) trajectories `train_policy` uses for this preset and seed.
+
+    The test split is drawn first and from its own generator, so that the validation
+    fraction never changes which trajectories Table I is computed on.
+    """
+    rest, test = dataset.split_by_trajectory(
+        preset.test_fraction, np.random.default_rng([seed, _TEST_STREAM])
+    )
+    fraction = preset.validation_fraction / (1.0 - preset.test_fraction) if test else 0.0
+    if test is None:
+        fraction = preset.validation_fraction
+    train, validation = rest.split_by_trajectory(
+        fraction, np.random.default_rng([seed, _VALIDATION_STREAM])
+    )
+    return Splits(train, validation, test)
+
+
+_TEST_STREAM = 1
+_VALIDATION_STREAM = 2
 
 
 def train_policy(
@@ -87,8 +122,13 @@ def train_policy(
     threads: int | None = None,
     device: str | torch.device | None = None,
     warm_start: CnnPolicy | LinearPolicy | None = None,
+    selection: Dataset | None = None,
 ) -> CnnPolicy | LinearPolicy:
-    """Fit a fresh policy (the paper) or fine-tune `warm_start` on `dataset`."""
+    """Fit a fresh policy (the paper) or fine-tune `warm_start` on `dataset`.
+
+    `selection` is the selection set of a preset with `selection="best"`: labelled pairs
+    from states apart from `dataset` (supervisor demonstrations from a separate stream).
+    """
     config = get_preset(preset) if isinstance(preset, str) else preset
     if dataset.resolution != config.resolution:
         raise ValueError(
@@ -102,9 +142,15 @@ def train_policy(
             return _fit_linear(dataset, config, seed)
         if warm_start is not None and not isinstance(warm_start, CnnPolicy):
             raise TypeError("a CNN can only be warm-started from a CNN policy")
+        if config.selection == "best" and (selection is None or len(selection) == 0):
+            raise ValueError(
+                f"preset {config.name!r} selects its epoch on a selection set of "
+                "supervisor demonstrations from separate states; none was given"
+            )
         return _train_cnn(
             dataset,
             config,
+            selection=selection if config.selection == "best" else None,
             seed=seed,
             progress=progress,
             device=torch.device(device) if device is not None else default_device(),
@@ -116,13 +162,17 @@ def _train_cnn(
     dataset: Dataset,
     config: CnnConfig,
     *,
+    selection: Dataset | None,
     seed: int,
     progress: ProgressCallback | None,
     device: torch.device,
     warm_start: CnnPolicy | None,
 ) -> CnnPolicy:
     started = time.perf_counter()
-    train, val = validation_split(dataset, config, seed)
+    parts = splits(dataset, config, seed)
+    train = parts.train
+    # What the progress bar shows: the selection set when there is one, else the monitor.
+    val = selection if selection is not None else parts.validation
     generator = torch.Generator().manual_seed(seed)
     net = Net6(config)
     if warm_start is not None:
@@ -136,6 +186,7 @@ def _train_cnn(
 
     x_train = torch.from_numpy(train.observations).to(device)
     y_train = torch.from_numpy(train.controls).to(device)
+    loss_of = functools.partial(training_loss, config)
     x_val = torch.from_numpy(val.observations).to(device) if val is not None else None
     y_val = torch.from_numpy(val.controls).to(device) if val is not None else None
     n = len(train)
@@ -166,7 +217,7 @@ def _train_cnn(
             if config.max_steps is not None and step >= config.max_steps:
                 break
             idx = order[start : start + config.batch_size]
-            loss = surrogate_loss(net(x_train[idx]), y_train[idx])
+            loss = loss_of(net.raw(x_train[idx]), y_train[idx])
             optimiser.zero_grad(set_to_none=True)
             loss.backward()  # type: ignore[no-untyped-call]
             optimiser.step()
@@ -175,13 +226,18 @@ def _train_cnn(
         train_loss = float(total) / n
         if x_val is not None and y_val is not None:
             val_loss = _mean_loss(net, x_val, y_val, config.batch_size)
-            if best_loss is None or val_loss < best_loss:
-                best_loss, best_epoch, epochs_since_best = val_loss, epoch, 0
-                best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-            else:
-                epochs_since_best += 1
+            if selection is not None and epoch >= config.min_restore_epoch:
+                if best_loss is None or val_loss < best_loss:
+                    best_loss, best_epoch, epochs_since_best = val_loss, epoch, 0
+                    best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+                else:
+                    epochs_since_best += 1
         report(epoch, step, train_loss, val_loss)
-        if epochs_since_best >= config.patience and epoch >= config.min_epochs:
+        if (
+            selection is not None
+            and epochs_since_best >= config.patience
+            and epoch >= config.min_epochs
+        ):
             stopped_early = True
             break
         if config.max_steps is not None and step >= config.max_steps:
@@ -189,7 +245,7 @@ def _train_cnn(
     if best_state is not None:
         net.load_state_dict(best_state)
     else:
-        best_epoch = epoch
+        best_epoch, best_loss = epoch, val_loss
     metadata = PolicyMetadata(
         config=config.to_dict(),
         world=jsonable(dataset.world) if dataset.world is not None else None,
@@ -212,16 +268,17 @@ def _mean_loss(net: Net6, x: torch.Tensor, y: torch.Tensor, batch_size: int) -> 
     with torch.inference_mode():
         for start in range(0, len(x), batch_size):
             xb, yb = x[start : start + batch_size], y[start : start + batch_size]
-            total += float(surrogate_loss(net(xb), yb)) * len(xb)
+            total += float(training_loss(net.config, net.raw(xb), yb)) * len(xb)
     return total / len(x)
 
 
 def _fit_linear(dataset: Dataset, config: LinearConfig, seed: int) -> LinearPolicy:
     """Closed-form ridge regression (the bias column is not penalised)."""
     started = time.perf_counter()
-    features = linear_features(dataset.observations, config)
-    targets = dataset.controls.astype(np.float64)
-    penalty = config.ridge * len(dataset) * np.eye(features.shape[1])
+    train = splits(dataset, config, seed).train
+    features = linear_features(train.observations, config)
+    targets = train.controls.astype(np.float64)
+    penalty = config.ridge * len(train) * np.eye(features.shape[1])
     penalty[-1, -1] = 0.0
     gram = features.T @ features + penalty
     solution = np.linalg.lstsq(gram, features.T @ targets, rcond=None)[0]

@@ -1,9 +1,12 @@
 """The project's learner (``lfd_study.learning``: the paper's CNN) behind LearningBackend.
 
 Training runs with one torch thread: on this project's 2-core machines a worker must never
-starve the live teleoperation sessions. Policies are checked on load against the preset and
-the world config they will be used with (control bounds, rate), so a policy can never be
-rolled out under settings it was not trained for.
+starve the live teleoperation sessions. A preset that selects its epoch on a selection set
+(`CnnConfig.selection = "best"`) cannot be trained here: a participant's data are all the
+policy's own, and selecting on them is the artefact the `fast` preset's notes describe.
+Policies are checked on load against the preset and the world config they will be used
+with (control bounds, rate), so a policy can never be rolled out under settings it was
+not trained for.
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ from lfd_study.learning.evaluation import evaluate_policy, surrogate_loss_physic
 from lfd_study.learning.observations import StatePolicy, dataset_from_states
 from lfd_study.learning.policies import CnnPolicy, LinearPolicy, jsonable, load_policy
 from lfd_study.learning.presets import PolicyConfig, get_preset
-from lfd_study.learning.training import TrainingProgress, train_policy, validation_split
-from lfd_study.sim.config import ControlBounds
+from lfd_study.learning.reference import ReferenceDemos
+from lfd_study.learning.training import TrainingProgress, splits, train_policy
+from lfd_study.sim.config import ControlBounds, WorldConfig
 from lfd_study.sim.state import SceneState
 from lfd_study.study.protocol import Settings
 from lfd_study.study.training.backends import (
@@ -35,10 +39,16 @@ from lfd_study.study.training.backends import (
     TrainProgress,
 )
 from lfd_study.study.world import world_config
+from lfd_study.supervisors import ScriptedSupervisor
 
-#: `Policy.training_metrics` key of the surrogate loss on the policy's held-out demos
-#: (the trajectories its training held out for validation), read by `lfd_study.analysis`.
+#: `Policy.training_metrics` key of Table I's surrogate loss: the policy's test split (10
+#: of 60 trajectories, never trained, validated or selected on), read by `lfd_study.analysis`.
 HOLDOUT_SURROGATE_KEY = "holdout_surrogate"
+#: Key of the loss on a common test set: the scripted supervisor's demonstrations from
+#: reserved states (`learning.reference`), the same pairs for every policy of a world. An
+#: HC policy's test split is demonstrations and an RC policy's mostly robot rollouts, so
+#: Table I's figure compares unlike sets; this one does not.
+REFERENCE_SURROGATE_KEY = "reference_surrogate"
 
 
 def _holdout_surrogate(
@@ -49,10 +59,16 @@ def _holdout_surrogate(
     bounds: ControlBounds,
 ) -> dict[str, float | int] | None:
     """Table I's surrogate loss (mm, rad) on the trajectories held out from training."""
-    _, held_out = validation_split(dataset, preset, seed)
-    if held_out is None or len(held_out) == 0:
+    test = splits(dataset, preset, seed).test
+    if test is None or len(test) == 0:
         return None
-    return surrogate_loss_physical(policy, held_out, bounds).to_dict()
+    return surrogate_loss_physical(policy, test, bounds).to_dict()
+
+
+@functools.lru_cache(maxsize=4)
+def _reference_demos(config: WorldConfig) -> ReferenceDemos:
+    """Made once per world config and process (10 demonstrations, a few seconds)."""
+    return ReferenceDemos.make(config, ScriptedSupervisor(config))
 
 
 @functools.cache
@@ -109,6 +125,8 @@ class TorchBackend:
         metrics[HOLDOUT_SURROGATE_KEY] = _holdout_surrogate(
             policy, dataset, policy_config, seed, config.bounds
         )
+        act = StatePolicy(policy, config).act_batch
+        metrics[REFERENCE_SURROGATE_KEY] = _reference_demos(config).loss(act, config).to_dict()
         return TrainOutcome(policy, metrics)
 
     def save(self, model: Any, path: Path) -> None:
