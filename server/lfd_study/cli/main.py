@@ -15,6 +15,7 @@ import typer
 
 import lfd_study
 from lfd_study.cli import (
+    ablate_cmd,
     admin_cmd,
     analysis_cmd,
     experiments_cmd,
@@ -42,6 +43,7 @@ COMMAND_MODULES = (
     analysis_cmd,
     admin_cmd,
     power_cmd,
+    ablate_cmd,
 )
 for _module in COMMAND_MODULES:
     _module.register(app)

@@ -1,0 +1,234 @@
+"""`lfd-study ablate`: noiseless HC-vs-RC curves under one controlled change per cell.
+
+With a noiseless supervisor that labels every state it is shown, RC (DAgger) fell behind
+HC and got *worse* with more data. Each cell changes one thing against the product's
+defaults (the `fast` preset, binary view, MSE head, fixed epochs, planning supervisor,
+β = 0, retraining from scratch) and reruns both curves on the same training streams, so
+that the change in the gap is the change's doing:
+
+- input resolution (64 and 125 px; 250 px is the `paper` preset and wants a GPU);
+- observation: a richer view (the arm drawn) and the exact state vector with an MLP,
+  which takes perception out of the question;
+- training length (half the epochs) and early stopping on reserved supervisor demos;
+- DAgger's β-mixing and fine-tuning instead of retraining;
+- the committed supervisor (never retreats) and a two-mode (binned) head, alone and
+  together: how much of the gap the retreat labels and the unimodal head explain.
+
+Runs are ordered seed by seed over all cells, and every finished (cell, seed) is appended
+to the points file and re-summarised, so that a partial run is a usable table.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+
+from lfd_study.learning.curves import (
+    CurveCaches,
+    CurveFitter,
+    CurvePoint,
+    CurveSettings,
+    FitterFactory,
+    SupervisorKind,
+    cnn_fitter_factory,
+    run_learning_curves,
+)
+from lfd_study.learning.loops import Aggregate, Retrain
+from lfd_study.learning.presets import FAST, PAPER_RESOLUTION, CnnConfig
+from lfd_study.learning.singulation import CnnFitter, Control
+from lfd_study.learning.training import ProgressCallback
+from lfd_study.learning.variants import RichViewFitter, StateFitter
+from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.state import SceneState
+
+Observation = Literal["binary", "rich", "state"]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One controlled change against the product's defaults (empty: the baseline)."""
+
+    name: str
+    change: str
+    supervisor: SupervisorKind = "planning"
+    observation: Observation = "binary"
+    preset: dict[str, Any] = field(default_factory=dict)
+    beta: float = 0.0
+    retrain: Retrain = "scratch"
+    needs_gpu: bool = False
+
+    def config(self) -> CnnConfig:
+        """The `fast` preset with this cell's overrides."""
+        if not self.preset:
+            return FAST
+        return dataclasses.replace(FAST, name=f"fast/{self.name}", **self.preset)
+
+
+def _pixels(resolution: int) -> dict[str, Any]:
+    return {"resolution": resolution, "input_scale": PAPER_RESOLUTION / resolution}
+
+
+CELLS: tuple[Cell, ...] = (
+    Cell("baseline", "product defaults"),
+    Cell("committed", "committed supervisor", supervisor="committed"),
+    Cell("bins", "two-mode (binned) head", preset={"head": "bins"}),
+    Cell(
+        "committed+bins",
+        "committed supervisor and binned head",
+        supervisor="committed",
+        preset={"head": "bins"},
+    ),
+    Cell("state-mlp", "exact state vector, MLP", observation="state"),
+    Cell("rich-view", "binary view with the arm drawn", observation="rich"),
+    Cell("beta-0.5", "DAgger β = 0.5", beta=0.5),
+    Cell("finetune", "fine-tune instead of retrain", retrain="finetune"),
+    Cell("epochs-25", "half the training (25 epochs)", preset={"max_epochs": 25}),
+    Cell(
+        "early-stop",
+        "best epoch on reserved supervisor demos, ≥ 10",
+        preset={"selection": "best", "min_restore_epoch": 10, "min_epochs": 20, "patience": 10},
+    ),
+    Cell("64px", "64 px input", preset=_pixels(64)),
+    Cell("epochs-100", "twice the training (100 epochs)", preset={"max_epochs": 100}),
+    Cell("125px", "125 px input", preset=_pixels(125)),
+    Cell("250px", "250 px input (the paper's)", preset=_pixels(250), needs_gpu=True),
+)
+CELLS_BY_NAME = {c.name: c for c in CELLS}
+#: What `lfd-study ablate` runs unless told otherwise: everything that fits ~35 minutes of
+#: a shared 2-core CPU at 2 seeds (see docs/ablation.md for the measured cost per cell).
+DEFAULT_CELLS: tuple[str, ...] = tuple(
+    c.name for c in CELLS if c.name not in ("epochs-25", "125px", "250px")
+)
+
+
+@dataclass(frozen=True)
+class AblationSettings:
+    """The grid: cells × seeds, each a pair of noiseless HC and RC curves."""
+
+    cells: tuple[str, ...] = DEFAULT_CELLS
+    seeds: int = 2
+    initial_demos: int = 10
+    iterations: int = 2
+    rollouts_per_iteration: int = 10
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.cells if c not in CELLS_BY_NAME]
+        if unknown:
+            raise ValueError(f"unknown cells {unknown}; known: {list(CELLS_BY_NAME)}")
+        if self.seeds < 1:
+            raise ValueError("seeds must be ≥ 1")
+
+    def curve(self, cell: Cell, seed: int) -> CurveSettings:
+        return CurveSettings(
+            supervisors=1,
+            initial_demos=self.initial_demos,
+            iterations=self.iterations,
+            rollouts_per_iteration=self.rollouts_per_iteration,
+            preset=cell.config().name,
+            hc_noise="none",
+            rc_noise="none",
+            beta=cell.beta,
+            retrain=cell.retrain,
+            supervisor=cell.supervisor,
+            seed=seed,
+            threads=self.threads,
+            visited_stride=20,
+        )
+
+
+@dataclass(frozen=True)
+class AblationRow:
+    """One policy of one (cell, seed)."""
+
+    cell: str
+    seed: int
+    point: CurvePoint
+
+    def flat(self) -> dict[str, Any]:
+        return {"cell": self.cell, "seed": self.seed, **asdict(self.point)}
+
+
+def fitter_factory(cell: Cell, threads: int) -> FitterFactory:
+    """The fitter of a cell: the CNN (binary or rich view) or the exact-state MLP."""
+    if cell.observation == "state":
+
+        def make_state(
+            config: WorldConfig,
+            seed: int,
+            progress: ProgressCallback,
+            selection: Aggregate[SceneState, Control] | None,
+        ) -> CurveFitter:
+            return StateFitter(config, seed)
+
+        return make_state
+    kind = RichViewFitter if cell.observation == "rich" else CnnFitter
+    return cnn_fitter_factory(cell.config(), threads, kind)
+
+
+PointsCallback = Callable[[Sequence[AblationRow]], None]
+EventCallback = Callable[[str], None]
+
+
+def run_ablation(
+    settings: AblationSettings,
+    config: WorldConfig | None = None,
+    *,
+    on_event: EventCallback | None = None,
+    on_rows: PointsCallback | None = None,
+) -> list[AblationRow]:
+    """Every (seed, cell) in turn; `on_rows` gets all rows so far after each one."""
+    config = WorldConfig() if config is None else config
+    caches = CurveCaches()
+    rows: list[AblationRow] = []
+    cells = [CELLS_BY_NAME[name] for name in settings.cells]
+    runnable = [c for c in cells if not c.needs_gpu or torch.cuda.is_available()]
+    for cell in cells:
+        if cell not in runnable and on_event is not None:
+            on_event(f"{cell.name}: skipped, needs a GPU and none is available")
+    total = len(runnable) * settings.seeds
+    done = 0
+    for seed in range(settings.seeds):
+        for cell in runnable:
+            started = time.perf_counter()
+            label = f"[{done + 1}/{total}] {cell.name}, seed {seed}"
+
+            def event(text: str, _done: int, _total: int, label: str = label) -> None:
+                if on_event is not None:
+                    on_event(f"{label}: {text}")
+
+            points = run_learning_curves(
+                settings.curve(cell, seed),
+                config,
+                event,
+                fitter_factory=fitter_factory(cell, settings.threads),
+                caches=caches,
+            )
+            rows.extend(AblationRow(cell.name, seed, p) for p in points)
+            done += 1
+            if on_event is not None:
+                on_event(f"{label}: done in {time.perf_counter() - started:.0f} s")
+            if on_rows is not None:
+                on_rows(rows)
+    return rows
+
+
+def write_points(rows: Sequence[AblationRow], path: Path) -> Path:
+    """Every policy's row (cell, seed and the curve point's fields)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = ["cell", "seed", *(f.name for f in fields(CurvePoint))]
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=names)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow(row.flat())
+    tmp.replace(path)
+    return path
