@@ -21,8 +21,9 @@ from lfd_study.db.models import AuditEvent, Job, JobKind, JobStatus, Policy
 from lfd_study.study.kernel.context import get_study
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.runtime import SimRuntime
-from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
+from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.training.registry import load_backend
+from lfd_study.supervisors.participants import ParticipantParams
 
 __all__ = ["admin_env", "fast_hasher"]  # fixtures shared with the security tests
 
@@ -45,7 +46,7 @@ def _drive(env: AdminEnv, tasks: int) -> None:
         settings = study_protocol(get_study(s, env.study_id)).settings
     sim = Simulation(env.factory, SimRuntime(load_backend("feature_ridge")), settings)
     rng = np.random.default_rng(0)
-    p = SyntheticParticipant(env.participant_id, "P001", [], NoiseProfile.draw(rng), rng)
+    p = SyntheticParticipant(env.participant_id, "P001", [], ParticipantParams().draw(rng), rng)
     for _ in range(tasks):
         sim.step(p)
 

@@ -33,8 +33,9 @@ from lfd_study.study import repository as study_repo
 from lfd_study.study.kernel.context import get_study
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.runtime import SimRuntime
-from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
+from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.training.registry import load_backend
+from lfd_study.supervisors.participants import ParticipantParams
 
 pytestmark = pytest.mark.browser
 
@@ -82,7 +83,9 @@ def _drive(factory: sessionmaker[Session], study_id: int, stop: threading.Event)
     for i, (pid, code, order) in enumerate(people):
         rng = np.random.default_rng(i)
         blocks = [str(b) for b in order.block_order] if order else []
-        synthetic.append(SyntheticParticipant(pid, code, blocks, NoiseProfile.draw(rng), rng))
+        synthetic.append(
+            SyntheticParticipant(pid, code, blocks, ParticipantParams().draw(rng), rng)
+        )
     for _ in range(TASKS_PER_PARTICIPANT):
         for p in synthetic:
             if stop.is_set():

@@ -12,9 +12,10 @@ from lfd_study.db import unit_of_work
 from lfd_study.study.enrolment import Enrolment, create_study, enrol
 from lfd_study.study.protocol import Protocol, load_protocol
 from lfd_study.study.runtime import SimRuntime
-from lfd_study.study.simulate import NoiseProfile, Simulation, SyntheticParticipant
+from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.tasks import Task, get_current_task
 from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.supervisors.participants import ParticipantParams
 
 TEST_PROTOCOLS = Path(__file__).with_name("protocols")
 
@@ -42,7 +43,11 @@ def make_study(
 def synthetic(enrolment: Enrolment, seed: int = 0) -> SyntheticParticipant:
     rng = np.random.default_rng(seed)
     return SyntheticParticipant(
-        enrolment.participant_id, enrolment.code, enrolment.block_order, NoiseProfile.draw(rng), rng
+        enrolment.participant_id,
+        enrolment.code,
+        enrolment.block_order,
+        ParticipantParams().draw(rng),
+        rng,
     )
 
 

@@ -19,7 +19,7 @@ import hashlib
 import json
 import logging
 from collections import defaultdict
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -99,7 +99,7 @@ def _protocol_facts(
     return scale, blocks, items, protocol.settings.evaluation_set
 
 
-def _participants(session: Session, study_id: int) -> tuple[dict[int, str], tuple[str, ...]]:
+def participants_of(session: Session, study_id: int) -> tuple[dict[int, str], tuple[str, ...]]:
     rows = session.execute(
         select(m.Participant.id, m.Participant.code, m.Participant.status)
         .where(m.Participant.study_id == study_id)
@@ -215,6 +215,27 @@ def _surrogate(
     return records
 
 
+def latest_labels(
+    session: Session, trajectory_ids: Sequence[int]
+) -> dict[tuple[int, int], tuple[float, float]]:
+    """(trajectory, t) → (rotation, extension) of each frame's latest label revision."""
+    latest = (
+        select(m.Label.trajectory_id, m.Label.t, func.max(m.Label.revision).label("revision"))
+        .where(m.Label.trajectory_id.in_(list(trajectory_ids)))
+        .group_by(m.Label.trajectory_id, m.Label.t)
+        .subquery()
+    )
+    rows = session.execute(
+        select(m.Label.trajectory_id, m.Label.t, m.Label.rotation, m.Label.extension).join(
+            latest,
+            (m.Label.trajectory_id == latest.c.trajectory_id)
+            & (m.Label.t == latest.c.t)
+            & (m.Label.revision == latest.c.revision),
+        )
+    ).all()
+    return {(int(tid), int(t)): (float(r), float(e)) for tid, t, r, e in rows}
+
+
 def _consistency(session: Session, codes: Mapping[int, str]) -> list[ConsistencyFrame]:
     """Each retroactive label (latest revision) paired with the teleoperated control at the
     same step of the demonstration it relabels."""
@@ -228,20 +249,7 @@ def _consistency(session: Session, codes: Mapping[int, str]) -> list[Consistency
         return []
     source_of = {tid: (source or tid) for tid, _, source in trajectories}
     owner = {tid: pid for tid, pid, _ in trajectories}
-    latest = (
-        select(m.Label.trajectory_id, m.Label.t, func.max(m.Label.revision).label("revision"))
-        .where(m.Label.trajectory_id.in_(list(source_of)))
-        .group_by(m.Label.trajectory_id, m.Label.t)
-        .subquery()
-    )
-    labels = session.execute(
-        select(m.Label.trajectory_id, m.Label.t, m.Label.rotation, m.Label.extension).join(
-            latest,
-            (m.Label.trajectory_id == latest.c.trajectory_id)
-            & (m.Label.t == latest.c.t)
-            & (m.Label.revision == latest.c.revision),
-        )
-    ).all()
+    labels = latest_labels(session, list(source_of))
     steps = {
         (tid, t): (rotation, extension)
         for tid, t, rotation, extension in session.execute(
@@ -254,7 +262,7 @@ def _consistency(session: Session, codes: Mapping[int, str]) -> list[Consistency
         ).all()
     }
     frames = []
-    for tid, t, rotation, extension in labels:
+    for (tid, t), (rotation, extension) in labels.items():
         teleop = steps.get((source_of[tid], t))
         if teleop is None:
             continue
@@ -387,13 +395,13 @@ def load_analysis_input(
     if study is None:
         raise StudyNotFoundError(f"no study with id {study_id}")
     scale, blocks, items, evaluation_set = _protocol_facts(study.protocol_snapshot)
-    codes, excluded = _participants(session, study_id)
+    codes, excluded = participants_of(session, study_id)
     consistency = _consistency(session, codes)
     consistency_codes: tuple[str, ...] = ()
     if consistency_study_id is not None and consistency_study_id != study_id:
         if session.get(m.Study, consistency_study_id) is None:
             raise StudyNotFoundError(f"no study with id {consistency_study_id}")
-        other_codes, _ = _participants(session, consistency_study_id)
+        other_codes, _ = participants_of(session, consistency_study_id)
         consistency += _consistency(session, other_codes)
         consistency_codes = _codes(other_codes.values())
     participants = _codes(codes.values())

@@ -1,9 +1,13 @@
 """Synthetic participants taking part through the engine, on a real database.
 
-Each synthetic participant is the scripted supervisor seen through noise models: an
-unsteady hand when teleoperating (Gaussian), and when labelling a replay the retroactive
-model (turned, shortened, sometimes missing arrows) — the paper's explanation of why RC
-underperformed with people. They go through every phase of the protocol the way a browser
+Each synthetic participant is the scripted supervisor seen through the calibratable models
+of `supervisors.participants`: a delayed, unsteady hand when teleoperating, and when
+labelling a replay a lagged, noisier-near-contact one — the paper's explanation of why RC
+underperformed with people. `population` (e.g. from `lfd-study calibrate`) sets them;
+`null=True` gives each participant `ParticipantParams.with_teleop_labels`: the null run,
+identical noise in both conditions.
+
+They go through every phase of the protocol the way a browser
 would: the same engine calls, in the same transactions, committed before the next call.
 
 Participants are driven round-robin, one task each per turn, so that while one waits for
@@ -59,28 +63,12 @@ from lfd_study.study.tasks import (
 )
 from lfd_study.study.teleop import decide_trajectory, finish_trajectory, start_trajectory
 from lfd_study.study.world import world_config
-from lfd_study.supervisors import GaussianLabelNoise, RetroactiveLabelNoise, ScriptedSupervisor
+from lfd_study.supervisors import ScriptedSupervisor
+from lfd_study.supervisors.participants import ParticipantParams, RelabelModel, TeleopModel
 
 log = logging.getLogger(__name__)
 
 STEP_BATCH = 3  # steps per record_steps call: ~300 ms of teleoperation at 10 Hz
-
-
-@dataclass(frozen=True)
-class NoiseProfile:
-    teleop_std: float
-    label_angle_std_rad: float
-    label_shrink: float
-    label_missing_p: float
-
-    @staticmethod
-    def draw(rng: np.random.Generator) -> NoiseProfile:
-        return NoiseProfile(
-            teleop_std=float(rng.uniform(0.05, 0.2)),
-            label_angle_std_rad=float(rng.uniform(0.3, 0.8)),
-            label_shrink=float(rng.uniform(0.6, 0.9)),
-            label_missing_p=float(rng.uniform(0.0, 0.1)),
-        )
 
 
 @dataclass
@@ -88,7 +76,7 @@ class SyntheticParticipant:
     participant_id: int
     code: str
     block_order: list[str]
-    profile: NoiseProfile
+    profile: ParticipantParams
     rng: np.random.Generator
     done: bool = False
     tasks: int = 0
@@ -182,13 +170,13 @@ class Simulation:
             info = start_trajectory(s, p.participant_id, index)
         world = SingulationWorld(self.config)
         world.reset_to(SceneState.from_json(info.initial_state))
-        noise = GaussianLabelNoise(p.profile.teleop_std, p.rng)
+        teleop = TeleopModel(p.profile.teleop, p.rng)
+        teleop.reset()
         batch: list[StepIn] = []
         t = 0
         while t < self.config.horizon and not world.is_success():
             state = world.state()
-            u = noise.apply(self.supervisor.act(state))
-            assert u is not None
+            u = teleop.act(self.supervisor.act(state))
             control = (float(u[0]), float(u[1]))
             batch.append(
                 StepIn(
@@ -222,18 +210,16 @@ class Simulation:
                     info = start_relabel(s, p.participant_id, index)
             else:
                 info = self._robot_rollout(p, index)
-        noise = RetroactiveLabelNoise(
-            p.profile.label_angle_std_rad, p.profile.label_shrink, p.profile.label_missing_p, p.rng
-        )
+        relabel = RelabelModel(p.profile.relabel, self.config, p.rng)
         with unit_of_work(self.factory) as s:
             view = rollout_view(s, p.participant_id, info.trajectory_id)
         labelled = {label.t for label in view.labels}
-        wanted = self.supervisor.label_states(list(view.states))
+        states = list(view.states)
+        labels = relabel.label(states, self.supervisor.label_states(states))
         pending: list[tuple[int, tuple[float, float]]] = []
-        for t, u in enumerate(wanted):
+        for t, label in enumerate(labels):
             if t in labelled:
                 continue
-            label = noise.apply(u)
             if label is not None:
                 pending.append((t, (float(label[0]), float(label[1]))))
         # Labels are saved as they are given: one small transaction per few labels.
@@ -412,8 +398,14 @@ def simulate_study(
     progress: ProgressHook | None = None,
     jobs_progress: JobsHook | None = None,
     timeout_s: float = 3600.0,
+    population: ParticipantParams | None = None,
+    null: bool = False,
 ) -> SimulationReport:
     """Create a study, enrol `n_participants` and run them all to the end.
+
+    Each participant is drawn from `population` (default: `ParticipantParams()`, the
+    defaults calibrated to the paper's consistency pair); with `null`, each relabels with
+    their own teleoperation noise, so HC and RC differ only in where the states come from.
 
     With ``drivers > 1`` the participants are split over that many processes (each with
     its own database connection and a `backend` runtime), since one Python process
@@ -430,10 +422,10 @@ def simulate_study(
     participants = []
     for e, child in zip(enrolments, root.spawn(len(enrolments)), strict=True):
         rng = np.random.default_rng(child)
+        profile = (population or ParticipantParams()).draw(rng)
+        profile = profile.with_teleop_labels() if null else profile
         participants.append(
-            SyntheticParticipant(
-                e.participant_id, e.code, e.block_order, NoiseProfile.draw(rng), rng
-            )
+            SyntheticParticipant(e.participant_id, e.code, e.block_order, profile, rng)
         )
     if drivers > 1:
         _run_in_processes(
@@ -466,7 +458,7 @@ def simulate_study(
                 "code": p.code,
                 "block_order": p.block_order,
                 "phase_index": tasks[p.participant_id],
-                "profile": p.profile.__dict__,
+                "profile": p.profile.to_json(),
             }
             for p in participants
         ],
