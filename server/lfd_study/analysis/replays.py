@@ -42,7 +42,7 @@ def consistency_replays(session: Session, study_id: int) -> list[ConsistencyRepl
             m.Trajectory.source_trajectory_id.is_not(None),
         )
     ).all()
-    relabel_of = {int(source): int(tid) for tid, source in relabels}
+    relabel_of = {int(source): int(tid) for tid, source in relabels if source is not None}
     if not relabel_of:
         return []
     owners = dict(

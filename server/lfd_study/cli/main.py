@@ -18,6 +18,7 @@ from lfd_study.cli import (
     ablate_cmd,
     admin_cmd,
     analysis_cmd,
+    calibrate_cmd,
     experiments_cmd,
     learn_cmd,
     power_cmd,
@@ -44,6 +45,7 @@ COMMAND_MODULES = (
     admin_cmd,
     power_cmd,
     ablate_cmd,
+    calibrate_cmd,
 )
 for _module in COMMAND_MODULES:
     _module.register(app)

@@ -1,0 +1,72 @@
+"""`lfd-study calibrate` on a consistency study stored through the engine: the synthetic
+participants' parameters come back from the database within the recovery tolerances, and
+the file it writes is what `ParticipantParams.load` (and so `simulate`) reads."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from sqlalchemy.orm import Session, sessionmaker
+from tests.conftest import PROTOCOLS
+from typer.testing import CliRunner
+
+from lfd_study.cli.main import app
+from lfd_study.study.protocol import load_protocol
+from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.simulate import simulate_study
+from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.supervisors.participants import ParticipantParams, RelabelParams, TeleopParams
+
+KNOWN = ParticipantParams(
+    TeleopParams(rotation_sd=0.12, extension_sd=0.1, delay_steps=2),
+    RelabelParams(rotation_sd=0.45, extension_sd=0.8, contact_gain=1.0, lag_steps=1),
+    spread=0.0,
+)
+
+
+@pytest.mark.slow
+def test_calibrate_recovers_a_stored_consistency_study(
+    factory: sessionmaker[Session], db_url: str, tmp_path: Path
+) -> None:
+    protocol, source = load_protocol(PROTOCOLS / "laskey2017_consistency.yaml")
+    report = simulate_study(
+        factory, protocol, source, n_participants=4, runtime=SimRuntime(FeatureRidgeBackend()),
+        seed=5, timeout_s=300, population=KNOWN,
+    )  # fmt: skip
+    out = tmp_path / "participants.json"
+    result = CliRunner().invoke(
+        app, ["calibrate", "--study", str(report.study_id), "--db", db_url, "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    fitted = ParticipantParams.load(out)
+    assert fitted.teleop.delay_steps == 2
+    assert fitted.relabel.lag_steps == 1
+    # 4 participants × 5 demonstrations: the same 15 % as the offline recovery test.
+    assert fitted.teleop.sd == pytest.approx(KNOWN.teleop.sd, rel=0.15)
+    assert fitted.relabel.sd == pytest.approx(KNOWN.relabel.sd, rel=0.15)
+    assert fitted.relabel.missing_p == 0.0  # the protocol asks for every frame
+    document = json.loads(out.read_text())
+    assert document["fitted_from"]["trajectories"] == 4 * 5
+    assert set(document["per_participant"]) == {p["code"] for p in report.participants}
+    check = document["check"]
+    assert (
+        abs(check["observed_pearson"]["rotation"] - check["simulated_pearson"]["rotation"]) < 0.15
+    )
+
+
+def test_calibrate_refuses_a_study_without_consistency_data(
+    factory: sessionmaker[Session], db_url: str, tmp_path: Path
+) -> None:
+    from lfd_study.db import unit_of_work
+    from lfd_study.study.enrolment import create_study
+
+    protocol, source = load_protocol(PROTOCOLS / "laskey2017_consistency.yaml")
+    with unit_of_work(factory) as s:
+        study_id = create_study(s, protocol, source, name="empty", actor="test").id
+    result = CliRunner().invoke(app, ["calibrate", "--study", str(study_id), "--db", db_url])
+    assert result.exit_code == 2
+    assert "no relabelled consistency demonstrations" in result.output
+    missing = CliRunner().invoke(app, ["calibrate", "--study", "999", "--db", db_url])
+    assert missing.exit_code == 2
