@@ -243,3 +243,22 @@ def test_effect_sizes_and_power_in_the_report_match_scipy(
     html = (report_dir / "index.html").read_text()
     assert "Participants needed for 80 % power" in html
     assert "Binomial-noise floor" in html
+
+
+def test_report_shows_a_null_run_beside_the_comparison(
+    study: AnalysisInput, tmp_path: Path
+) -> None:
+    """With a null study (here: HC and RC equally good), the page has the section and
+    null_comparison.csv the study's gap, the null's gap and their difference."""
+    null = generate(
+        SyntheticStudy(hc_final_success=0.5, rc_final_success=0.5), np.random.default_rng(8)
+    )
+    files = write_report(study, tmp_path, null=("null", compute_analysis(null)))
+    assert tmp_path / "null_comparison.csv" in files.tables
+    rows = {int(r["n_demos"]): r for r in _rows(tmp_path / "null_comparison.csv")}
+    ours = compute_analysis(study).success[-1].paired.difference.mean
+    theirs = compute_analysis(null).success[-1].paired.difference.mean
+    assert float(rows[60]["diff"]) == pytest.approx(ours)
+    assert float(rows[60]["null_diff"]) == pytest.approx(theirs)
+    assert float(rows[60]["diff_minus_null_diff"]) == pytest.approx(ours - theirs)
+    assert "beside its null run" in (tmp_path / "index.html").read_text()

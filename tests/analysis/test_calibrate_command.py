@@ -70,3 +70,24 @@ def test_calibrate_refuses_a_study_without_consistency_data(
     assert "no relabelled consistency demonstrations" in result.output
     missing = CliRunner().invoke(app, ["calibrate", "--study", "999", "--db", db_url])
     assert missing.exit_code == 2
+
+
+def test_null_run_gives_each_participant_their_teleop_noise_for_labels(
+    factory: sessionmaker[Session],
+) -> None:
+    """`simulate_study(null=True)`: the same participants (same seed, same teleoperation
+    draw) relabel with their own teleoperation noise and timing."""
+    protocol, source = load_protocol(PROTOCOLS / "laskey2017_consistency.yaml")
+    runtime = SimRuntime(FeatureRidgeBackend())
+    kwargs = {"n_participants": 2, "runtime": runtime, "seed": 3, "timeout_s": 300}
+    study = simulate_study(factory, protocol, source, **kwargs)  # type: ignore[arg-type]
+    null = simulate_study(factory, protocol, source, null=True, **kwargs)  # type: ignore[arg-type]
+    for a, b in zip(study.participants, null.participants, strict=True):
+        ours, theirs = (
+            ParticipantParams.from_json(a["profile"]),
+            ParticipantParams.from_json(b["profile"]),
+        )
+        assert theirs.teleop == ours.teleop
+        assert theirs.relabel.sd == pytest.approx(ours.teleop.sd)
+        assert theirs.relabel.lag_steps == ours.teleop.delay_steps
+        assert ours.relabel.rotation_sd > 2 * ours.teleop.rotation_sd  # the real one differs

@@ -68,3 +68,15 @@ def test_noise_is_reproducible_from_the_seed() -> None:
 def test_invalid_parameters_are_rejected(make: object) -> None:
     with pytest.raises(ValueError):  # noqa: PT011
         make()  # type: ignore[operator]
+
+
+def test_axis_gaussian_noise_is_zero_mean_with_its_own_sd_per_axis() -> None:
+    from lfd_study.learning.curves import make_noise
+
+    noise = make_noise("axes:0.05,0.2", np.random.default_rng(3))
+    assert noise is not None
+    samples = np.array([noise.apply(np.array([0.2, -0.1])) for _ in range(20_000)])
+    assert samples.mean(axis=0) == pytest.approx([0.2, -0.1], abs=0.005)
+    assert samples.std(axis=0) == pytest.approx([0.05, 0.2], rel=0.03)
+    with pytest.raises(ValueError, match="axes:ROT_SD,EXT_SD"):
+        make_noise("axes:0.1", np.random.default_rng(0))

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from lfd_study.analysis import figures
 from lfd_study.analysis.compute import AnalysisResult, QuestionnaireItem, compute_analysis
 from lfd_study.analysis.inputs import AnalysisInput
+from lfd_study.analysis.null_run import null_html, null_rows, null_table
 from lfd_study.analysis.paired import PairedComparison
 from lfd_study.analysis.report_effects import effects_html, effects_tables
 from lfd_study.analysis.report_format import (
@@ -267,7 +268,10 @@ figcaption{font-size:0.85rem;color:#555}
 
 
 def render_html(
-    data: AnalysisInput, result: AnalysisResult, questionnaire_stems: Sequence[str]
+    data: AnalysisInput,
+    result: AnalysisResult,
+    questionnaire_stems: Sequence[str],
+    null_section: str = "",
 ) -> str:
     """The report page (figures and CSVs referenced as sibling files)."""
     parts: list[str] = []
@@ -314,6 +318,8 @@ def render_html(
     )
 
     parts.append(effects_html(result))
+    if null_section:
+        parts.append(null_section)
 
     parts.append("<h2>Surrogate loss on held-out demonstrations (Table I)</h2>")
     table = result.surrogate_loss
@@ -394,18 +400,31 @@ def render_html(
 
 
 def write_report(
-    data: AnalysisInput, out_dir: Path, *, result: AnalysisResult | None = None
+    data: AnalysisInput,
+    out_dir: Path,
+    *,
+    result: AnalysisResult | None = None,
+    null: tuple[str, AnalysisResult] | None = None,
 ) -> ReportFiles:
-    """Compute (unless given) and write the whole report into `out_dir`."""
+    """Compute (unless given) and write the whole report into `out_dir`.
+
+    `null` (its study's name and result) is a simulated study's null run: the page then
+    shows the comparison beside it, and null_comparison.csv is written.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     result = result if result is not None else compute_analysis(data)
     figure_paths = _figures(data, result, out_dir)
     table_paths = _tables(data, result, out_dir) + effects_tables(result, out_dir)
+    null_section = ""
+    if null is not None:
+        rows = null_rows(result.success, null[1].success)
+        table_paths.append(null_table(rows, out_dir))
+        null_section = null_html(rows, null[0])
     summary = out_dir / "summary.json"
     write_text(
         summary, json.dumps(result.to_dict(), indent=2, sort_keys=True, allow_nan=False) + "\n"
     )
     stems = sorted({p.stem for p in figure_paths if p.stem.startswith("questionnaire_")})
     page = out_dir / "index.html"
-    write_text(page, render_html(data, result, stems))
+    write_text(page, render_html(data, result, stems, null_section))
     return ReportFiles(page, tuple(figure_paths), tuple(table_paths), summary)

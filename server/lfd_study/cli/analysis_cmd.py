@@ -33,6 +33,10 @@ def report(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the report's numbers as JSON.")
     ] = False,
+    null_study: Annotated[
+        int | None,
+        typer.Option("--null-study", help="A simulated study's null run, shown beside it."),
+    ] = None,
 ) -> None:
     """Write index.html, the figures (PNG + SVG) and the CSV tables of a study to OUT."""
     import json
@@ -46,12 +50,14 @@ def report(
     try:
         with make_session_factory(engine)() as session:
             data = load_analysis_input(session, study, consistency_study_id=consistency_study)
+            null_data = None if null_study is None else load_analysis_input(session, null_study)
     except StudyNotFoundError as exc:
         fail(str(exc), 2)
     finally:
         engine.dispose()
     result = compute_analysis(data)
-    files = write_report(data, out, result=result)
+    null = None if null_data is None else (null_data.study, compute_analysis(null_data))
+    files = write_report(data, out, result=result, null=null)
     if as_json:
         typer.echo(json.dumps(result.to_dict(), indent=2, sort_keys=True))
         return

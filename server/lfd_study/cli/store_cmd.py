@@ -15,12 +15,15 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from lfd_study.cli.database import DbOption, StudyOption, fail, resolve_url, session_factory
 from lfd_study.cli.workers import worker_processes
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session, sessionmaker
 
 DEFAULT_POLICY_DIR = Path("data") / "policies"
 
@@ -224,6 +227,12 @@ def register(app: typer.Typer) -> None:
         report: Annotated[
             Path | None, typer.Option(help="write the simulation report (JSON)")
         ] = None,
+        participants_model: Annotated[
+            Path | None, typer.Option(help="participants' parameters from `lfd-study calibrate`")
+        ] = None,
+        null: Annotated[
+            bool, typer.Option("--null", help="also run the null study (identical noise) beside")
+        ] = False,
     ) -> None:
         """Synthetic participants take part through the engine, with real training jobs."""
         from rich.console import Console
@@ -240,6 +249,11 @@ def register(app: typer.Typer) -> None:
         from lfd_study.study.kernel.context import get_study
         from lfd_study.study.protocol import ProtocolError, load_protocol
         from lfd_study.study.simulate import simulate_study
+        from lfd_study.supervisors.participants import ParticipantParams
+
+        population = (
+            None if participants_model is None else ParticipantParams.load(participants_model)
+        )
 
         try:
             proto, source = load_protocol(protocol)
@@ -288,7 +302,15 @@ def register(app: typer.Typer) -> None:
                 seed=seed,
                 progress=progress,
                 jobs_progress=jobs_progress,
+                population=population,
             )
+            null_result = None
+            if null:  # the same participants and seed, identical noise in both conditions
+                null_result = simulate_study(
+                    factory, proto, source, n_participants=participants, backend=backend,
+                    drivers=drivers, seed=seed, progress=progress,
+                    jobs_progress=jobs_progress, population=population, null=True,
+                )  # fmt: skip
         wall = time.perf_counter() - started
         console.print(
             f"study {result.study_id}: {participants} participants in {wall:.0f} s; "
@@ -308,6 +330,10 @@ def register(app: typer.Typer) -> None:
                 ],
             )
         console.print(table)
+        if null_result is not None:
+            console.print(f"null run: study {null_result.study_id} (identical noise)")
+            for line in _null_lines(factory, result.study_id, null_result.study_id):
+                console.print(line)
         if report is not None:
             report.parent.mkdir(parents=True, exist_ok=True)
             report.write_text(
@@ -318,6 +344,8 @@ def register(app: typer.Typer) -> None:
                         "participants": result.participants,
                         "order_counts": result.order_counts,
                         "success": result.success,
+                        "null_study_id": None if null_result is None else null_result.study_id,
+                        "null_success": None if null_result is None else null_result.success,
                     },
                     indent=2,
                 )
@@ -346,3 +374,15 @@ def register(app: typer.Typer) -> None:
             fail(exc.message)
         for path in written:
             typer.echo(str(path))
+
+
+def _null_lines(factory: sessionmaker[Session], study: int, null_study: int) -> list[str]:
+    """The simulated comparison beside its null run, one line per demonstration count."""
+    from lfd_study.analysis.compute import success_curve
+    from lfd_study.analysis.loader import load_analysis_input
+    from lfd_study.analysis.null_run import null_lines, null_rows
+
+    with factory() as session:
+        points = success_curve(load_analysis_input(session, study))
+        null_points = success_curve(load_analysis_input(session, null_study))
+    return null_lines(null_rows(points, null_points))

@@ -64,6 +64,7 @@ from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.initial_states import held_out_states
 from lfd_study.sim.state import SceneState
 from lfd_study.supervisors import (
+    AxisGaussianLabelNoise,
     GaussianLabelNoise,
     LabelNoise,
     RandomLabelNoise,
@@ -86,7 +87,9 @@ def make_supervisor(kind: str, config: WorldConfig) -> Supervisor:
 
 
 def make_noise(spec: str, rng: np.random.Generator) -> LabelNoise | None:
-    """`none`, `gaussian:STD`, `random:P` or `retro:ANGLE_RAD,SHRINK,MISSING_P`."""
+    """`none`, `gaussian:STD`, `axes:ROT_SD,EXT_SD` (per-axis, e.g. the calibrated
+    participants' `axes:0.1,0.1` teleoperation and `axes:0.42,1.05` labels), `random:P` or
+    `retro:ANGLE_RAD,SHRINK,MISSING_P`."""
     kind, _, args = spec.strip().partition(":")
     try:
         values = [float(v) for v in args.split(",")] if args else []
@@ -96,12 +99,15 @@ def make_noise(spec: str, rng: np.random.Generator) -> LabelNoise | None:
         return None
     if kind == "gaussian" and len(values) == 1:
         return GaussianLabelNoise(values[0], rng)
+    if kind == "axes" and len(values) == 2:
+        return AxisGaussianLabelNoise(values[0], values[1], rng)
     if kind == "random" and len(values) == 1:
         return RandomLabelNoise(values[0], rng)
     if kind == "retro" and len(values) == 3:
         return RetroactiveLabelNoise(values[0], values[1], values[2], rng)
     raise ValueError(
-        f"bad noise spec {spec!r}: use none, gaussian:STD, random:P or retro:ANGLE,SHRINK,MISSING"
+        f"bad noise spec {spec!r}: use none, gaussian:STD, axes:ROT_SD,EXT_SD, random:P or "
+        "retro:ANGLE,SHRINK,MISSING"
     )
 
 

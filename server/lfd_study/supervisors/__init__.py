@@ -4,6 +4,7 @@ models that make synthetic participants of it, and rollout helpers."""
 from __future__ import annotations
 
 from lfd_study.supervisors.noise import (
+    AxisGaussianLabelNoise,
     GaussianLabelNoise,
     LabelNoise,
     NoNoise,
@@ -14,6 +15,7 @@ from lfd_study.supervisors.rollout import Rollout, SupportsAct, rollout, rollout
 from lfd_study.supervisors.scripted import ScriptedSupervisor, SupervisorParams
 
 __all__ = [
+    "AxisGaussianLabelNoise",
     "GaussianLabelNoise",
     "LabelNoise",
     "NoNoise",

@@ -46,6 +46,24 @@ class GaussianLabelNoise:
         return np.asarray(np.clip(noisy, -1.0, 1.0))
 
 
+class AxisGaussianLabelNoise:
+    """Zero-mean Gaussian noise with its own SD per axis (rotation, extension), clipped.
+
+    The state-independent part of `participants.RelabelModel` / `TeleopModel`, for callers
+    that hand a noise model one control at a time (the learning curves' labeller): the
+    calibrated SDs without the lag, delay and near-contact terms, which need the states.
+    """
+
+    def __init__(self, rotation_sd: float, extension_sd: float, rng: np.random.Generator) -> None:
+        if rotation_sd < 0 or extension_sd < 0:
+            raise ValueError("SDs must be non-negative")
+        self.sd, self.rng = np.array([rotation_sd, extension_sd]), rng
+
+    def apply(self, control: FloatArray) -> FloatArray | None:
+        noisy = _as_control(control) + self.rng.normal(0.0, 1.0, size=2) * self.sd
+        return np.asarray(np.clip(noisy, -1.0, 1.0))
+
+
 class RandomLabelNoise:
     """With probability `p` the label is replaced by a uniform random control.
 
