@@ -45,6 +45,7 @@ from websockets.asyncio.client import connect as ws_connect
 from websockets.sync.server import serve as sync_serve
 
 from lfd_study.api.ws.protocol import SUBPROTOCOL, decode_frame
+from lfd_study.cli.workers import worker_processes
 
 PROTOCOL_YAML = """
 name: bench
@@ -209,36 +210,6 @@ def server_process(db_url: str, port: int, tmp: Path) -> Iterator[str]:
         log.close()
         if os.environ.get("BENCH_DEBUG"):
             sys.stderr.write((tmp / "server.log").read_text()[-6000:])
-
-
-@contextlib.contextmanager
-def worker_process(db_url: str, tmp: Path) -> Iterator[None]:
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "lfd_study.cli.main",
-            "worker",
-            "--db",
-            db_url,
-            "--backend",
-            "torch",
-            "--policy-dir",
-            str(tmp / "policies"),
-            "--threads",
-            "1",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        yield
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
 
 
 # ------------------------------------------------------------------------------- clients
@@ -430,7 +401,9 @@ def main() -> None:
                 results.append(summarise("teleop", n, out, False))
             print("10 sessions while a training job runs...", file=sys.stderr)
             enqueue_training(db_url, trainee)
-            with worker_process(db_url, tmp):
+            with worker_processes(
+                db_url, backend="torch", policy_dir=tmp / "policies", quiet=True, grace_s=20
+            ):
                 deadline = time.monotonic() + 120
                 while not training_running(db_url) and time.monotonic() < deadline:
                     time.sleep(0.2)
