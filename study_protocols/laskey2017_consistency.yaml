@@ -2,6 +2,10 @@
 # Supervision"): 5 teleoperated demonstrations, then the participant relabels those same
 # demonstrations retroactively in the RC interface, so that retroactive labels can be
 # compared with the controls actually teleoperated (Pearson r per degree of freedom).
+# `lfd-study calibrate --study N` fits the synthetic participants' teleoperation and
+# retroactive-label models (supervisors/participants.py) to a study run with this file,
+# taking the scripted supervisor's label of each stored state as the participant's intent.
+# The practice demonstration and the final question are this product's additions.
 name: laskey2017_consistency
 version: "1"
 title: "Do retroactive labels match your own teleoperation?"

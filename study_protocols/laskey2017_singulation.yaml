@@ -1,8 +1,17 @@
 # The user study of Laskey et al., ICRA 2017, Section IV-C ("Real-World Problem").
-# Participants watch a trained robot, practise 5 RC and 5 HC demonstrations, give 20
-# teleoperated demonstrations, then 40 HC demonstrations and 40 RC labelled rollouts
-# (K = 2 iterations × 20) in a counterbalanced order, with a NASA-TLX after each block.
-# Policies are evaluated at 20, 40 and 60 demonstrations on 30 held-out initial states.
+# From the paper: participants watch a trained robot, practise 5 RC and 5 HC
+# demonstrations, give 20 teleoperated demonstrations, then 40 HC demonstrations and 40 RC
+# labelled rollouts (K = 2 iterations × 20) in a counterbalanced order; policies are
+# evaluated at 20, 40 and 60 demonstrations on 30 held-out initial states.
+# NOT from the paper: the NASA-TLX after each block and the final preference questionnaire
+# are this product's additions (the paper reports no questionnaire); drop those phases to
+# run the paper's protocol exactly.
+# Synthetic participants (`lfd-study simulate`) are the scripted planning supervisor
+# (supervisors/scripted.py, the one that labels any state, as RC needs) seen through
+# supervisors/participants.py: zero-mean per-axis teleoperation noise with a reaction
+# delay, and noisier, lagged retroactive labels, defaults calibrated to the paper's
+# consistency pair (Pearson 0.60 rotation, 0.22 translation); `lfd-study calibrate` fits
+# them to a lab's own consistency study, and `simulate --null` runs the null beside.
 name: laskey2017_singulation
 version: "1"
 title: "Teaching a robot to singulate: HC vs RC sampling"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -87,3 +88,27 @@ def test_quick_run_rc_fails_sometimes_and_less_with_more_demos_hc_never() -> Non
     assert result.rc_final_wrong[0].mean() > 0.15
     assert result.rc_final_wrong[0].mean() > result.rc_final_wrong[-1].mean()
     assert not result.hc_final_wrong.any()
+
+
+def test_summary_and_figure_carry_the_exact_final_probabilities(tmp_path: Path) -> None:
+    """The exact final failure (not only the first-vote tail, its lower bound) is in the
+    summary JSON and drawn in the figure; with K > 0 iterations the two differ."""
+    config = dag.DagExperimentConfig(max_initial_demos=4, seeds=50, iterations=10)
+    result = dag.run_dag(config, np.random.default_rng(1))
+    by_m = result.summary()["by_m"]
+    assert isinstance(by_m, dict)
+    for m in range(1, 5):
+        row = by_m[str(m)]
+        assert row["rc_final_wrong_exact"] == pytest.approx(
+            dag.exact_rc_failure(m, 0.25, 10), abs=1e-5
+        )
+        assert row["hc_final_wrong_exact"] == pytest.approx(
+            dag.binomial_tail(m + 10, 0.25), abs=1e-5
+        )
+        assert row["rc_final_wrong_exact"] >= row["binomial_tail"]
+    assert any(
+        by_m[str(m)]["rc_final_wrong_exact"] > by_m[str(m)]["binomial_tail"] + 1e-3
+        for m in range(1, 5)
+    )
+    paths = dag.write_outputs(result, tmp_path)
+    assert paths["png"].stat().st_size > 0

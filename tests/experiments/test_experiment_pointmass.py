@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -60,3 +62,38 @@ def test_quick_run_hc_converges_and_rc_is_held_back_by_region_2_labels() -> None
     assert final_rc[tainted].mean() < final_rc[~tainted].mean() - 0.3
     assert result.performance["hc"][:, -1].mean() > 0.9
     assert result.performance["hc"][:, -1].mean() > final_rc.mean()
+
+
+def test_bimodality_coefficient_matches_its_formula_and_separates_shapes() -> None:
+    from scipy import stats
+
+    rng = np.random.default_rng(0)
+    bell = rng.normal(0.9, 0.05, 400)
+    two = np.concatenate([rng.normal(0.98, 0.01, 240), rng.normal(0.3, 0.1, 160)])
+    for values in (bell, two):
+        g, k, n = stats.skew(values, bias=False), stats.kurtosis(values, bias=False), values.size
+        expected = (g * g + 1) / (k + 3 * (n - 1) ** 2 / ((n - 2) * (n - 3)))
+        assert pm.bimodality_coefficient(values) == pytest.approx(expected)
+    assert pm.distribution(bell)["bimodal"] is False
+    shape = pm.distribution(two)
+    assert shape["bimodal"] is True
+    assert shape["low_mode_share"] == pytest.approx(np.mean(two < 0.5))
+
+
+def test_summary_states_the_distribution_and_the_figure_draws_it(tmp_path: Path) -> None:
+    """RC's per-trial final outcome is two modes (with and without region-2 data): the
+    summary gives quantiles, the low mode's share and the bimodality verdict, and the
+    distribution figure is written next to the curves."""
+    config = pm.PointMassExperimentConfig(trials=30, iterations=12, eval_rollouts=10)
+    result = pm.run_pointmass(config, np.random.default_rng(0))
+    summary = result.summary()
+    rc = summary["rc"]
+    assert isinstance(rc, dict)
+    final = result.performance["rc"][:, -1]
+    spread = rc["final_distribution"]
+    assert spread["quantiles_10_25_50_75_90"][2] == pytest.approx(np.median(final), abs=1e-4)
+    assert spread["low_mode_share"] == pytest.approx(np.mean(final < 0.5), abs=1e-4)
+    assert spread["bimodal"] is True
+    paths = pm.write_outputs(result, tmp_path)
+    assert paths["distribution_png"] == tmp_path / "pointmass_distribution.png"
+    assert paths["distribution_png"].stat().st_size > 10_000

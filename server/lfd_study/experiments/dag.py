@@ -15,6 +15,12 @@ winning forever; HC's demonstrations keep their 3 − 2μ : 2μ ratio and conver
 Tie rule: a tied vote goes to L (the supervisor's root action). With it, the event
 "θ_RC after the m demonstrations is R" is exactly {Z > 3m/4}, whose probability is the
 theorem's binomial tail; ties therefore never inflate RC's failure rate.
+
+That tail is the probability of the *first* vote only, a lower bound on RC's final failure:
+an L policy's rollouts are demonstrations too and can still tip the vote later. The figure
+and the summary therefore compare the measured final rates with the exact final
+probabilities (`exact_rc_failure`, and the binomial tail at m + K demonstrations for HC),
+and show the first-vote tail as the theorem's bound beside them.
 """
 
 from __future__ import annotations
@@ -230,7 +236,9 @@ class DagResult:
         keys = (
             "rc_initial_wrong",
             "rc_final_wrong",
+            "rc_final_wrong_exact",
             "hc_final_wrong",
+            "hc_final_wrong_exact",
             "binomial_tail",
             "slud_bound",
         )
@@ -306,7 +314,11 @@ def write_outputs(result: DagResult, out: Path) -> dict[str, Path]:
             COLOURS["hc"],
             "-o",
         ),
-        Curve("P(Bin(m, μ) > 3m/4)", x, column("binomial_tail"), None, "black", "--"),
+        Curve("RC exact (final)", x, column("rc_final_wrong_exact"), None, COLOURS["rc"], "--"),
+        Curve("HC exact (final)", x, column("hc_final_wrong_exact"), None, COLOURS["hc"], "--"),
+        Curve(
+            "first-vote tail P(Bin(m, μ) > 3m/4)", x, column("binomial_tail"), None, "black", ":"
+        ),
         Curve("Slud bound", x, column("slud_bound"), None, "grey", ":"),
     ]
     title = f"μ = {result.config.mu}, {result.config.iterations} RC iterations"

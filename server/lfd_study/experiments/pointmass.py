@@ -22,6 +22,11 @@ Definitions and choices (the paper leaves them open):
 - Performance = E[J(supervisor)] / E[J(robot)], J = Σ_{t<T} (xᵀQx + uᵀRu) + x_Tᵀ Q x_T,
   both estimated by Monte Carlo with the *same* noise draws (`eval_rollouts` per
   checkpoint and trial): 1.0 is the supervisor, a diverging policy tends to 0.
+
+The outcome is bimodal, so its mean hides how: an RC trial either never trains on region-2
+states and ends near the supervisor (like HC), or does and ends far below. The summary
+states both modes (quantiles, the share of trials in the low mode, Sarle's bimodality
+coefficient) and `pointmass_distribution.png` draws the per-trial final performance.
 """
 
 from __future__ import annotations
@@ -30,8 +35,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
 import numpy as np
 import scipy.linalg
+from scipy import stats
 
 from lfd_study.experiments.common import Advance, columns_mean_se, no_progress, spawn, write_csv
 from lfd_study.experiments.plotting import COLOURS, Curve, Panel, save_panels
@@ -284,8 +294,40 @@ class PointMassResult:
                 "trials_trained_on_region2": round(float(tainted.mean()), 4),
                 "final_mean_with_region2_data": _rounded_mean(final[tainted]),
                 "final_mean_without_region2_data": _rounded_mean(final[~tainted]),
+                "final_distribution": distribution(final),
             }
         return out
+
+
+#: Sarle's bimodality coefficient above 5/9 (its value for a uniform distribution)
+#: suggests two modes; a unimodal bell-shaped outcome is well below it.
+BIMODALITY_THRESHOLD = 5.0 / 9.0
+#: A final performance below this is the low mode (the supervisor scores 1.0).
+LOW_MODE_BELOW = 0.5
+
+
+def bimodality_coefficient(values: np.ndarray) -> float | None:
+    """Sarle's b = (g² + 1) / (κ + 3(n−1)²/((n−2)(n−3))), sample skewness g and excess
+    kurtosis κ (bias-corrected); None for fewer than 4 values or no spread."""
+    n = values.size
+    if n < 4 or float(np.ptp(values)) == 0.0:
+        return None
+    g = float(stats.skew(values, bias=False))
+    k = float(stats.kurtosis(values, bias=False))
+    return (g * g + 1.0) / (k + 3.0 * (n - 1) ** 2 / ((n - 2) * (n - 3)))
+
+
+def distribution(values: np.ndarray) -> dict[str, object]:
+    """Quantiles, the low mode's share and the bimodality coefficient of per-trial values."""
+    q = np.quantile(values, [0.1, 0.25, 0.5, 0.75, 0.9])
+    b = bimodality_coefficient(values)
+    return {
+        "quantiles_10_25_50_75_90": [round(float(v), 4) for v in q],
+        "low_mode_share": round(float(np.mean(values < LOW_MODE_BELOW)), 4),
+        "low_mode_below": LOW_MODE_BELOW,
+        "bimodality_coefficient": None if b is None else round(b, 4),
+        "bimodal": None if b is None else bool(b > BIMODALITY_THRESHOLD),
+    }
 
 
 def _rounded_mean(values: np.ndarray) -> float | None:
@@ -357,4 +399,49 @@ def write_outputs(result: PointMassResult, out: Path) -> dict[str, Path]:
         Panel("Evaluation rollouts entering region 2", "iteration", "fraction", visit),
     ]
     title = f"Point mass, {result.config.trials} trials (mean ± SE)"
-    return {"csv": csv_path, "png": save_panels(out / "pointmass.png", panels, title)}
+    return {
+        "csv": csv_path,
+        "png": save_panels(out / "pointmass.png", panels, title),
+        "distribution_png": distribution_figure(result, out / "pointmass_distribution.png"),
+    }
+
+
+def distribution_figure(result: PointMassResult, path: Path) -> Path:
+    """Per-trial final performance: HC vs RC, and RC split by whether it trained on
+    region-2 states — the two modes the mean averages over."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    bins = np.linspace(0.0, 1.05, 43)
+    fig, axes = plt.subplots(1, 2, figsize=(9.2, 3.8), sharey=True)
+    clip = {a: np.clip(result.performance[a][:, -1], 0.0, 1.05) for a in ("hc", "rc")}
+    for algorithm in ("hc", "rc"):
+        axes[0].hist(
+            clip[algorithm],
+            bins=bins,
+            alpha=0.6,
+            color=COLOURS[algorithm],
+            label=f"{algorithm.upper()} (median {np.median(clip[algorithm]):.3f})",
+        )
+    axes[0].set_title("Final performance per trial")
+    tainted = result.region2_pairs["rc"] > 0
+    axes[1].hist(
+        [clip["rc"][~tainted], clip["rc"][tainted]],
+        bins=bins,
+        stacked=True,
+        color=[COLOURS["rc"], "tab:red"],
+        label=[
+            f"RC, no region-2 data ({int((~tainted).sum())})",
+            f"RC, trained on region 2 ({int(tainted.sum())})",
+        ],
+    )
+    axes[1].set_title("RC by training data")
+    for ax in axes:
+        ax.axvline(1.0, color="grey", linestyle=":")
+        ax.set_xlabel("J(supervisor) / J(robot)")
+        ax.legend(fontsize="small")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("trials")
+    fig.suptitle(f"Point mass: distribution of the final outcome, {result.config.trials} trials")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
