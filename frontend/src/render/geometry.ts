@@ -3,6 +3,7 @@
  * table centimetres with y away from the robot; rotation 0 points the arm along +y and
  * positive rotation turns it counter-clockwise; pixels have y down from the far edge.
  */
+import type { components } from "../api/schema.js";
 
 export type Pt = [number, number];
 
@@ -47,10 +48,8 @@ export function rotationDirection(rotation: number): Pt {
   return [-Math.cos(rotation), -Math.sin(rotation)];
 }
 
-export interface Bounds {
-  rotation_deg: number;
-  extension_cm: number;
-}
+/** The control bounds in the paper's units (the server's `ControlBoundsOut`). */
+export type Bounds = components["schemas"]["ControlBoundsOut"];
 
 export function clamp1(x: number): number {
   return Number.isFinite(x) ? Math.max(-1, Math.min(1, x)) : 0;
