@@ -91,3 +91,30 @@ def test_null_run_gives_each_participant_their_teleop_noise_for_labels(
         assert theirs.relabel.sd == pytest.approx(ours.teleop.sd)
         assert theirs.relabel.lag_steps == ours.teleop.delay_steps
         assert ours.relabel.rotation_sd > 2 * ours.teleop.rotation_sd  # the real one differs
+
+
+@pytest.mark.slow
+def test_simulate_runs_each_seed_with_its_null_and_reads_a_calibration(tmp_path: Path) -> None:
+    """`simulate --seeds 2 --null --participants-model F`: two studies and two null
+    studies, recorded in the report; the participants are drawn from F's population."""
+    model = tmp_path / "participants.json"
+    model.write_text(json.dumps({"params": KNOWN.to_json()}))
+    db = f"sqlite:///{tmp_path / 'sim.sqlite3'}"
+    report = tmp_path / "report.json"
+    result = CliRunner().invoke(
+        app,
+        [
+            "simulate", "--protocol", str(PROTOCOLS / "laskey2017_consistency.yaml"),
+            "--participants", "1", "--db", db, "--backend", "feature_ridge", "--workers", "1",
+            "--drivers", "1", "--seeds", "2", "--null", "--participants-model", str(model),
+            "--report", str(report),
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    written = json.loads(report.read_text())
+    assert [r["seed"] for r in written["runs"]] == [0, 1]
+    ids = [r["study_id"] for r in written["runs"]] + [r["null_study_id"] for r in written["runs"]]
+    assert len(set(ids)) == 4
+    profile = ParticipantParams.from_json(written["participants"][0]["profile"])
+    assert profile.teleop.delay_steps == KNOWN.teleop.delay_steps  # drawn from the file
+    assert profile.relabel.rotation_sd == KNOWN.relabel.rotation_sd  # spread 0

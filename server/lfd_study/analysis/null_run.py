@@ -19,6 +19,7 @@ from pathlib import Path
 from lfd_study.analysis.compute import SuccessPoint
 from lfd_study.analysis.paired import PairedDifference
 from lfd_study.analysis.report_format import Cell, fmt, table_html, write_csv
+from lfd_study.analysis.statistics import summarize
 
 
 @dataclass(frozen=True)
@@ -144,3 +145,25 @@ def null_table(rows: Sequence[NullRow], out: Path) -> Path:
         "diff_minus_null_diff",
     ]
     return write_csv(out / "null_comparison.csv", header, cells)
+
+
+def seeds_lines(
+    studies: Sequence[Sequence[SuccessPoint]], nulls: Sequence[Sequence[SuccessPoint]] | None
+) -> list[str]:
+    """HC − RC per demonstration count over seeds (one study per seed): mean ± SE of the
+    seeds' gaps, and of their null runs' gaps when given — a simulated claim rests on the
+    spread over seeds, not on one draw of participants, states and training."""
+    lines = []
+    counts = sorted({p.n_demos for points in studies for p in points})
+    for n in counts:
+        gaps = [p.paired.difference.mean for points in studies for p in points if p.n_demos == n]
+        g = summarize(gaps)
+        line = f"{n:>4} demos, {g.n} seeds: gap {fmt(g.mean)} ± {fmt(g.sem)} (SE over seeds)"
+        if nulls is not None:
+            null_gaps = [
+                p.paired.difference.mean for points in nulls for p in points if p.n_demos == n
+            ]
+            z = summarize(null_gaps)
+            line += f"; null gap {fmt(z.mean)} ± {fmt(z.sem)}"
+        lines.append(line)
+    return lines

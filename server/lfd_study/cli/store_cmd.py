@@ -233,6 +233,9 @@ def register(app: typer.Typer) -> None:
         null: Annotated[
             bool, typer.Option("--null", help="also run the null study (identical noise) beside")
         ] = False,
+        seeds: Annotated[
+            int, typer.Option(min=1, max=20, help="studies with seeds SEED, SEED+1, …")
+        ] = 1,
     ) -> None:
         """Synthetic participants take part through the engine, with real training jobs."""
         from rich.console import Console
@@ -292,25 +295,20 @@ def register(app: typer.Typer) -> None:
             def jobs_progress(done: int, total: int, running: str) -> None:
                 bar.update(jobs_row, completed=done, total=total, phase=running)
 
-            result = simulate_study(
-                factory,
-                proto,
-                source,
-                n_participants=participants,
-                backend=backend,
-                drivers=drivers,
-                seed=seed,
-                progress=progress,
-                jobs_progress=jobs_progress,
-                population=population,
-            )
-            null_result = None
-            if null:  # the same participants and seed, identical noise in both conditions
-                null_result = simulate_study(
-                    factory, proto, source, n_participants=participants, backend=backend,
-                    drivers=drivers, seed=seed, progress=progress,
-                    jobs_progress=jobs_progress, population=population, null=True,
-                )  # fmt: skip
+            runs: list[tuple[Any, Any]] = []
+            for k in range(seeds):
+                common: dict[str, Any] = {
+                    "n_participants": participants, "backend": backend, "drivers": drivers,
+                    "seed": seed + k, "progress": progress, "jobs_progress": jobs_progress,
+                    "population": population,
+                }  # fmt: skip
+                run = simulate_study(factory, proto, source, **common)
+                # the null: the same participants and seed, identical noise in both conditions
+                null_run = (
+                    simulate_study(factory, proto, source, null=True, **common) if null else None
+                )
+                runs.append((run, null_run))
+            result, null_result = runs[0]
         wall = time.perf_counter() - started
         console.print(
             f"study {result.study_id}: {participants} participants in {wall:.0f} s; "
@@ -330,9 +328,15 @@ def register(app: typer.Typer) -> None:
                 ],
             )
         console.print(table)
-        if null_result is not None:
-            console.print(f"null run: study {null_result.study_id} (identical noise)")
-            for line in _null_lines(factory, result.study_id, null_result.study_id):
+        for run, null_run in runs:
+            if null_run is not None:
+                console.print(
+                    f"study {run.study_id}: null run study {null_run.study_id} (identical noise)"
+                )
+                for line in _null_lines(factory, run.study_id, null_run.study_id):
+                    console.print(line)
+        if seeds > 1:
+            for line in _seeds_lines(factory, runs):
                 console.print(line)
         if report is not None:
             report.parent.mkdir(parents=True, exist_ok=True)
@@ -346,6 +350,14 @@ def register(app: typer.Typer) -> None:
                         "success": result.success,
                         "null_study_id": None if null_result is None else null_result.study_id,
                         "null_success": None if null_result is None else null_result.success,
+                        "runs": [
+                            {
+                                "seed": seed + k,
+                                "study_id": run.study_id,
+                                "null_study_id": None if n is None else n.study_id,
+                            }
+                            for k, (run, n) in enumerate(runs)
+                        ],
                     },
                     indent=2,
                 )
@@ -386,3 +398,17 @@ def _null_lines(factory: sessionmaker[Session], study: int, null_study: int) -> 
         points = success_curve(load_analysis_input(session, study))
         null_points = success_curve(load_analysis_input(session, null_study))
     return null_lines(null_rows(points, null_points))
+
+
+def _seeds_lines(factory: sessionmaker[Session], runs: list[tuple[Any, Any]]) -> list[str]:
+    """Each simulated gap (and its null's) as mean ± SE over the seeds' studies."""
+    from lfd_study.analysis.compute import success_curve
+    from lfd_study.analysis.loader import load_analysis_input
+    from lfd_study.analysis.null_run import seeds_lines
+
+    with factory() as session:
+        studies = [success_curve(load_analysis_input(session, r.study_id)) for r, _ in runs]
+        nulls = None
+        if all(n is not None for _, n in runs):
+            nulls = [success_curve(load_analysis_input(session, n.study_id)) for _, n in runs]
+    return seeds_lines(studies, nulls)
