@@ -13,6 +13,7 @@ from lfd_study.api.services import AppServices, services_of
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant
+from lfd_study.study.enrolment import participant_for_token
 from lfd_study.study.errors import NotAuthenticated, NotFound
 
 
@@ -44,8 +45,6 @@ ServicesDep = Annotated[AppServices, Depends(get_services)]
 def get_current_participant(
     request: Request, session: SessionDep, settings: SettingsDep
 ) -> Participant:
-    from lfd_study.api.participant.service import participant_for_token
-
     token = request.cookies.get(settings.cookie_name)
     if not token:
         raise NotAuthenticated("open your participant link to continue", 401)

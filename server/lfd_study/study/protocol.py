@@ -196,26 +196,22 @@ class QuestionnairePhase(_Phase):
         out: list[ScaleItem] = []
         for item in self.items:
             if isinstance(item, NasaTlxItem):
-                out.extend(
-                    ScaleItem(
-                        i,
-                        text,
-                        "tlx",
-                        0,
-                        100,
-                        5,
-                        True,
-                        anchors=TLX_PERFORMANCE_ANCHORS if i == "tlx_performance" else TLX_ANCHORS,
-                    )
-                    for i, text in TLX_SUBSCALES
-                )
+                for i, text in TLX_SUBSCALES:
+                    ends = TLX_PERFORMANCE_ANCHORS if i == "tlx_performance" else TLX_ANCHORS
+                    out.append(ScaleItem(i, text, "tlx", 0, 100, 5, True, anchors=ends))
             elif isinstance(item, LikertItem):
                 out.append(
                     ScaleItem(
-                        item.id, item.text, "likert", item.min, item.max, 1, True,
+                        item.id,
+                        item.text,
+                        "likert",
+                        item.min,
+                        item.max,
+                        1,
+                        True,
                         anchors=item.anchors,
                     )
-                )  # fmt: skip
+                )
             else:
                 out.append(
                     ScaleItem(item.id, item.text, "text", 0, 0, 0, item.required, item.max_length)

@@ -18,6 +18,7 @@ its policy to train the others keep demonstrating; workers (threads here, or
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.db.engine import unit_of_work
+from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.models import Evaluation, Job, JobStatus, Participant, Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
@@ -62,6 +63,7 @@ from lfd_study.study.tasks import (
     get_current_task,
 )
 from lfd_study.study.teleop import decide_trajectory, finish_trajectory, start_trajectory
+from lfd_study.study.training.registry import load_backend
 from lfd_study.study.world import world_config
 from lfd_study.supervisors import ScriptedSupervisor
 from lfd_study.supervisors.participants import ParticipantParams, RelabelModel, TeleopModel
@@ -316,9 +318,6 @@ def _driver_main(
     timeout_s: float,
 ) -> None:
     """Entry point of a driver process: run some of the participants to the end."""
-    from lfd_study.db.engine import make_engine, make_session_factory
-    from lfd_study.study.training.registry import load_backend
-
     eng = make_engine(url)
     try:
         sim = Simulation(
@@ -342,8 +341,6 @@ def _run_in_processes(
     timeout_s: float,
 ) -> None:
     """Participants split over `drivers` processes; progress is read back from the database."""
-    import multiprocessing
-
     bind = factory.kw["bind"]
     url = bind.url.render_as_string(hide_password=False)
     context = multiprocessing.get_context("spawn")
@@ -433,8 +430,6 @@ def simulate_study(
             progress=progress, jobs_progress=jobs_progress, timeout_s=timeout_s,
         )  # fmt: skip
     else:
-        from lfd_study.study.training.registry import load_backend
-
         sim = Simulation(
             factory,
             runtime or SimRuntime(load_backend(backend)),

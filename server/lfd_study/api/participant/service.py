@@ -47,7 +47,7 @@ from lfd_study.db.models import Participant
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
-from lfd_study.study import enrolment, labelling, tasks
+from lfd_study.study import labelling, tasks
 from lfd_study.study.consent import give_consent
 from lfd_study.study.errors import Conflict, WrongPhase
 from lfd_study.study.kernel.trajectories import owned_trajectory
@@ -78,10 +78,6 @@ STOPPED_TEXT = {
     "withdrawn": "Your participation has ended. Thank you.",
 }
 DONE_TEXT = "You have completed the study. Thank you for your time!"
-
-
-def participant_for_token(session: Session, token: str) -> Participant:
-    return enrolment.participant_for_token(session, token)
 
 
 # ---------------------------------------------------------------------------------- state

@@ -25,6 +25,7 @@ from lfd_study.api.participant.schemas import (
     TeleopDecisionIn,
     WatchOut,
 )
+from lfd_study.study.enrolment import participant_for_token
 
 ERRORS: dict[int | str, dict[str, object]] = {
     code: {"model": ErrorBody} for code in (401, 403, 404, 409, 422)
@@ -48,7 +49,7 @@ def open_link(
     token: str, request: Request, session: SessionDep, settings: SettingsDep
 ) -> RedirectResponse:
     """Exchange a participant link's token for an HttpOnly cookie and drop it from the URL."""
-    service.participant_for_token(session, token)  # 404 for unknown links; nothing is set
+    participant_for_token(session, token)  # 404 for unknown links; nothing is set
     response = RedirectResponse("/app/", status_code=303)
     response.set_cookie(
         settings.cookie_name,
