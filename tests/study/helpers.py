@@ -5,11 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 from tests.conftest import PROTOCOLS
 
 from lfd_study.db import unit_of_work
+from lfd_study.db.models import Label, Step, Trajectory
 from lfd_study.study.enrolment import Enrolment, create_study, enrol
+from lfd_study.study.kernel.steps import StepIn
 from lfd_study.study.protocol import Protocol, load_protocol
 from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
@@ -18,6 +21,21 @@ from lfd_study.study.training.backends import FeatureRidgeBackend
 from lfd_study.supervisors.participants import ParticipantParams
 
 TEST_PROTOCOLS = Path(__file__).with_name("protocols")
+#: A minimal scene as a stored step's state (the store checks JSON, not physics).
+STATE = {"step": 0, "robot": {"rotation": 0.0}, "objects": []}
+
+
+def store_counts(s: Session) -> tuple[int, int, int]:
+    """Steps, labels and trajectories stored: unchanged after any refused write."""
+    return (
+        s.scalar(select(func.count()).select_from(Step)) or 0,
+        s.scalar(select(func.count()).select_from(Label)) or 0,
+        s.scalar(select(func.count()).select_from(Trajectory)) or 0,
+    )
+
+
+def step_in(t: int, rot: float = 0.1, ext: float = -0.2, state: dict | None = None) -> StepIn:  # type: ignore[type-arg]
+    return StepIn(t=t, state=state or {**STATE, "step": t}, control=(rot, ext))
 
 
 def protocol_path(name: str) -> Path:

@@ -48,7 +48,7 @@ from lfd_study.study.protocol import (
     TrainEvaluatePhase,
     WatchRobotPhase,
 )
-from lfd_study.study.training.policies import evaluation_complete
+from lfd_study.study.training.jobs import evaluation_complete
 from lfd_study.study.training.requests import request_training
 
 

@@ -31,7 +31,7 @@ from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.progress import on_evaluations_recorded
 from lfd_study.study.protocol import Settings
 from lfd_study.study.training.backends import DemoTrajectory, LearningBackend, TrainProgress
-from lfd_study.study.training.policies import after_policies, create_policies
+from lfd_study.study.training.jobs import after_policies, create_policies
 from lfd_study.study.training.queue import (
     DEFAULT_LEASE_S,
     ClaimedJob,

@@ -9,7 +9,7 @@ The worker heartbeats while it runs; a job whose lease expired (the worker was k
 hung) is claimed again with the attempt number incremented. Every write a worker makes
 about its job (progress, completion, failure) is fenced by ``(lease_owner, attempts)``: a
 worker that lost its lease can neither report the job done nor overwrite the retry.
-Results (policy rows, evaluation rows, :mod:`lfd_study.study.training.policies`) are
+Results (policy rows, evaluation rows, :mod:`lfd_study.study.training.jobs`) are
 written in the same transaction as the fenced completion, so a job is done exactly when
 its results exist.
 

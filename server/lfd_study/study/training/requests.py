@@ -31,7 +31,7 @@ from lfd_study.study.kernel.context import (
 from lfd_study.study.protocol import (
     CONDITIONS,
 )
-from lfd_study.study.training.policies import enqueue_training
+from lfd_study.study.training.jobs import enqueue_training
 
 
 def dataset_for(

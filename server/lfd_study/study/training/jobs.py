@@ -1,4 +1,5 @@
-"""Policy rows and the jobs that make them: training per dataset, evaluation per weights file.
+"""Training and evaluation jobs: enqueued per dataset and per weights file, and the policy
+and evaluation rows they produce.
 
 Identical datasets share one training job and identical weights one evaluation job (the
 dedupe keys below); a condition that asks for a dataset already trained gets policy rows
