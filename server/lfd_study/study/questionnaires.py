@@ -1,8 +1,8 @@
 """Questionnaires: a whole page of answers stored at once, validated against the protocol.
 
-The items the browser shows (:func:`question_items`) and the validation of answers read the
-same protocol items, so every limit the protocol sets (scale, step, text length) is the
-one the browser enforces and the one the server checks.
+The items the browser shows (a questionnaire task's ``ScaleItem``s) and the validation of
+answers read the same protocol items, so every limit the protocol sets (scale, step, text
+length) is the one the browser enforces and the one the server checks.
 """
 
 from __future__ import annotations
