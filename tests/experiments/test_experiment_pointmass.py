@@ -75,6 +75,10 @@ def test_bimodality_coefficient_matches_its_formula_and_separates_shapes() -> No
         expected = (g * g + 1) / (k + 3 * (n - 1) ** 2 / ((n - 2) * (n - 3)))
         assert pm.bimodality_coefficient(values) == pytest.approx(expected)
     assert pm.distribution(bell)["bimodal"] is False
+    # Skewed with a few outliers: Sarle's b is high, but 1 % is not a mode.
+    outliers = np.concatenate([rng.normal(0.98, 0.01, 396), [0.01, 0.02, 0.03, 0.02]])
+    assert pm.bimodality_coefficient(outliers) > pm.BIMODALITY_THRESHOLD  # type: ignore[operator]
+    assert pm.distribution(outliers)["bimodal"] is False
     shape = pm.distribution(two)
     assert shape["bimodal"] is True
     assert shape["low_mode_share"] == pytest.approx(np.mean(two < 0.5))
@@ -94,6 +98,9 @@ def test_summary_states_the_distribution_and_the_figure_draws_it(tmp_path: Path)
     assert spread["quantiles_10_25_50_75_90"][2] == pytest.approx(np.median(final), abs=1e-4)
     assert spread["low_mode_share"] == pytest.approx(np.mean(final < 0.5), abs=1e-4)
     assert spread["bimodal"] is True
+    hc = summary["hc"]
+    assert isinstance(hc, dict)
+    assert hc["final_distribution"]["bimodal"] is False
     paths = pm.write_outputs(result, tmp_path)
     assert paths["distribution_png"] == tmp_path / "pointmass_distribution.png"
     assert paths["distribution_png"].stat().st_size > 10_000

@@ -300,10 +300,13 @@ class PointMassResult:
 
 
 #: Sarle's bimodality coefficient above 5/9 (its value for a uniform distribution)
-#: suggests two modes; a unimodal bell-shaped outcome is well below it.
+#: suggests two modes; a unimodal bell-shaped outcome is well below it. It also flags a
+#: strongly skewed outcome with a few outliers (HC here: 2 of 200 trials below 0.5 give
+#: b ≈ 0.88), so the verdict also asks each mode to hold `MIN_MODE_SHARE` of the trials.
 BIMODALITY_THRESHOLD = 5.0 / 9.0
 #: A final performance below this is the low mode (the supervisor scores 1.0).
 LOW_MODE_BELOW = 0.5
+MIN_MODE_SHARE = 0.05
 
 
 def bimodality_coefficient(values: np.ndarray) -> float | None:
@@ -321,12 +324,14 @@ def distribution(values: np.ndarray) -> dict[str, object]:
     """Quantiles, the low mode's share and the bimodality coefficient of per-trial values."""
     q = np.quantile(values, [0.1, 0.25, 0.5, 0.75, 0.9])
     b = bimodality_coefficient(values)
+    low = float(np.mean(values < LOW_MODE_BELOW))
+    both_held = MIN_MODE_SHARE <= low <= 1.0 - MIN_MODE_SHARE
     return {
         "quantiles_10_25_50_75_90": [round(float(v), 4) for v in q],
-        "low_mode_share": round(float(np.mean(values < LOW_MODE_BELOW)), 4),
+        "low_mode_share": round(low, 4),
         "low_mode_below": LOW_MODE_BELOW,
         "bimodality_coefficient": None if b is None else round(b, 4),
-        "bimodal": None if b is None else bool(b > BIMODALITY_THRESHOLD),
+        "bimodal": None if b is None else bool(b > BIMODALITY_THRESHOLD and both_held),
     }
 
 
