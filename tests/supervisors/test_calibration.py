@@ -81,9 +81,12 @@ def test_censoring_is_what_keeps_the_clipped_axis_unbiased(config: WorldConfig) 
 
 @pytest.mark.slow
 def test_defaults_reproduce_the_papers_consistency_pair(config: WorldConfig) -> None:
-    """12 simulated participants × 8 demonstrations (~3 300 frames, so the estimate's own
-    SD is ~0.02–0.03), pooled as the paper pooled its 5 × 5: within ±0.05 of 0.60 / 0.22."""
-    data = _study(config, ParticipantParams(), people=12, each=8, seed=3)
+    """16 simulated participants × 12 demonstrations (~6 600 frames), pooled as the paper
+    pooled its 5 × 5: within ±0.05 of 0.60 / 0.22. One study of 12 × 8 (~3 300 frames)
+    varied by SD ≈ 0.035 in translation between seeds (0.17–0.25), because the extension
+    correlation rests on the few frames where the supervisor does not push at full speed;
+    twice the frames keep ±0.05 at about 2 SD of the estimate instead of 1.4."""
+    data = _study(config, ParticipantParams(), people=16, each=12, seed=3)
     rotation, translation = consistency_pearson(data)
     assert rotation == pytest.approx(0.60, abs=0.05)
     assert translation == pytest.approx(0.22, abs=0.05)

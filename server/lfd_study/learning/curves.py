@@ -88,7 +88,7 @@ def make_supervisor(kind: str, config: WorldConfig) -> Supervisor:
 
 def make_noise(spec: str, rng: np.random.Generator) -> LabelNoise | None:
     """`none`, `gaussian:STD`, `axes:ROT_SD,EXT_SD` (per-axis, e.g. the calibrated
-    participants' `axes:0.1,0.1` teleoperation and `axes:0.42,1.05` labels), `random:P` or
+    participants' `axes:0.1,0.1` teleoperation and `axes:0.42,0.9` labels), `random:P` or
     `retro:ANGLE_RAD,SHRINK,MISSING_P`."""
     kind, _, args = spec.strip().partition(":")
     try:

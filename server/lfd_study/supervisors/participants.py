@@ -87,7 +87,7 @@ class RelabelParams:
     and the probability of an unlabelled frame."""
 
     rotation_sd: float = 0.42
-    extension_sd: float = 1.05
+    extension_sd: float = 0.9
     contact_gain: float = 1.0
     lag_steps: int = 2
     missing_p: float = 0.0
