@@ -8,4 +8,6 @@ export interface AppContext {
   refresh(): Promise<void>;
   /** Show an error without losing the page. */
   error(err: unknown): void;
+  /** The participant's code (drafts kept in this browser are keyed by it). */
+  participant(): string;
 }

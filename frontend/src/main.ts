@@ -1,7 +1,9 @@
 /**
  * The participant app. The server owns the participant's place: on every load (a refresh,
  * a reopened tab, any URL under /app/) the app asks `/api/participant/state` and renders
- * exactly that page; every action returns the next state.
+ * exactly that page; every action returns the next state. A page the browser brings back
+ * (Back/Forward from its cache, a tab shown or focused again) asks again, and is replaced
+ * only if the server's step moved on meanwhile (so a running demonstration is left alone).
  */
 import "./style.css";
 import { api, ApiError, type ParticipantState } from "./api/client.js";
@@ -19,6 +21,23 @@ const progress = document.getElementById("progress") as HTMLElement;
 let current: Disposable | null = null;
 let currentKey = "";
 let renders = 0;
+let code = "";
+
+const NOUNS: Partial<Record<ParticipantState["task"]["kind"], string>> = {
+  teleop: "demonstration",
+  review: "demonstration",
+  label: "rollout",
+  watch_robot: "robot run",
+};
+
+/** "part 7 of 12 · demonstration 12 of 40": the phase, and the place within a long one. */
+function whereIn(s: ParticipantState): string {
+  const part = `part ${s.phase_index + 1} of ${s.n_phases}`;
+  const t = s.task;
+  const noun = NOUNS[t.kind];
+  if (noun === undefined || !("n" in t) || !("done" in t) || t.n <= 1) return part;
+  return `${part} · ${noun} ${Math.min(t.done + 1, t.n)} of ${t.n}`;
+}
 
 function keyOf(s: ParticipantState): string {
   const t = s.task;
@@ -28,6 +47,7 @@ function keyOf(s: ParticipantState): string {
 const ctx: AppContext = {
   show(state) {
     const key = keyOf(state);
+    code = state.code;
     // Waiting screens update in place; anything else is a new page.
     if (key === currentKey && state.task.kind === "waiting" && current !== null) return;
     current?.dispose();
@@ -36,8 +56,7 @@ const ctx: AppContext = {
     // Pages publish their state as data attributes (tests read them); start each page clean.
     for (const k of Object.keys(root.dataset)) delete root.dataset[k];
     const t = state.task;
-    progress.textContent =
-      t.kind === "done" ? `Participant ${state.code}` : `Participant ${state.code} · step ${state.phase_index + 1} of ${state.n_phases}`;
+    progress.textContent = t.kind === "done" ? `Participant ${state.code}` : `Participant ${state.code} · ${whereIn(state)}`;
     document.title = `${t.title || "Teach the robot"} — lfd-study`;
     switch (t.kind) {
       case "consent":
@@ -81,6 +100,7 @@ const ctx: AppContext = {
       ctx.error(err);
     }
   },
+  participant: () => code,
   error(err) {
     const message =
       err instanceof ApiError
@@ -101,5 +121,30 @@ const ctx: AppContext = {
     if (err instanceof ApiError && err.status === 409) void ctx.refresh();
   },
 };
+
+/** Re-render only if the server's current step differs from the page shown. */
+async function resync(): Promise<void> {
+  const before = renders;
+  try {
+    const s = await api.state();
+    // A page rendered meanwhile (an action's answer) is newer than this reading.
+    if (renders === before && keyOf(s) !== currentKey) ctx.show(s);
+  } catch (err) {
+    ctx.error(err);
+  }
+}
+
+window.addEventListener("pageshow", (e) => {
+  // A fresh load runs refresh() below; a page restored from the back/forward cache kept
+  // its old DOM and must ask where the participant is now.
+  if (e.persisted) {
+    document.body.dataset["restored"] = String(Number(document.body.dataset["restored"] ?? 0) + 1);
+    void resync();
+  }
+});
+window.addEventListener("focus", () => void resync());
+document.addEventListener("visibilitychange", () => {
+  if (document.visibilityState === "visible") void resync();
+});
 
 void ctx.refresh();

@@ -119,6 +119,9 @@ const KEYS_ROT_NEG = new Set(["ArrowRight", "d", "D"]);
 const KEYS_EXT_POS = new Set(["ArrowUp", "w", "W"]);
 const KEYS_EXT_NEG = new Set(["ArrowDown", "s", "S"]);
 
+/** The one description of the keys above, shown by the controller check and the panel. */
+export const KEYBOARD_HINT = "Keyboard: ← → (or A D) rotate the arm, ↑ ↓ (or W S) extend and retract it.";
+
 export const KEYBOARD_MAPPING: InputMapping = {
   rotation: "ArrowLeft/ArrowRight,A/D",
   extension: "ArrowUp/ArrowDown,W/S",

@@ -8,6 +8,7 @@ import {
   DEFAULT_GAMEPAD_MAPPING,
   GamepadSource,
   type InputSource,
+  KEYBOARD_HINT,
   type KeyboardSource,
 } from "../input/source.js";
 import type { InputMapping } from "../protocol/teleop.js";
@@ -177,7 +178,7 @@ export function deviceCheck(
     checks,
     mappingBox,
     h("div", { class: "actions" }, done, useKeys),
-    h("p", { class: "muted" }, "Keyboard: ← → (or A D) rotate, ↑ ↓ (or W S) extend and retract."),
+    h("p", { class: "muted" }, KEYBOARD_HINT),
   );
   useKeys.focus();
   return stop;

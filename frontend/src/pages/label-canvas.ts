@@ -1,7 +1,8 @@
 /**
  * The labelling canvas: the participant drags a correction from the gripper — extension
  * along the arm, rotation across it — or, keyboard only, nudges it with the arrow keys and
- * saves it with Enter. Drawn over the rollout: the executed control (where the protocol
+ * saves it with Enter, and H holds it (the keyboard's equivalent of holding a drag while the
+ * replay plays: every frame shown gets it until H is pressed again). Drawn over the rollout: the executed control (where the protocol
  * shows it), the label held or stored for the shown frame, the ghost of where that label
  * would put the gripper after one step, and the square of full-bound corrections.
  */
@@ -35,14 +36,17 @@ export interface LabelCanvasHooks {
   frame(): number;
   /** The label stored for frame `i`, if any. */
   stored(i: number): Control | null;
-  /** A correction was given for the shown frame (a drag released, Enter pressed). */
-  commit(u: Control): void;
+  /** A correction was given for the shown frame (a drag released, Enter pressed, H held);
+   * null: the keyboard hold was released (nothing to store, only to redraw). */
+  commit(u: Control | null): void;
 }
 
 export class LabelCanvas {
   /** The correction being dragged (normalised), held while frames pass during playback. */
   drag: Control | null = null;
   private keyLabel: Control | null = null;
+  /** The correction held from the keyboard (H), applied to every frame shown. */
+  private hold: Control | null = null;
 
   constructor(
     private readonly stack: CanvasStack,
@@ -74,6 +78,15 @@ export class LabelCanvas {
     stack.overlayPainter = (g, view) => this.paint(g, view);
   }
 
+  /** The correction held now (a drag or a keyboard hold): frames passed get it. */
+  held(): Control | null {
+    return this.drag ?? this.hold;
+  }
+
+  holding(): boolean {
+    return this.hold !== null;
+  }
+
   private arm(): Arm | null {
     return this.rollout.frames[this.hooks.frame()]?.arm ?? null;
   }
@@ -91,12 +104,30 @@ export class LabelCanvas {
 
   private key(e: KeyboardEvent): void {
     if (this.arm() === null) return;
-    const base = this.keyLabel ?? this.hooks.stored(this.hooks.frame()) ?? [0, 0];
+    const base = this.hold ?? this.keyLabel ?? this.hooks.stored(this.hooks.frame()) ?? [0, 0];
     const delta = KEY_DELTAS[e.key];
     if (delta !== undefined) {
-      this.keyLabel = [clamp1(base[0] + delta[0]), clamp1(base[1] + delta[1])];
+      const u: Control = [clamp1(base[0] + delta[0]), clamp1(base[1] + delta[1])];
       e.preventDefault();
-      this.stack.refreshOverlay();
+      if (this.hold !== null) {
+        this.hold = u;
+        this.hooks.commit(u);
+      } else {
+        this.keyLabel = u;
+        this.stack.refreshOverlay();
+      }
+    } else if (e.key === "h" || e.key === "H") {
+      e.preventDefault();
+      if (this.hold !== null) {
+        this.hold = null;
+        this.hooks.commit(null);
+      } else {
+        this.hold = this.keyLabel ?? this.hooks.stored(this.hooks.frame());
+        this.keyLabel = null;
+        // Nothing to hold yet: a nudge with the arrows starts the held label.
+        this.hold ??= [0, 0];
+        this.hooks.commit(this.hold);
+      }
     } else if (e.key === "Enter" && this.keyLabel !== null) {
       const u = this.keyLabel;
       this.keyLabel = null;
@@ -109,7 +140,7 @@ export class LabelCanvas {
     const arm = this.arm();
     if (arm === null) return;
     const index = this.hooks.frame();
-    const shown = this.drag ?? this.keyLabel ?? this.hooks.stored(index);
+    const shown = this.drag ?? this.hold ?? this.keyLabel ?? this.hooks.stored(index);
     if (this.rollout.show_executed) {
       const ex = this.rollout.executed[index];
       if (ex !== undefined) drawControl(g, view, arm, ex, { color: "rgba(80,80,90,0.55)", width: 2, head: true });
@@ -121,7 +152,7 @@ export class LabelCanvas {
       return;
     }
     this.paintGhost(g, view, arm, shown);
-    const active = this.drag !== null || this.keyLabel !== null;
+    const active = this.drag !== null || this.hold !== null || this.keyLabel !== null;
     drawControl(g, view, arm, shown, { color: active ? "#f57c00" : "#1565c0", width: 4, head: true });
     // The bound: a full-scale correction lies on this square (each component clamped).
     g.strokeStyle = "rgba(21,101,192,0.35)";

@@ -2,12 +2,19 @@ import { api, type TaskOf } from "../api/client.js";
 import { h, type Disposable } from "../dom.js";
 import type { AppContext } from "../context.js";
 
-/** Likert items as radio groups, NASA-TLX as 0–100 sliders in steps of 5 (must be moved). */
+/**
+ * Likert items as radio groups, NASA-TLX as 0–100 sliders in steps of 5 (must be moved; an
+ * unmoved one reads "not answered" to a screen reader, not its midpoint). Answers are kept
+ * as a draft in this browser's local storage while the form is open, so a reload or a
+ * closed tab loses nothing; the draft goes once the server has the answers.
+ */
 export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">, ctx: AppContext): Disposable {
-  const values = new Map<string, number | string>();
+  const draft = questionnaireDraft(ctx.participant(), t.phase_index);
+  const values = draft.load();
   const submit = h("button", { type: "submit", class: "primary", text: "Submit answers" });
   const missing = h("p", { class: "muted", "aria-live": "polite" });
   const update = (): void => {
+    draft.save(values);
     const left = t.items.filter((i) => i.required && !values.has(i.id)).length;
     submit.disabled = left > 0;
     missing.textContent = left > 0 ? `${left} question${left === 1 ? "" : "s"} left to answer.` : "";
@@ -17,7 +24,7 @@ export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">,
     if (item.type === "likert") {
       const options: HTMLElement[] = [];
       for (let v = item.min; v <= item.max; v += item.step || 1) {
-        const input = h("input", { type: "radio", name, value: v, id: `${name}_${v}` });
+        const input = h("input", { type: "radio", name, value: v, id: `${name}_${v}`, checked: values.get(item.id) === v });
         input.addEventListener("change", () => {
           values.set(item.id, v);
           update();
@@ -38,20 +45,24 @@ export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">,
       );
     }
     if (item.type === "tlx") {
-      const out = h("output", { for: name, class: "tlx-value" }, "not answered");
+      const kept = values.get(item.id);
+      const answered = typeof kept === "number";
+      const out = h("output", { for: name, class: "tlx-value" }, answered ? String(kept) : "not answered");
       const input = h("input", {
         type: "range",
         id: name,
         min: item.min,
         max: item.max,
         step: item.step,
-        value: (item.min + item.max) / 2,
-        class: "unanswered",
+        value: answered ? kept : (item.min + item.max) / 2,
+        class: answered ? undefined : "unanswered",
+        "aria-valuetext": answered ? undefined : "not answered",
       });
       const set = (): void => {
         const v = Number(input.value);
         values.set(item.id, v);
         input.classList.remove("unanswered");
+        input.removeAttribute("aria-valuetext");
         out.textContent = String(v);
         update();
       };
@@ -72,6 +83,8 @@ export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">,
       );
     }
     const area = h("textarea", { id: name, rows: 3, maxlength: item.max_length });
+    const text = values.get(item.id);
+    if (typeof text === "string") area.value = text;
     area.addEventListener("input", () => {
       if (area.value.trim()) values.set(item.id, area.value);
       else values.delete(item.id);
@@ -87,7 +100,10 @@ export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">,
       typeof v === "number" ? { item_id, value: v } : { item_id, text: v },
     );
     api.questionnaire({ phase_index: t.phase_index, answers }).then(
-      (s) => ctx.show(s),
+      (s) => {
+        draft.clear();
+        ctx.show(s);
+      },
       (err) => {
         update();
         ctx.error(err);
@@ -97,4 +113,43 @@ export function questionnairePage(root: HTMLElement, t: TaskOf<"questionnaire">,
   root.append(form);
   update();
   return { dispose() {} };
+}
+
+/** A questionnaire's unsent answers in local storage, keyed by participant and phase. */
+function questionnaireDraft(
+  code: string,
+  phase: number,
+): { load(): Map<string, number | string>; save(v: Map<string, number | string>): void; clear(): void } {
+  const key = `lfd.draft.questionnaire.${code}.${phase}`;
+  const store = ((): Storage | null => {
+    try {
+      return window.localStorage;
+    } catch {
+      return null;
+    }
+  })();
+  return {
+    load() {
+      try {
+        const raw: unknown = JSON.parse(store?.getItem(key) ?? "{}");
+        const out = new Map<string, number | string>();
+        if (raw !== null && typeof raw === "object") {
+          for (const [k, v] of Object.entries(raw)) if (typeof v === "number" || typeof v === "string") out.set(k, v);
+        }
+        return out;
+      } catch {
+        return new Map();
+      }
+    },
+    save(v) {
+      try {
+        store?.setItem(key, JSON.stringify(Object.fromEntries(v)));
+      } catch {
+        // A full or disabled storage only loses the draft, never the form.
+      }
+    },
+    clear() {
+      store?.removeItem(key);
+    },
+  };
 }

@@ -1,12 +1,13 @@
 /**
- * One teleoperation episode over the WebSocket: the side panel's HUD (step, saved-up-to,
- * latency, connection), the begin/resume button, and the canvas with the held command
- * drawn over the scene. The canvas outlives an episode (changing the controller keeps it).
+ * One teleoperation episode over the WebSocket: the side panel's status in the
+ * participant's words (time left, whether moves are being saved, the connection), the
+ * begin/resume button, and the canvas with the held command drawn over the scene, with a
+ * legend for every mark. The canvas outlives an episode (changing the controller keeps it).
  */
 import type { TaskOf } from "../api/client.js";
 import type { AppContext } from "../context.js";
 import { h } from "../dom.js";
-import type { InputSample, InputSource } from "../input/source.js";
+import { KEYBOARD_HINT, type InputSample, type InputSource } from "../input/source.js";
 import { SUBPROTOCOL, type EpisodeMessage, type Frame, type SceneSpec } from "../protocol/teleop.js";
 import { drawControl } from "../render/arrows.js";
 import { CanvasStack, canvasSize } from "../render/canvas-stack.js";
@@ -28,6 +29,11 @@ export class TeleopCanvas {
       this.stack.overlayPainter = (g, view) => this.paintCommand(g, view);
       this.layout.prepend(this.stack.el);
     } else this.stack.setScene(scene);
+  }
+
+  /** Move keyboard focus onto the scene (the keys drive the arm wherever focus is). */
+  focus(): void {
+    this.stack?.overlay.focus({ preventScroll: true });
   }
 
   showFrame(f: Frame): void {
@@ -99,23 +105,33 @@ export function runEpisode(e: EpisodeSetup): () => void {
   const deviceLine = h(
     "p",
     { class: "muted" },
-    e.source.device === "gamepad" ? `Gamepad · ${describeMapping(e.source.mapping())}` : "Keyboard: ← → rotate, ↑ ↓ extend / retract",
+    e.source.device === "gamepad" ? `Gamepad · ${describeMapping(e.source.mapping())}` : KEYBOARD_HINT,
+  );
+  const legend = h(
+    "ul",
+    { class: "legend", id: "teleop-legend" },
+    h("li", {}, h("span", { class: "swatch square", "aria-hidden": "true" }), "dark square (bottom right): your controller; the yellow dot is where you hold it"),
+    h("li", {}, h("span", { class: "swatch blue-arrow", "aria-hidden": "true" }), "blue arrow at the gripper: the move you are commanding"),
+    h("li", {}, "small picture (bottom left): what the robot's camera sees"),
   );
   const change = h("button", { type: "button", class: "link", text: "Change controller" });
   change.addEventListener("click", e.changeController);
-  e.panel.replaceChildren(e.heading, deviceLine, change, info, conn, h("div", { class: "actions" }, begin));
+  e.panel.replaceChildren(e.heading, deviceLine, change, legend, info, conn, h("div", { class: "actions" }, begin));
   begin.focus();
   let step = t.resume_t ?? 0;
   let acked = -1;
   let rtt: number | null = null;
+  const seconds = (steps: number): string => `${Math.max(0, steps / t.rate_hz).toFixed(1)} s`;
   const hud = (): void => {
+    // In the participant's words: time, not steps; saved or not, not a step index; a
+    // connection that is fine or slow, not milliseconds (the data attributes keep numbers).
     info.replaceChildren(
-      h("dt", {}, "Step"),
-      h("dd", { id: "step" }, `${step} / ${t.horizon}`),
-      h("dt", {}, "Saved up to"),
-      h("dd", { id: "acked" }, acked < 0 ? "—" : `step ${acked}`),
-      h("dt", {}, "Latency"),
-      h("dd", {}, rtt === null ? "—" : `${rtt.toFixed(0)} ms`),
+      h("dt", {}, "Time left"),
+      h("dd", { id: "step" }, seconds(t.horizon - step)),
+      h("dt", {}, "Your moves"),
+      h("dd", { id: "acked" }, acked < 0 ? "not started" : step - acked > 3 ? "saving…" : "saved"),
+      h("dt", {}, "Connection"),
+      h("dd", {}, rtt === null ? "—" : rtt < 150 ? "good" : "slow (the robot may lag)"),
     );
   };
   hud();
@@ -125,6 +141,8 @@ export function runEpisode(e: EpisodeSetup): () => void {
     episode: (ep: EpisodeMessage) => {
       step = ep.t;
       e.canvas.setScene(ep.scene);
+      // Focus goes to the scene before the button it was on disappears (not to the body).
+      if (document.activeElement === begin || document.activeElement === document.body) e.canvas.focus();
       begin.remove();
       data["episode"] = String(ep.trajectory_id);
       data["episodeStart"] = String(ep.t);

@@ -16,7 +16,7 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
   root.append(layout);
   const heading = h("h1", {}, `${t.title} — ${Math.min(t.done + 1, t.n)} of ${t.n}`);
   const outcome = (success: boolean, canRedo: boolean, trajectoryId: number): void =>
-    showOutcome(panel, heading, { success, canRedo, trajectoryId, phaseIndex: t.phase_index }, ctx);
+    showOutcome(panel, heading, { success, canRedo, trajectoryId, phaseIndex: t.phase_index, redoRule: redoRule(t, success) }, ctx);
 
   if (t.kind === "review") {
     outcome(t.success, t.can_redo, t.trajectory_id);
@@ -54,6 +54,17 @@ interface Outcome {
   canRedo: boolean;
   trajectoryId: number;
   phaseIndex: number;
+  /** Why there is no redo, when there is none (shown beside "Continue"). */
+  redoRule: string;
+}
+
+/** The reason only "Continue" is offered, in the participant's words. */
+function redoRule(t: TaskOf<"teleop"> | TaskOf<"review">, success: boolean): string {
+  if (success) return "";
+  if (t.kind === "teleop" && !t.allow_redo) return "This part keeps every demonstration as it is, so there is no redo.";
+  if (t.kind === "teleop")
+    return `Each demonstration can be tried at most ${t.max_attempts} time${t.max_attempts === 1 ? "" : "s"}; this was the last try, so it is kept as it is.`;
+  return "The tries allowed for this demonstration are used up, so it is kept as it is.";
 }
 
 /** The episode's result; with a redo allowed, the participant decides to redo or keep it. */
@@ -85,6 +96,7 @@ function showOutcome(panel: HTMLElement, heading: HTMLElement, o: Outcome, ctx: 
     buttons.push(next);
     next.addEventListener("click", () => void ctx.refresh());
   }
-  panel.replaceChildren(heading, result, h("div", { class: "actions" }, ...buttons));
+  const why = !o.canRedo && o.redoRule !== "" ? h("p", { class: "muted", id: "redo-rule" }, o.redoRule) : null;
+  panel.replaceChildren(heading, result, ...(why === null ? [] : [why]), h("div", { class: "actions" }, ...buttons));
   buttons[0]?.focus();
 }

@@ -5,7 +5,10 @@ import { CanvasStack, canvasSize } from "../render/canvas-stack.js";
 
 /** The trained robot performs the task once; the participant may replay it, then continues. */
 export function watchPage(root: HTMLElement, t: TaskOf<"watch_robot">, ctx: AppContext): Disposable {
-  const status = h("p", { class: "muted", "aria-live": "polite" }, "Preparing the robot…");
+  // Announced: the start and the end of the run, not every step (the step counter beside it
+  // is silent).
+  const status = h("p", { class: "muted", "aria-live": "polite", id: "watch-status" }, "Preparing the robot…");
+  const counter = h("p", { class: "muted", id: "watch-step", "aria-hidden": "true" });
   const again = h("button", { type: "button", disabled: true, text: "Watch again" });
   const go = h("button", { type: "button", class: "primary", disabled: true, text: "Continue" });
   const panel = h(
@@ -14,6 +17,7 @@ export function watchPage(root: HTMLElement, t: TaskOf<"watch_robot">, ctx: AppC
     h("h1", {}, t.title || "Watch the robot"),
     h("p", {}, "This is what a successful singulation looks like: one object ends up at least 10 cm from all others (a green ring appears)."),
     status,
+    counter,
     h("div", { class: "actions" }, again, go),
   );
   const layout = h("div", { class: "layout" }, panel);
@@ -28,6 +32,7 @@ export function watchPage(root: HTMLElement, t: TaskOf<"watch_robot">, ctx: AppC
       const play = (): void => {
         let i = 0;
         again.disabled = true;
+        status.textContent = "The robot is working…";
         if (timer !== null) clearInterval(timer);
         timer = setInterval(() => {
           const f = w.frames[i];
@@ -40,7 +45,7 @@ export function watchPage(root: HTMLElement, t: TaskOf<"watch_robot">, ctx: AppC
             return;
           }
           s.show(f);
-          status.textContent = `Step ${i} of ${w.frames.length - 1}`;
+          counter.textContent = `${(i / w.rate_hz).toFixed(1)} s of ${((w.frames.length - 1) / w.rate_hz).toFixed(1)} s`;
           i += 1;
         }, 1000 / w.rate_hz);
       };

@@ -19,6 +19,12 @@ export class CanvasStack {
   private readonly drawScene: ReturnType<typeof throttleRAF<Schemas["PoseFrameOut"]>>;
   private readonly drawOverlay: ReturnType<typeof throttleRAF<null>>;
   overlayPainter: ((ctx: CanvasRenderingContext2D, view: View) => void) | null = null;
+  private last: Schemas["PoseFrameOut"] | null = null;
+  private readonly onResize = (): void => {
+    this.resize(canvasSize());
+    if (this.last !== null) this.drawScene(this.last);
+    this.refreshOverlay();
+  };
 
   constructor(
     private spec: Scene,
@@ -38,6 +44,8 @@ export class CanvasStack {
     this.resize(cssSize);
     this.drawScene = throttleRAF((f) => this.paintScene(f));
     this.drawOverlay = throttleRAF(() => this.paintOverlay());
+    // The canvas follows the window (a resize, a rotated tablet, a zoom).
+    window.addEventListener("resize", this.onResize);
   }
 
   setScene(spec: Scene): void {
@@ -49,9 +57,14 @@ export class CanvasStack {
     fitCanvas(this.overlay, cssSize, this.spec);
     this.el.style.width = `${cssSize}px`;
     this.el.style.height = `${cssSize}px`;
+    // The robot-view inset keeps to a corner of the canvas at any size (a seventh of it).
+    const inset = `${Math.round(Math.max(48, Math.min(96, cssSize / 7)))}px`;
+    this.inset.style.width = inset;
+    this.inset.style.height = inset;
   }
 
   show(frame: Schemas["PoseFrameOut"]): void {
+    this.last = frame;
     this.drawScene(frame);
   }
 
@@ -75,14 +88,25 @@ export class CanvasStack {
   }
 
   dispose(): void {
+    window.removeEventListener("resize", this.onResize);
     this.drawScene.cancel();
     this.drawOverlay.cancel();
   }
 }
 
-/** The canvas size that fits a 1366×768 screen next to a side panel. */
+/** The side panel's width beside the canvas (style.css's `.panel`, narrower on small screens). */
+export function panelWidth(): number {
+  return window.innerWidth < 1100 ? 300 : 380;
+}
+
+/**
+ * The canvas size that fits the window next to the side panel: 640 px on a large screen,
+ * and on an 800×600 one small enough that canvas and panel sit side by side, with every
+ * control in view (the top bar, the page's padding and the gap take about 110 px).
+ */
 export function canvasSize(): number {
-  const byHeight = window.innerHeight - 150;
-  const byWidth = window.innerWidth - 420;
-  return Math.max(320, Math.min(640, byHeight, byWidth));
+  const byHeight = window.innerHeight - 110;
+  if (window.innerWidth < 700) return Math.max(240, Math.min(640, window.innerWidth - 40, byHeight));
+  const byWidth = window.innerWidth - panelWidth() - 64;
+  return Math.max(240, Math.min(640, byHeight, byWidth));
 }
