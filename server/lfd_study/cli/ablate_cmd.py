@@ -1,6 +1,6 @@
 """`lfd-study ablate`: what drives the RC gap, one controlled change per cell.
 
-Writes into `--out`, after every finished (cell, seed): `points.csv` (one row per policy),
+Writes into `--out`, after every measured policy: `points.csv` (one row per policy),
 `ablation.csv` and `ablation.md` (the per-cell table) and `ablation.png` (the figure), so
 that an interrupted run still leaves a usable table. `docs/ablation.md` reads them.
 """
@@ -25,16 +25,17 @@ def ablate(
     cells: Annotated[
         str,
         typer.Option(
-            help="Comma-separated cells (default: all but epochs-25, 125px and 250px). "
-            "Known: baseline, committed, bins, committed+bins, state-mlp, rich-view, "
-            "beta-0.5, finetune, epochs-25, early-stop, 64px, epochs-100, 125px, 250px "
-            "(GPU only)."
+            help="Comma-separated cells (default: baseline, committed, bins, "
+            "committed+bins, state-mlp). Also: rich-view, beta-0.5, finetune, epochs-25, "
+            "early-stop, 64px, epochs-100, 125px, 250px (GPU only)."
         ),
     ] = "",
-    seeds: Annotated[int, typer.Option(min=1, help="Training streams per cell.")] = 2,
-    initial_demos: Annotated[int, typer.Option(min=1, help="m: initial HC demos.")] = 10,
+    seeds: Annotated[
+        int, typer.Option(min=1, help="Training streams per cell (learn-curve's supervisors).")
+    ] = 2,
+    initial_demos: Annotated[int, typer.Option(min=1, help="m: initial HC demos.")] = 20,
     iterations: Annotated[int, typer.Option(min=0, help="K: DAgger iterations.")] = 2,
-    rollouts: Annotated[int, typer.Option(min=1, help="n: rollouts per iteration.")] = 10,
+    rollouts: Annotated[int, typer.Option(min=1, help="n: rollouts per iteration.")] = 20,
     threads: Annotated[int, typer.Option(min=1, help="Torch threads.")] = 1,
 ) -> None:
     """Run noiseless HC-vs-RC curves per cell; write the table and the figure."""

@@ -14,8 +14,10 @@ that the change in the gap is the change's doing:
 - the committed supervisor (never retreats) and a two-mode (binned) head, alone and
   together: how much of the gap the retreat labels and the unimodal head explain.
 
-Runs are ordered seed by seed over all cells, and every finished (cell, seed) is appended
-to the points file and re-summarised, so that a partial run is a usable table.
+Cells run in order of importance, each over all its seeds; seed k is training stream k
+of `learn-curve` (supervisor k), so the `committed` cell at 3 seeds *is* `learn-curve
+--supervisor committed --hc-noise none --rc-noise none`. Every policy's point is appended
+and re-summarised as soon as it is measured, so that a partial run is a usable table.
 """
 
 from __future__ import annotations
@@ -101,11 +103,11 @@ CELLS: tuple[Cell, ...] = (
     Cell("250px", "250 px input (the paper's)", preset=_pixels(250), needs_gpu=True),
 )
 CELLS_BY_NAME = {c.name: c for c in CELLS}
-#: What `lfd-study ablate` runs unless told otherwise: everything that fits ~35 minutes of
-#: a shared 2-core CPU at 2 seeds (see docs/ablation.md for the measured cost per cell).
-DEFAULT_CELLS: tuple[str, ...] = tuple(
-    c.name for c in CELLS if c.name not in ("epochs-25", "125px", "250px")
-)
+#: What `lfd-study ablate` runs unless told otherwise: the cells that attribute the gap,
+#: at the paper's scale, within ~35 minutes of a shared 2-core CPU at 2 seeds (one cell
+#: costs 4-9 minutes there; see docs/ablation.md). The rest run with `--cells`, at a
+#: smaller scale (`--initial-demos 10 --rollouts 10`) to fit the same budget.
+DEFAULT_CELLS: tuple[str, ...] = ("baseline", "committed", "bins", "committed+bins", "state-mlp")
 
 
 @dataclass(frozen=True)
@@ -114,9 +116,9 @@ class AblationSettings:
 
     cells: tuple[str, ...] = DEFAULT_CELLS
     seeds: int = 2
-    initial_demos: int = 10
+    initial_demos: int = 20
     iterations: int = 2
-    rollouts_per_iteration: int = 10
+    rollouts_per_iteration: int = 20
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -126,9 +128,9 @@ class AblationSettings:
         if self.seeds < 1:
             raise ValueError("seeds must be ≥ 1")
 
-    def curve(self, cell: Cell, seed: int) -> CurveSettings:
+    def curve(self, cell: Cell) -> CurveSettings:
         return CurveSettings(
-            supervisors=1,
+            supervisors=self.seeds,
             initial_demos=self.initial_demos,
             iterations=self.iterations,
             rollouts_per_iteration=self.rollouts_per_iteration,
@@ -138,7 +140,7 @@ class AblationSettings:
             beta=cell.beta,
             retrain=cell.retrain,
             supervisor=cell.supervisor,
-            seed=seed,
+            seed=0,
             threads=self.threads,
             visited_stride=20,
         )
@@ -184,7 +186,7 @@ def run_ablation(
     on_event: EventCallback | None = None,
     on_rows: PointsCallback | None = None,
 ) -> list[AblationRow]:
-    """Every (seed, cell) in turn; `on_rows` gets all rows so far after each one."""
+    """Every cell in turn, all seeds each; `on_rows` gets all rows after each policy."""
     config = WorldConfig() if config is None else config
     caches = CurveCaches()
     rows: list[AblationRow] = []
@@ -193,30 +195,29 @@ def run_ablation(
     for cell in cells:
         if cell not in runnable and on_event is not None:
             on_event(f"{cell.name}: skipped, needs a GPU and none is available")
-    total = len(runnable) * settings.seeds
-    done = 0
-    for seed in range(settings.seeds):
-        for cell in runnable:
-            started = time.perf_counter()
-            label = f"[{done + 1}/{total}] {cell.name}, seed {seed}"
+    for number, cell in enumerate(runnable, 1):
+        started = time.perf_counter()
+        label = f"[{number}/{len(runnable)}] {cell.name}"
 
-            def event(text: str, _done: int, _total: int, label: str = label) -> None:
-                if on_event is not None:
-                    on_event(f"{label}: {text}")
-
-            points = run_learning_curves(
-                settings.curve(cell, seed),
-                config,
-                event,
-                fitter_factory=fitter_factory(cell, settings.threads),
-                caches=caches,
-            )
-            rows.extend(AblationRow(cell.name, seed, p) for p in points)
-            done += 1
+        def event(text: str, done: int, total: int, label: str = label) -> None:
             if on_event is not None:
-                on_event(f"{label}: done in {time.perf_counter() - started:.0f} s")
+                on_event(f"{label} ({done}/{total} policies): {text}")
+
+        def point(p: CurvePoint, cell: Cell = cell) -> None:
+            rows.append(AblationRow(cell.name, p.supervisor, p))
             if on_rows is not None:
                 on_rows(rows)
+
+        run_learning_curves(
+            settings.curve(cell),
+            config,
+            event,
+            fitter_factory=fitter_factory(cell, settings.threads),
+            caches=caches,
+            on_point=point,
+        )
+        if on_event is not None:
+            on_event(f"{label}: done in {time.perf_counter() - started:.0f} s")
     return rows
 
 

@@ -271,13 +271,15 @@ def run_learning_curves(
     *,
     fitter_factory: FitterFactory | None = None,
     caches: CurveCaches | None = None,
+    on_point: Callable[[CurvePoint], None] | None = None,
 ) -> list[CurvePoint]:
     """All supervisors' HC and RC curves, in order of completion.
 
     Torch runs with `settings.threads` threads throughout (training and evaluation).
     `fitter_factory(config, seed, progress, selection)` replaces the preset's CNN fitter
     (the ablation's observation variants); `caches` share demonstrations and fits
-    between runs (noiseless demonstrations only: a noisy one depends on its generator).
+    between runs (noiseless demonstrations only: a noisy one depends on its generator);
+    `on_point` sees each point as soon as it is measured.
     """
     with torch_threads(settings.threads):
         return _run(
@@ -286,6 +288,7 @@ def run_learning_curves(
             on_event,
             fitter_factory or cnn_fitter_factory(settings.preset, settings.threads),
             caches,
+            on_point,
         )
 
 
@@ -332,6 +335,7 @@ def _run(
     on_event: EventCallback | None,
     fitter_factory: FitterFactory,
     caches: CurveCaches | None,
+    on_point: Callable[[CurvePoint], None] | None,
 ) -> list[CurvePoint]:
     counts = settings.demo_counts
     per_supervisor = 2 * len(counts)
@@ -376,6 +380,8 @@ def _run(
                     s, checkpoint, fitter, supervisor, reference, config, settings.visited_stride
                 )
             )
+            if on_point is not None:
+                on_point(points[-1])
             event(f"supervisor {s + 1}: {checkpoint.algorithm} @ {checkpoint.n_demos} done")
 
         demonstrator = SupervisorDemonstrator(
