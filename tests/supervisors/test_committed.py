@@ -38,3 +38,11 @@ def test_labels_odd_states_forward_where_the_planner_retreats(config: WorldConfi
     assert (planned[:, 1] < 0).any(), "these are states the planner backs off from"
     again = np.array(CommittedSupervisor(config).label_states(odd))
     assert np.array_equal(labels, again), "state feedback: no memory between calls"
+
+
+def test_may_retract_straight_when_past_its_push(config: WorldConfig) -> None:
+    retracting = CommittedSupervisor(config, may_retract=True)
+    labels = np.array([retracting.act(s) for s in _odd_states(config)])
+    assert np.isfinite(labels).all()
+    assert np.abs(labels).max() <= 1.0
+    assert (labels[:, 1] < 0).any(), "from beyond the pile it comes back"

@@ -46,7 +46,8 @@ def learn_curve(
         str,
         typer.Option(
             help="Synthetic supervisor: planning (re-plans every state, may retreat) | "
-            "committed (keeps to its push, never retracts the arm)."
+            "committed (keeps to its push, never retracts the arm) | committed-retract "
+            "(committed, retracts straight towards its push when the tip is past it)."
         ),
     ] = "planning",
     seed: Annotated[int, typer.Option(help="Seed of states, noise and training.")] = 0,
@@ -81,7 +82,7 @@ def learn_curve(
             rc_noise=rc_noise,
             beta=beta,
             retrain="scratch" if retrain == "scratch" else "finetune",
-            supervisor="planning" if supervisor == "planning" else "committed",
+            supervisor=SUPERVISORS[SUPERVISORS.index(supervisor)],
             seed=seed,
             threads=threads,
         )

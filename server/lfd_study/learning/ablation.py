@@ -88,6 +88,11 @@ CELLS: tuple[Cell, ...] = (
         preset={"head": "bins"},
     ),
     Cell("state-mlp", "exact state vector, MLP", observation="state"),
+    Cell(
+        "committed-retract",
+        "committed supervisor that retracts straight when past its push",
+        supervisor="committed-retract",
+    ),
     Cell("rich-view", "binary view with the arm drawn", observation="rich"),
     Cell("beta-0.5", "DAgger β = 0.5", beta=0.5),
     Cell("finetune", "fine-tune instead of retrain", retrain="finetune"),

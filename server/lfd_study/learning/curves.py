@@ -73,16 +73,18 @@ from lfd_study.supervisors import (
 )
 from lfd_study.supervisors.committed import CommittedSupervisor
 
-SupervisorKind = Literal["planning", "committed"]
-SUPERVISORS: tuple[SupervisorKind, ...] = ("planning", "committed")
+SupervisorKind = Literal["planning", "committed", "committed-retract"]
+SUPERVISORS: tuple[SupervisorKind, ...] = ("planning", "committed", "committed-retract")
 
 
 def make_supervisor(kind: str, config: WorldConfig) -> Supervisor:
-    """`planning` (re-plans every state, may retreat) or `committed` (never retreats)."""
+    """`planning` (re-plans every state, may retreat), `committed` (never retreats) or
+    `committed-retract` (committed, but retracts straight towards its push when the tip
+    is past it)."""
     if kind == "planning":
         return ScriptedSupervisor(config)
-    if kind == "committed":
-        return CommittedSupervisor(config)
+    if kind in ("committed", "committed-retract"):
+        return CommittedSupervisor(config, may_retract=kind == "committed-retract")
     raise ValueError(f"unknown supervisor {kind!r}; use one of {SUPERVISORS}")
 
 

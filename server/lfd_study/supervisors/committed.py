@@ -19,6 +19,12 @@ without memory, so that it still labels any state on its own:
    point (no detours around the pile);
 3. it never retreats: its extension command is never negative (the arm sweeps sideways
    instead), and pushes that could only be reached by retracting are not considered.
+
+`may_retract=True` keeps 1 and 2 but lets it retract straight towards its push when the
+tip is past it. Measured on states v2: a robot trained on 20 demonstrations overshoots
+the pile to the arm's full extension in about half of its rollout states; there a
+supervisor that never retracts can only sweep sideways beyond the pile, and its labels
+("rotate, extension 0") teach nothing that recovers (docs/ablation.md).
 """
 
 from __future__ import annotations
@@ -49,8 +55,10 @@ class CommittedSupervisor(ScriptedSupervisor):
         cone_deg: float = 60.0,
         retract_slack_cm: float = 2.0,
         commit_penalty_cm: float = 200.0,
+        may_retract: bool = False,
     ) -> None:
         super().__init__(config, params)
+        self.may_retract = may_retract
         self.cos_cone = math.cos(math.radians(cone_deg))
         self.retract_slack_cm = retract_slack_cm
         self.commit_penalty_cm = commit_penalty_cm
@@ -70,6 +78,8 @@ class CommittedSupervisor(ScriptedSupervisor):
         needs_retreat = pre_reach < tip_reach - self.retract_slack_cm
         approach = np.linalg.norm(candidates.pre_push - scene.gripper, axis=1)
         cost = candidates.penalty + approach
+        if self.may_retract:
+            needs_retreat = np.zeros_like(needs_retreat)
         cost = cost + self.params.infeasible_penalty_cm * (~forward | needs_retreat)
         touched = scene.touched_object(self.params.contact_cm)
         if touched is not None:
@@ -80,6 +90,8 @@ class CommittedSupervisor(ScriptedSupervisor):
             control = self._push(scene, i, heading)
         else:
             control = self._move_towards(scene, candidates.pre_push[choice], exact=True)
+        if self.may_retract:
+            return control
         return self._no_retreat(scene, control, candidates.pre_push[choice])
 
     def _no_retreat(self, scene: _Scene, control: FloatArray, target: FloatArray) -> FloatArray:
