@@ -16,6 +16,12 @@ settings:
   playback_speed: 0.5
   allow_hc_redo: false
   max_hc_attempts: 1
+  # Synthetic participants (`lfd-study simulate`) are the planning supervisor
+  # (supervisors/scripted.py) seen through noise models. It re-plans in every state, so it
+  # solves every benchmark pile and labels any state a robot reaches, "back off and go
+  # around" included, as an attentive labeller could; the committed supervisor that never
+  # retreats (`learn-curve --supervisor committed`) strands a robot that overshot the pile.
+  # What each does to RC, without noise: docs/ablation.md.
   policy_preset: fast
   labelling: {min_fraction: 1.0}
   seed: 2018
