@@ -6,7 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from lfd_study.learning.ablation import AblationSettings, run_ablation, write_points
+from lfd_study.learning.ablation import (
+    AblationSettings,
+    read_points,
+    run_ablation,
+    write_points,
+)
 from lfd_study.learning.ablation_report import write_report
 from lfd_study.learning.curves import CurveSettings, run_learning_curves
 from lfd_study.sim.config import WorldConfig
@@ -39,6 +44,11 @@ def test_a_cell_is_learn_curve_with_its_change_and_the_report_is_written(tmp_pat
     table = (tmp_path / "ablation.md").read_text()
     assert "| committed | committed supervisor | 1 |" in table
     assert len((tmp_path / "points.csv").read_text().strip().splitlines()) == 1 + 12
+    again = read_points(tmp_path / "points.csv")
+    # repr: NaN (no Table I split for the MLP) is not equal to itself, its repr is.
+    assert [repr((r.cell, r.seed, r.point)) for r in again] == [
+        repr((r.cell, r.seed, r.point)) for r in rows
+    ]
 
 
 def test_unknown_cells_are_refused() -> None:

@@ -37,6 +37,13 @@ def ablate(
     iterations: Annotated[int, typer.Option(min=0, help="K: DAgger iterations.")] = 2,
     rollouts: Annotated[int, typer.Option(min=1, help="n: rollouts per iteration.")] = 20,
     threads: Annotated[int, typer.Option(min=1, help="Torch threads.")] = 1,
+    from_points: Annotated[
+        str,
+        typer.Option(
+            help="Run nothing: merge these comma-separated points.csv files (of runs on the "
+            "same state set) into one table and figure in --out."
+        ),
+    ] = "",
 ) -> None:
     """Run noiseless HC-vs-RC curves per cell; write the table and the figure."""
     import time
@@ -46,6 +53,7 @@ def ablate(
     from lfd_study.learning.ablation import (
         DEFAULT_CELLS,
         AblationSettings,
+        read_points,
         run_ablation,
         write_points,
     )
@@ -70,6 +78,11 @@ def ablate(
         f"noiseless HC vs RC, {seeds} seeds, demos {'/'.join(map(str, counts))}; "
         "one change per cell; mean ± SE"
     )
+    if from_points:
+        merged = [r for p in from_points.split(",") if p.strip() for r in read_points(Path(p))]
+        write_points(merged, out / "points.csv")
+        typer.echo(markdown_table(write_report(merged, out, title)))
+        return
     started = time.perf_counter()
     last_line = [""]
 

@@ -226,6 +226,25 @@ def run_ablation(
     return rows
 
 
+def read_points(path: Path) -> list[AblationRow]:
+    """Rows written by `write_points` (to merge or re-summarise runs)."""
+    types = {f.name: f.type for f in fields(CurvePoint)}
+    rows = []
+    with path.open(newline="") as handle:
+        for raw in csv.DictReader(handle):
+            values: dict[str, Any] = {}
+            for name, kind in types.items():
+                text = raw[name]
+                if kind == "int":
+                    values[name] = int(text)
+                elif kind in ("float", "float | None"):
+                    values[name] = float(text) if text != "" else None
+                else:
+                    values[name] = text
+            rows.append(AblationRow(raw["cell"], int(raw["seed"]), CurvePoint(**values)))
+    return rows
+
+
 def write_points(rows: Sequence[AblationRow], path: Path) -> Path:
     """Every policy's row (cell, seed and the curve point's fields)."""
     path.parent.mkdir(parents=True, exist_ok=True)
