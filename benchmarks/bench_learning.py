@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from lfd_study.learning.dataset import Dataset
-from lfd_study.learning.evaluation import evaluate, rollout_batch
+from lfd_study.learning.evaluation import evaluate
 from lfd_study.learning.loops import Aggregate
 from lfd_study.learning.network import Net6, init_net6, surrogate_loss
 from lfd_study.learning.observations import StatePolicy, render_observations
@@ -31,6 +31,7 @@ from lfd_study.learning.presets import CnnConfig, get_preset
 from lfd_study.learning.singulation import CnnFitter, SupervisorDemonstrator, TrainingStateStream
 from lfd_study.learning.training import train_policy
 from lfd_study.sim import WorldConfig, held_out_states
+from lfd_study.sim.rollout import rollout, rollout_batch
 from lfd_study.supervisors import ScriptedSupervisor
 
 PAPER_TRAIN_STEPS = 3
@@ -62,15 +63,15 @@ def samples_per_second(config: CnnConfig, data: Dataset, steps: int) -> float:
 
 
 def latency_ms(policy: StatePolicy, states: list[Any], repeats: int) -> dict[str, float]:
-    """Batch-1 inference: render + forward (`act`) and forward only (`predict`)."""
+    """Batch-1 inference: render + forward (`select_action`) and forward only (`predict`)."""
     predict_only = policy.policy.predict
     images = render_observations(states[:1], policy.config, policy.resolution)
     for _ in range(5):
-        policy(states[0])
+        policy.select_action(states[0])
     act, predict = [], []
     for i in range(repeats):
         t = time.perf_counter()
-        policy(states[i % len(states)])
+        policy.select_action(states[i % len(states)])
         act.append(time.perf_counter() - t)
         t = time.perf_counter()
         predict_only(images)
@@ -124,7 +125,7 @@ def bench_preset(
     for mode in ("batched", "one_by_one"):
         t = time.perf_counter()
         results[mode] = evaluate(
-            state_policy.act_batch, config, states, batched=mode == "batched", horizon=horizon
+            state_policy, config, states, batched=mode == "batched", horizon=horizon
         )
         timings[mode] = time.perf_counter() - t
     out["eval_horizon"] = horizon
@@ -143,13 +144,11 @@ def bench_preset(
         t = time.perf_counter()
         if mode == "batched":
             rollouts = rollout_batch(
-                state_policy.act_batch, config, states, horizon=horizon, stop_on_success=False
+                state_policy, config, states, horizon=horizon, stop_on_success=False
             )
         else:
             rollouts = [
-                rollout_batch(
-                    state_policy.act_batch, config, [s], horizon=horizon, stop_on_success=False
-                )[0]
+                rollout(state_policy, config, s, horizon=horizon, stop_on_success=False)
                 for s in states
             ]
         timings[f"full_{mode}"] = time.perf_counter() - t

@@ -107,12 +107,14 @@ def make_study(db_url: str, participants: int) -> tuple[list[str], int]:
     """A study with `participants` links, and one more participant with demos to train on."""
     from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
     from lfd_study.db.migrate import upgrade
+    from lfd_study.sim.rollout import rollout
+    from lfd_study.sim.state import SceneState
     from lfd_study.study.consent import give_consent
     from lfd_study.study.enrolment import create_study, enrol
     from lfd_study.study.kernel.steps import StepIn, record_steps
     from lfd_study.study.protocol import parse_protocol
+    from lfd_study.study.sim_setup import world_config
     from lfd_study.study.teleop import finish_trajectory, start_trajectory
-    from lfd_study.study.world import rollout, world_config
     from lfd_study.supervisors import ScriptedSupervisor
 
     upgrade(db_url)
@@ -130,19 +132,14 @@ def make_study(db_url: str, participants: int) -> tuple[list[str], int]:
     for _ in range(TRAINING_DEMOS):
         with unit_of_work(factory) as s:
             info = start_trajectory(s, trainee, 1)
-
-        def act(st: Any) -> tuple[float, float]:
-            u = supervisor.act(st)
-            return (float(u[0]), float(u[1]))
-
-        demo = rollout(config, info.initial_state, act)
+        demo = rollout(supervisor, config, SceneState.from_json(info.initial_state))
         with unit_of_work(factory) as s:
             record_steps(
                 s,
                 info.trajectory_id,
                 [
-                    StepIn(t=i, state=st, control=c)
-                    for i, (st, c) in enumerate(zip(demo.states, demo.controls, strict=True))
+                    StepIn(t=i, state=st.to_json(), control=(float(u[0]), float(u[1])))
+                    for i, (st, u) in enumerate(demo.pairs())
                 ],
             )
             finish_trajectory(s, info.trajectory_id, success=demo.success)

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from lfd_study.cli.main import app
 from lfd_study.study.protocol import load_protocol
-from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import simulate_study
 from lfd_study.study.training.backends import FeatureRidgeBackend
 from lfd_study.supervisors.participants import ParticipantParams, RelabelParams, TeleopParams

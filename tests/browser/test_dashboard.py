@@ -32,7 +32,7 @@ from lfd_study.db.models import AuditEvent, Participant
 from lfd_study.study import repository as study_repo
 from lfd_study.study.kernel.context import get_study
 from lfd_study.study.kernel.plans import study_protocol
-from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.training.registry import load_backend
 from lfd_study.supervisors.participants import ParticipantParams

@@ -40,7 +40,7 @@ def test_l_is_the_unique_minimiser_of_expected_loss_and_the_better_policy() -> N
     for theta, loss in (("L", 0.5), ("R", 1.0)):
         policy = dag.ConstantPolicy(theta)  # type: ignore[arg-type]
         losses = [
-            sum(dag.supervisor(s) != theta for s in dag.roll(policy, 0.25, rng))
+            sum(dag.supervisor(s) != theta for s in dag.roll(policy.select_action, 0.25, rng))
             for _ in range(4000)
         ]
         assert np.mean(losses) == pytest.approx(loss, abs=0.05)

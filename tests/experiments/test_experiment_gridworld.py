@@ -63,7 +63,7 @@ def test_expected_return_is_exact() -> None:
     returns = [
         sum(
             slippery.rewards[c]
-            for c in gw._roll(slippery, gw.TablePolicy(policy), horizon + 1, rng)[1:]
+            for c in gw._roll(slippery, gw.TablePolicy(policy).select_action, horizon + 1, rng)[1:]
         )
         for _ in range(n)
     ]

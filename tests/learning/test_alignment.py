@@ -34,13 +34,13 @@ def test_rc_labels_images_and_replays_match_the_stored_states(
     for states, controls in zip(rollouts, labels, strict=True):
         assert len(states) == len(controls) > 0
         for state, control in zip(states, controls, strict=True):
-            assert np.array_equal(control, ScriptedSupervisor(world_config).act(state))
+            assert np.array_equal(control, ScriptedSupervisor(world_config).select_action(state))
     # Replaying the policy from each initial state reproduces every stored state.
     for states in rollouts:
         world = SingulationWorld(world_config)
         world.reset_to(states[0])
         for t in range(len(states) - 1):
-            world.step(fast_policy_60(states[t]))
+            world.step(fast_policy_60.select_action(states[t]))
             assert world.state() == states[t + 1]
     # Every dataset image is a fresh render of its state, with its label beside it.
     aggregate = Aggregate(list(supervisor_demos[:2]))

@@ -12,10 +12,10 @@ from lfd_study.learning.diagnostics import (
     retreat_fraction,
     stalled_steps,
 )
-from lfd_study.learning.evaluation import Rollout
 from lfd_study.learning.loops import LabelledTrajectory
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.initial_states import held_out_states
+from lfd_study.sim.rollout import Rollout
 from lfd_study.sim.state import SceneState
 
 
@@ -44,5 +44,5 @@ def test_retreat_fraction_and_stalled_steps() -> None:
     labels = (np.array([0.0, 1.0]), np.array([0.3, RETREAT_EXTENSION - 0.01]), None)
     trajectory = LabelledTrajectory((s, s, s), labels, "robot")
     assert retreat_fraction([trajectory]) == 0.5  # the unlabelled state is not counted
-    rollout = Rollout((s, _moved(s, 1.0), _moved(s, 1.0)), np.zeros((3, 2)), _moved(s, 1.01), None)
+    rollout = Rollout((s, _moved(s, 1.0), _moved(s, 1.0), _moved(s, 1.01)), np.zeros((3, 2)), None)
     assert stalled_steps([rollout]) == 2

@@ -79,7 +79,7 @@ def test_rc_locks_onto_r_with_exactly_the_predicted_aggregate(m: int, z: int) ->
         rng=np.random.default_rng(0),
         initial=initial(m, z),
     )
-    assert [c.policy(dag.ROOT) for c in checkpoints] == ["R"] * (iterations + 1)
+    assert [c.policy.select_action(dag.ROOT) for c in checkpoints] == ["R"] * (iterations + 1)
     assert [c.n_demos for c in checkpoints] == [m + k for k in range(iterations + 1)]
     assert [c.n_pairs for c in checkpoints] == [3 * (m + k) for k in range(iterations + 1)]
     expected = [
@@ -108,7 +108,7 @@ def test_a_tied_first_vote_goes_to_l() -> None:
         initial=initial(m, z),
     )
     assert fitter.seen == [(12, 12, 8, 24)]
-    assert checkpoints[0].policy(dag.ROOT) == "L"
+    assert checkpoints[0].policy.select_action(dag.ROOT) == "L"
 
 
 def test_rc_from_an_l_majority_labels_l_rollouts_lll_or_lrr() -> None:
@@ -148,6 +148,6 @@ def test_hc_overturns_the_same_bad_start_and_converges_to_l() -> None:
         [m, 50, 200, 800],
         np.random.default_rng(0),
     )
-    assert checkpoints[0].policy(dag.ROOT) == "R"
-    assert [c.policy(dag.ROOT) for c in checkpoints[1:]] == ["L", "L", "L"]
+    assert checkpoints[0].policy.select_action(dag.ROOT) == "R"
+    assert [c.policy.select_action(dag.ROOT) for c in checkpoints[1:]] == ["L", "L", "L"]
     assert checkpoints[-1].n_demos == 800

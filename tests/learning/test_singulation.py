@@ -26,6 +26,8 @@ from lfd_study.learning.singulation import (
 )
 from lfd_study.sim import SingulationWorld, held_out_states
 from lfd_study.sim.config import ControlBounds
+from lfd_study.sim.rollout import Control, StatewisePolicy
+from lfd_study.sim.state import SceneState
 from lfd_study.supervisors import RetroactiveLabelNoise, ScriptedSupervisor
 
 QUICK = CnnConfig(name="quick", resolution=32, max_epochs=2, input_scale=8.0)
@@ -66,7 +68,7 @@ def test_labeller_drops_missing_labels_and_matches_the_supervisor(
     supervisor = ScriptedSupervisor(world_config)
     states = [list(supervisor_demos[1].states[:5]), list(supervisor_demos[2].states[:3])]
     clean = SupervisorLabeller(supervisor).label(states)
-    for got, want in zip(clean[0], supervisor.label_states(states[0]), strict=True):
+    for got, want in zip(clean[0], supervisor.select_actions(states[0]), strict=True):
         assert got is not None
         assert np.array_equal(got, want)
     silent = RetroactiveLabelNoise(0.0, 1.0, 1.0, np.random.default_rng(0))
@@ -91,8 +93,8 @@ def test_batched_evaluation_equals_one_by_one(
     # bookkeeping needs rollouts that end at different steps, some early by success.
     policy = fast_policy_60
     states = held_out_states(world_config)
-    batched = evaluate(policy.act_batch, world_config, states, batched=True)
-    single = evaluate(policy.act_batch, world_config, states, batched=False)
+    batched = evaluate(policy, world_config, states, batched=True)
+    single = evaluate(policy, world_config, states, batched=False)
     assert batched == single
     steps = {r.steps for r in batched.results}
     assert len(steps) > 1, "rollouts of different lengths exercise the lockstep bookkeeping"
@@ -122,6 +124,26 @@ def test_surrogate_loss_in_physical_units() -> None:
     assert loss.translation_mm == pytest.approx(0.4 * 10.0)
 
 
+class _Constant(StatewisePolicy):
+    """The trivial bar: one control whatever the state."""
+
+    def __init__(self, control: Control) -> None:
+        self.control = np.asarray(control, dtype=np.float64)
+
+    def select_action(self, state: SceneState) -> Control:
+        return self.control
+
+
+class _Uniform(StatewisePolicy):
+    """The random bar: a uniform control in the box at every step."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def select_action(self, state: SceneState) -> Control:
+        return self.rng.uniform(-1, 1, 2)
+
+
 def test_fast_policy_from_60_demos_singulates(
     world_config: Any, supervisor_demos: list[Any], fast_policy_60: StatePolicy
 ) -> None:
@@ -130,8 +152,8 @@ def test_fast_policy_from_60_demos_singulates(
     learned = evaluate_policy(fast_policy_60.policy, world_config)
     states = held_out_states(world_config)
     rng = np.random.default_rng(0)
-    random = evaluate(lambda s: rng.uniform(-1, 1, (len(s), 2)), world_config, states)
-    still = evaluate(lambda s: np.zeros((len(s), 2)), world_config, states)
+    random = evaluate(_Uniform(rng), world_config, states)
+    still = evaluate(_Constant(np.zeros(2)), world_config, states)
     mean_control = np.mean(np.concatenate([np.array(d.controls) for d in supervisor_demos]), 0)
     # Constant policies: the supervisor's mean control and a grid of pushes (straight,
     # and swept to either side, at full and half speed); the best of them is the bar.
@@ -141,8 +163,7 @@ def test_fast_policy_from_60_demos_singulates(
         for extension in (1.0, 0.5)
     ]
     best_constant = max(
-        evaluate(lambda s, u=u: np.tile(u, (len(s), 1)), world_config, states).success_rate
-        for u in constants
+        evaluate(_Constant(u), world_config, states).success_rate for u in constants
     )
     print(
         f"learned {learned.success_rate:.2f} random {random.success_rate:.2f} "
@@ -232,7 +253,7 @@ def test_dagger_with_beta_one_rolls_out_the_supervisor(world_config: Any) -> Non
         rollouts_per_iteration=2,
         rng=np.random.default_rng(0),
         beta=1.0,
-        expert=supervisor.act,
+        expert=supervisor,
     )
     assert [list(d.states) for d in demos] == visited
     assert checkpoints[1].n_pairs - checkpoints[0].n_pairs == sum(len(d.states) for d in demos)

@@ -14,7 +14,7 @@ from lfd_study.db.models import Label, Step, Trajectory
 from lfd_study.study.enrolment import Enrolment, create_study, enrol
 from lfd_study.study.kernel.steps import StepIn
 from lfd_study.study.protocol import Protocol, load_protocol
-from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.tasks import Task, get_current_task
 from lfd_study.study.training.backends import FeatureRidgeBackend

@@ -24,7 +24,7 @@ from lfd_study.db.models import (
 from lfd_study.study import repository as repo
 from lfd_study.study.kernel.context import get_study
 from lfd_study.study.protocol import load_protocol
-from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import simulate_study
 from lfd_study.study.training.backends import FeatureRidgeBackend
 from lfd_study.study.worker import WorkerContext, background_worker

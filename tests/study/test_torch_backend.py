@@ -12,16 +12,17 @@ from lfd_study.learning.observations import dataset_from_states
 from lfd_study.learning.presets import FAST
 from lfd_study.learning.training import splits
 from lfd_study.sim.initial_states import training_states
+from lfd_study.sim.rollout import rollout
 from lfd_study.sim.state import SceneState
 from lfd_study.study.protocol import Settings
+from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import DemoTrajectory, TrainProgress
 from lfd_study.study.training.torch_backend import (
     HOLDOUT_SURROGATE_KEY,
     REFERENCE_SURROGATE_KEY,
     TorchBackend,
 )
-from lfd_study.study.world import world_config
-from lfd_study.supervisors import ScriptedSupervisor, rollout_supervisor
+from lfd_study.supervisors import ScriptedSupervisor
 
 
 def test_training_metrics_carry_the_held_out_surrogate_loss() -> None:
@@ -30,7 +31,7 @@ def test_training_metrics_carry_the_held_out_surrogate_loss() -> None:
     supervisor = ScriptedSupervisor(config)
     demos = []
     for i, state in enumerate(training_states(config, 7, 10)):
-        pairs = rollout_supervisor(config, state, supervisor)
+        pairs = rollout(supervisor, config, state).pairs()
         demos.append(
             DemoTrajectory(
                 trajectory_id=i,

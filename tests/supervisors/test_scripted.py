@@ -7,10 +7,11 @@ import pytest
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.initial_states import benchmark_states, held_out_states
+from lfd_study.sim.rollout import label_episode, rollout
 from lfd_study.sim.state import ObjectState, RobotState, SceneState
 from lfd_study.sim.success import is_singulated
 from lfd_study.sim.world import SingulationWorld
-from lfd_study.supervisors import ScriptedSupervisor, rollout, rollout_supervisor
+from lfd_study.supervisors import ScriptedSupervisor
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +29,7 @@ def test_succeeds_on_most_benchmark_states(
 ) -> None:
     # A slice of the benchmark set keeps the suite quick; the CLI runs all 200.
     states = benchmark_states(config)[:40]
-    results = [rollout(config, s, supervisor.act) for s in states]
+    results = [rollout(supervisor, config, s) for s in states]
     assert np.mean([r.success for r in results]) >= 0.85
     assert all(r.steps <= config.horizon for r in results)
 
@@ -36,10 +37,10 @@ def test_succeeds_on_most_benchmark_states(
 def test_labels_are_deterministic_and_bounded(
     config: WorldConfig, supervisor: ScriptedSupervisor
 ) -> None:
-    demo = rollout_supervisor(config, held_out_states(config)[2], supervisor)
+    demo = rollout(supervisor, config, held_out_states(config)[2]).pairs()
     states = [s for s, _ in demo]
-    labels = supervisor.label_states(states)
-    again = ScriptedSupervisor(config).label_states(states)
+    labels = label_episode(supervisor, states)
+    again = ScriptedSupervisor(config).select_actions(states)
     for (_, control), label, repeat in zip(demo, labels, again, strict=True):
         assert np.array_equal(control, label)
         assert np.array_equal(label, repeat)
@@ -55,7 +56,7 @@ def test_gives_zero_control_once_singulated(
         robot=RobotState(0.0, 25.0, (60.0, 25.0)),
         objects=(ObjectState(square, (40.0, 60.0), 0.0), ObjectState(square, (80.0, 60.0), 0.0)),
     )
-    assert np.array_equal(supervisor.act(state), np.zeros(2))
+    assert np.array_equal(supervisor.select_action(state), np.zeros(2))
 
 
 def _shifted(state: SceneState, dx: float, dy: float) -> SceneState:
@@ -86,7 +87,7 @@ def _odd_states(config: WorldConfig) -> list[SceneState]:
 
 def test_labels_odd_states_sensibly(config: WorldConfig, supervisor: ScriptedSupervisor) -> None:
     for state in _odd_states(config):
-        label = supervisor.act(state)
+        label = supervisor.select_action(state)
         assert label.shape == (2,)
         assert np.all(np.isfinite(label))
         assert np.all(np.abs(label) <= 1.0)
@@ -95,5 +96,5 @@ def test_labels_odd_states_sensibly(config: WorldConfig, supervisor: ScriptedSup
 def test_recovers_from_odd_states(config: WorldConfig, supervisor: ScriptedSupervisor) -> None:
     odd = _odd_states(config)
     assert len(odd) >= 6
-    recovered = [rollout(config, s, supervisor.act).success for s in odd]
+    recovered = [rollout(supervisor, config, s).success for s in odd]
     assert np.mean(recovered) >= 0.6

@@ -16,7 +16,8 @@ from sqlalchemy.orm import Session
 from lfd_study.analysis.loader import StudyNotFoundError, latest_labels, participants_of
 from lfd_study.db import models as m
 
-Control = tuple[float, float]
+StoredControl = tuple[float, float]
+"""A stored (rotation, extension) pair, as the database keeps a step's control or label."""
 
 
 @dataclass(frozen=True)
@@ -26,8 +27,8 @@ class ConsistencyReplay:
     participant: str
     trajectory: int
     states: tuple[str, ...]  # SceneState JSON, one per control step
-    teleop: tuple[Control, ...]
-    relabel: tuple[Control | None, ...]
+    teleop: tuple[StoredControl, ...]
+    relabel: tuple[StoredControl | None, ...]
 
 
 def consistency_replays(session: Session, study_id: int) -> list[ConsistencyReplay]:
@@ -53,7 +54,7 @@ def consistency_replays(session: Session, study_id: int) -> list[ConsistencyRepl
         ).all()
     )
     labels = latest_labels(session, list(relabel_of.values()))
-    steps: dict[int, list[tuple[int, str, Control]]] = {}
+    steps: dict[int, list[tuple[int, str, StoredControl]]] = {}
     for tid, t, state, rotation, extension in session.execute(
         select(
             m.Step.trajectory_id,

@@ -27,7 +27,7 @@ from lfd_study.api.services import AppServices, make_rollout_runtime
 from lfd_study.api.settings import ApiSettings
 from lfd_study.api.static import mount_frontend
 from lfd_study.api.ws import endpoint
-from lfd_study.api.ws.runtime import Hub
+from lfd_study.api.ws.connection import Hub
 from lfd_study.api.ws.step_store import StudyTeleopStore
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.study.teleop import recover_interrupted

@@ -16,10 +16,10 @@ from fastapi import FastAPI
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.api.ws.runtime import Hub
+from lfd_study.api.ws.connection import Hub
 from lfd_study.api.ws.step_store import StudyTeleopStore, participant_id_for_token
+from lfd_study.study.robots import SimRuntime
 from lfd_study.study.rollouts import RolloutRuntime
-from lfd_study.study.runtime import SimRuntime
 from lfd_study.study.training.registry import load_backend
 
 RunSync = Callable[..., Awaitable[Any]]

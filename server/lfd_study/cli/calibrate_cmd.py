@@ -44,7 +44,7 @@ def calibrate(
     from lfd_study.db import models as m
     from lfd_study.sim.state import SceneState
     from lfd_study.study.protocol import protocol_from_snapshot
-    from lfd_study.study.world import world_config
+    from lfd_study.study.sim_setup import world_config
     from lfd_study.supervisors import ScriptedSupervisor
     from lfd_study.supervisors.calibration import (
         ConsistencyTrajectory,

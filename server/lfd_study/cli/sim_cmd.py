@@ -18,8 +18,8 @@ if TYPE_CHECKING:
     import numpy.typing as npt
 
     from lfd_study.sim.config import WorldConfig
+    from lfd_study.sim.rollout import Rollout
     from lfd_study.sim.state import SceneState
-    from lfd_study.supervisors.rollout import Rollout
 
 
 def register(app: typer.Typer) -> None:
@@ -47,8 +47,8 @@ def sim(
 
     from lfd_study.sim.config import WorldConfig
     from lfd_study.sim.initial_states import STATE_SET_VERSION, benchmark_states
+    from lfd_study.sim.rollout import rollout
     from lfd_study.supervisors import ScriptedSupervisor
-    from lfd_study.supervisors.rollout import rollout
 
     config = WorldConfig() if horizon is None else WorldConfig(horizon=horizon)
     states = benchmark_states(config)[:episodes]
@@ -58,7 +58,7 @@ def sim(
     with Progress(console=Console(stderr=True), transient=as_json) as progress:
         task = progress.add_task("supervisor episodes", total=len(states))
         for state in states:
-            results.append(rollout(config, state, supervisor.act))
+            results.append(rollout(supervisor, config, state))
             progress.advance(task)
     elapsed = time.perf_counter() - started
 

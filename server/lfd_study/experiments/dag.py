@@ -26,7 +26,7 @@ and show the first-vote tail as the theorem's bound beside them.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -76,7 +76,7 @@ def step(node: Node, action: Action, mu: float, rng: np.random.Generator) -> Nod
     return node + action
 
 
-def roll(policy: Policy[Node, Action], mu: float, rng: np.random.Generator) -> list[Node]:
+def roll(policy: Callable[[Node], Action], mu: float, rng: np.random.Generator) -> list[Node]:
     """The three decision states x_0, x_1, x_2 (the leaf x_3 takes no action)."""
     node = ROOT
     states = []
@@ -97,7 +97,10 @@ class ConstantPolicy:
     def __init__(self, action: Action) -> None:
         self.action: Action = action
 
-    def __call__(self, state: Node) -> Action:
+    def reset(self) -> None:
+        """Constant: nothing to forget."""
+
+    def select_action(self, state: Node) -> Action:
         return self.action
 
 
@@ -142,7 +145,11 @@ class DagRoller:
     def rollout(
         self, policy: Policy[Node, Action], count: int, rng: np.random.Generator
     ) -> list[list[Node]]:
-        return [roll(policy, self.mu, rng) for _ in range(count)]
+        rollouts = []
+        for _ in range(count):
+            policy.reset()
+            rollouts.append(roll(policy.select_action, self.mu, rng))
+        return rollouts
 
 
 def binomial_tail(m: int, mu: float) -> float:
@@ -285,7 +292,7 @@ def run_dag(
 
 
 def _is_r(policy: Policy[Node, Action]) -> bool:
-    return policy(ROOT) == "R"
+    return policy.select_action(ROOT) == "R"
 
 
 def write_outputs(result: DagResult, out: Path) -> dict[str, Path]:

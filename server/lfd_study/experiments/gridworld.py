@@ -178,7 +178,10 @@ class TablePolicy:
     def __init__(self, table: np.ndarray) -> None:
         self.table = table
 
-    def __call__(self, state: Cell) -> Action:
+    def reset(self) -> None:
+        """A fixed table: nothing to forget."""
+
+    def select_action(self, state: Cell) -> Action:
         return int(self.table[state])
 
 
@@ -234,7 +237,11 @@ class GridRoller:
     def rollout(
         self, policy: Policy[Cell, Action], count: int, rng: np.random.Generator
     ) -> list[list[Cell]]:
-        return [_roll(self.world, policy, self.horizon, rng) for _ in range(count)]
+        rollouts = []
+        for _ in range(count):
+            policy.reset()
+            rollouts.append(_roll(self.world, policy.select_action, self.horizon, rng))
+        return rollouts
 
 
 def _roll(
@@ -427,7 +434,10 @@ def _scores(
     by_count = {c.n_demos: c.policy for c in checkpoints}
     cells = range(world.n_cells)
     return np.array(
-        [expected_return(world, np.array([by_count[n](c) for c in cells]), horizon) for n in counts]
+        [
+            expected_return(world, np.array([by_count[n].select_action(c) for c in cells]), horizon)
+            for n in counts
+        ]
     )
 
 

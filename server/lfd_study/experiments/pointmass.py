@@ -31,7 +31,7 @@ coefficient) and `pointmass_distribution.png` draws the per-trial final performa
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,7 +55,7 @@ from lfd_study.learning.loops import (
 )
 
 State = np.ndarray
-Control = np.ndarray
+PointControl = np.ndarray
 
 
 @dataclass(frozen=True)
@@ -117,14 +117,16 @@ class PointMass:
         corner = self.config.region_corner
         return ((states[..., 0] > corner) & (states[..., 1] > corner)).astype(int)
 
-    def supervisor(self, state: State) -> Control:
+    def supervisor(self, state: State) -> PointControl:
         return np.asarray(-self.gains[int(self.region(state))] @ state)
 
-    def step(self, state: State, control: Control, rng: np.random.Generator) -> State:
+    def step(self, state: State, control: PointControl, rng: np.random.Generator) -> State:
         b = self.b[int(self.region(state))]
         return np.asarray(self.a @ state + b @ control + rng.normal(0.0, self.noise_std, 4))
 
-    def roll(self, policy: Policy[State, Control], rng: np.random.Generator) -> list[State]:
+    def roll(
+        self, policy: Callable[[State], PointControl], rng: np.random.Generator
+    ) -> list[State]:
         """States x_0 … x_{T-1} under `policy`."""
         state = np.array(self.config.start, dtype=float)
         states = []
@@ -167,7 +169,10 @@ class LinearPolicy:
     def __init__(self, gain: np.ndarray) -> None:
         self.gain = gain
 
-    def __call__(self, state: State) -> Control:
+    def reset(self) -> None:
+        """A fixed gain: nothing to forget."""
+
+    def select_action(self, state: State) -> PointControl:
         return np.asarray(self.gain @ state)
 
 
@@ -183,7 +188,7 @@ class LeastSquaresFitter:
         self.region2_pairs = 0
 
     def fit(
-        self, data: Aggregate[State, Control], warm_start: Policy[State, Control] | None
+        self, data: Aggregate[State, PointControl], warm_start: Policy[State, PointControl] | None
     ) -> LinearPolicy:
         pairs = data.pairs()
         states = np.array([s for s, _ in pairs])
@@ -200,7 +205,7 @@ class NoisySupervisor:
         self.world = world
         self.label_rng = label_rng
 
-    def _labels(self, states: Sequence[State]) -> tuple[Control, ...]:
+    def _labels(self, states: Sequence[State]) -> tuple[PointControl, ...]:
         sigma = self.world.config.label_noise_std
         return tuple(
             self.world.supervisor(s) + self.label_rng.normal(0.0, sigma, 2) for s in states
@@ -208,14 +213,14 @@ class NoisySupervisor:
 
     def demonstrate(
         self, count: int, rng: np.random.Generator
-    ) -> list[LabelledTrajectory[State, Control]]:
+    ) -> list[LabelledTrajectory[State, PointControl]]:
         demos = []
         for _ in range(count):
             states = self.world.roll(self.world.supervisor, rng)
             demos.append(LabelledTrajectory(tuple(states), self._labels(states), "supervisor"))
         return demos
 
-    def label(self, rollouts: Sequence[Sequence[State]]) -> list[tuple[Control, ...]]:
+    def label(self, rollouts: Sequence[Sequence[State]]) -> list[tuple[PointControl, ...]]:
         return [self._labels(states) for states in rollouts]
 
 
@@ -224,9 +229,13 @@ class PointMassRoller:
         self.world = world
 
     def rollout(
-        self, policy: Policy[State, Control], count: int, rng: np.random.Generator
+        self, policy: Policy[State, PointControl], count: int, rng: np.random.Generator
     ) -> list[list[State]]:
-        return [self.world.roll(policy, rng) for _ in range(count)]
+        rollouts = []
+        for _ in range(count):
+            policy.reset()
+            rollouts.append(self.world.roll(policy.select_action, rng))
+        return rollouts
 
 
 @dataclass(frozen=True)
@@ -382,7 +391,7 @@ def run_pointmass(
     return PointMassResult(config, performance, visits, region2_pairs, world.gains)
 
 
-def _gain(checkpoint: Checkpoint[State, Control]) -> np.ndarray:
+def _gain(checkpoint: Checkpoint[State, PointControl]) -> np.ndarray:
     policy = checkpoint.policy
     if not isinstance(policy, LinearPolicy):
         raise TypeError(f"expected a LinearPolicy, got {type(policy).__name__}")

@@ -12,8 +12,10 @@ import from the modules:
   `lfd_study.study.worker`).
 - `policies`: `CnnPolicy` / `LinearPolicy` (`predict`, `save`), `load_policy(path,
   expected_config=, expected_world=)` raising `PolicyMismatchError`.
+- `observations.StatePolicy`: a trained policy behind the rollout loop's `Policy` face
+  (`sim.rollout`: `reset`, `select_action(state)`, `select_actions(states)`).
 - `evaluation`: `evaluate_policy(policy, world_config)` on the 30 held-out states
-  (batched), `evaluate(act_batch, ...)`, `rollout_batch`, `surrogate_loss_physical`.
+  (batched), `evaluate(policy, ...)` for any `sim.rollout.Policy`, `surrogate_loss_physical`.
 - `singulation`: `SupervisorDemonstrator`, `PolicyRoller`, `SupervisorLabeller`,
   `CnnFitter`, `LinearFitter`, `TrainingStateStream` for `loops.learn_hc/learn_dagger`.
 - `curves`: the offline HC-vs-RC learning curves behind `lfd-study learn-curve`.

@@ -44,10 +44,11 @@ from lfd_study.learning.curves import (
 )
 from lfd_study.learning.loops import Aggregate, Retrain
 from lfd_study.learning.presets import FAST, PAPER_RESOLUTION, CnnConfig
-from lfd_study.learning.singulation import CnnFitter, Control
+from lfd_study.learning.singulation import CnnFitter
 from lfd_study.learning.training import ProgressCallback
 from lfd_study.learning.variants import RichViewFitter, StateFitter
 from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.rollout import Control
 from lfd_study.sim.state import SceneState
 
 Observation = Literal["binary", "rich", "state"]

@@ -31,16 +31,16 @@ import numpy as np
 
 from lfd_study.learning.dataset import Dataset
 from lfd_study.learning.diagnostics import label_conflicts, retreat_fraction, stalled_steps
-from lfd_study.learning.evaluation import rollout_batch, surrogate_loss_physical
+from lfd_study.learning.evaluation import surrogate_loss_physical
 from lfd_study.learning.loops import (
     Aggregate,
     Checkpoint,
     LabelledTrajectory,
-    Policy,
     Retrain,
     learn_dagger,
     learn_hc,
 )
+from lfd_study.learning.loops import Policy as AnyPolicy
 from lfd_study.learning.observations import StatePolicy
 from lfd_study.learning.presets import PolicyConfig
 from lfd_study.learning.reference import (
@@ -51,17 +51,16 @@ from lfd_study.learning.reference import (
 )
 from lfd_study.learning.singulation import (
     CnnFitter,
-    Control,
     PolicyRoller,
-    Supervisor,
     SupervisorDemonstrator,
     SupervisorLabeller,
     TrainingStateStream,
-    act_batch_of,
+    lockstep,
 )
 from lfd_study.learning.training import ProgressCallback, TrainingProgress, splits, torch_threads
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.initial_states import held_out_states
+from lfd_study.sim.rollout import Control, Policy, rollout_batch
 from lfd_study.sim.state import SceneState
 from lfd_study.supervisors import (
     AxisGaussianLabelNoise,
@@ -77,7 +76,7 @@ SupervisorKind = Literal["planning", "committed", "committed-retract"]
 SUPERVISORS: tuple[SupervisorKind, ...] = ("planning", "committed", "committed-retract")
 
 
-def make_supervisor(kind: str, config: WorldConfig) -> Supervisor:
+def make_supervisor(kind: str, config: WorldConfig) -> Policy:
     """`planning` (re-plans every state, may retreat), `committed` (never retreats) or
     `committed-retract` (committed, but retracts straight towards its push when the tip
     is past it)."""
@@ -190,14 +189,16 @@ class CurveFitter(Protocol):
     def fit(
         self,
         data: Aggregate[SceneState, Control],
-        warm_start: Policy[SceneState, Control] | None,
-    ) -> Policy[SceneState, Control]: ...
+        warm_start: AnyPolicy[SceneState, Control] | None,
+    ) -> AnyPolicy[SceneState, Control]: ...
 
 
 FitCache = dict[
     tuple[int, ...],
     tuple[
-        list[LabelledTrajectory[SceneState, Control]], Policy[SceneState, Control], Dataset | None
+        list[LabelledTrajectory[SceneState, Control]],
+        AnyPolicy[SceneState, Control],
+        Dataset | None,
     ],
 ]
 FitterFactory = Callable[
@@ -224,8 +225,8 @@ class _SharedFirstFit:
     def fit(
         self,
         data: Aggregate[SceneState, Control],
-        warm_start: Policy[SceneState, Control] | None,
-    ) -> Policy[SceneState, Control]:
+        warm_start: AnyPolicy[SceneState, Control] | None,
+    ) -> AnyPolicy[SceneState, Control]:
         key = tuple(id(t) for t in data.trajectories)
         hit = self._fits.get(key)
         if warm_start is None and hit is not None:
@@ -305,7 +306,7 @@ class CurveCaches:
     references: dict[tuple[str, int], ReferenceDemos] = field(default_factory=dict)
 
     def reference(
-        self, kind: str, supervisor: Supervisor, config: WorldConfig, stream: int
+        self, kind: str, supervisor: Policy, config: WorldConfig, stream: int
     ) -> ReferenceDemos:
         key = (kind, stream)
         if key not in self.references:
@@ -412,7 +413,7 @@ def _run(
             rollouts_per_iteration=settings.rollouts_per_iteration,
             rng=loop_rng,
             beta=settings.beta,
-            expert=supervisor.act if settings.beta > 0 else None,
+            expert=supervisor if settings.beta > 0 else None,
             retrain=settings.retrain,
             initial=initial,
             on_checkpoint=record,
@@ -425,13 +426,13 @@ def _point(
     index: int,
     checkpoint: Checkpoint[SceneState, Control],
     fitter: _SharedFirstFit,
-    supervisor: Supervisor,
+    supervisor: Policy,
     reference: ReferenceDemos,
     config: WorldConfig,
     visited_stride: int,
 ) -> CurvePoint:
     policy = checkpoint.policy
-    act = act_batch_of(policy)
+    act = lockstep(policy)
     rollouts = rollout_batch(act, config, held_out_states(config))
     successes = [r.success_step for r in rollouts if r.success_step is not None]
     table1 = math.nan, math.nan

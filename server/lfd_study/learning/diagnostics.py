@@ -23,10 +23,10 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from lfd_study.learning.evaluation import Rollout
 from lfd_study.learning.loops import LabelledTrajectory
 from lfd_study.learning.observations import render_observations
 from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.rollout import Rollout
 from lfd_study.sim.state import SceneState
 
 #: A step is stalled when the tip moves less than this (a full-speed step moves ~1 cm).
@@ -44,7 +44,7 @@ def stalled_steps(rollouts: Sequence[Rollout]) -> int:
     """Steps, over all rollouts, after which the tip had moved less than `STALL_CM`."""
     total = 0
     for r in rollouts:
-        tips = [s.robot.gripper_position for s in (*r.states, r.final_state)]
+        tips = [s.robot.gripper_position for s in r.states]
         moved = np.linalg.norm(np.diff(np.asarray(tips, np.float64), axis=0), axis=1)
         total += int((moved < STALL_CM).sum())
     return total

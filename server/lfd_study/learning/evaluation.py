@@ -1,17 +1,18 @@
 """Evaluation: roll a policy out on fixed initial states; surrogate loss in physical units.
 
-Rollouts run all worlds in lockstep: each step renders every unfinished world, runs *one*
-forward pass for the whole batch and steps each world with its row of the result. A world
-is finished when the task is singulated (it counts as a success after that many steps) or
-at the horizon. Policies are deterministic and `CnnPolicy.predict` is batch-invariant, so
-the batched rollout equals rolling the states out one by one (`batched=False`), which is
-kept as the reference the tests and the benchmark compare against.
+Rollouts run all worlds in lockstep (`sim.rollout.rollout_batch`): each step renders every
+unfinished world, runs *one* forward pass for the whole batch and steps each world with its
+row of the result. A world is finished when the task is singulated (it counts as a success
+after that many steps) or at the horizon. Policies are deterministic and
+`CnnPolicy.predict` is batch-invariant, so the batched rollout equals rolling the states
+out one by one (`batched=False`), which is kept as the reference the tests and the
+benchmark compare against.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,83 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lfd_study.learning.dataset import Dataset
+from lfd_study.learning.observations import StatePolicy
 from lfd_study.learning.policies import ImagePolicy
 from lfd_study.sim.config import ControlBounds, WorldConfig
+from lfd_study.sim.initial_states import held_out_states
+from lfd_study.sim.rollout import Policy, rollout, rollout_batch
 from lfd_study.sim.state import SceneState
-from lfd_study.sim.success import singulated_batch
-from lfd_study.sim.world import SingulationWorld
-
-BatchPolicy = Callable[[Sequence[SceneState]], NDArray[np.float64]]
-"""Normalised controls (B, 2) for B states: `StatePolicy.act_batch` or a stand-in."""
-
-
-@dataclass(frozen=True, eq=False)
-class Rollout:
-    """The states a policy visited from one initial state and the controls it executed.
-
-    `states[t]` is the state in which `controls[t]` was chosen; the state after the last
-    control is `final_state`. `success_step` is the number of steps after which the task
-    was first singulated (0: already at the start), `None` if never within the horizon.
-    """
-
-    states: tuple[SceneState, ...]
-    controls: NDArray[np.float64]
-    final_state: SceneState
-    success_step: int | None
-
-    @property
-    def success(self) -> bool:
-        return self.success_step is not None
-
-
-def rollout_batch(
-    act: BatchPolicy,
-    config: WorldConfig,
-    initial_states: Sequence[SceneState],
-    *,
-    horizon: int | None = None,
-    stop_on_success: bool = True,
-) -> list[Rollout]:
-    """Roll `act` out from every initial state in lockstep (one `act` call per step)."""
-    horizon = config.horizon if horizon is None else horizon
-    worlds = []
-    for state in initial_states:
-        world = SingulationWorld(config)
-        world.reset_to(state)
-        worlds.append(world)
-    current = list(initial_states)
-    visited: list[list[SceneState]] = [[] for _ in worlds]
-    controls: list[list[NDArray[np.float64]]] = [[] for _ in worlds]
-    success_step: list[int | None] = [0 if w.is_success() else None for w in worlds]
-    active = [i for i in range(len(worlds)) if not (stop_on_success and success_step[i] == 0)]
-    limit = config.success_distance_cm
-    for t in range(horizon):
-        if not active:
-            break
-        batch = act([current[i] for i in active])
-        for row, i in enumerate(active):
-            control = np.asarray(batch[row], dtype=np.float64)
-            visited[i].append(current[i])
-            controls[i].append(control)
-            worlds[i].step(control)
-            current[i] = worlds[i].state()
-        singulated = singulated_batch([current[i].centers for i in active], limit)
-        still_active = []
-        for i, done in zip(active, singulated.tolist(), strict=True):
-            if success_step[i] is None and done:
-                success_step[i] = t + 1
-            if not (stop_on_success and success_step[i] is not None):
-                still_active.append(i)
-        active = still_active
-    return [
-        Rollout(
-            tuple(visited[i]),
-            np.array(controls[i], dtype=np.float64).reshape(-1, 2),
-            current[i],
-            success_step[i],
-        )
-        for i in range(len(worlds))
-    ]
 
 
 @dataclass(frozen=True)
@@ -142,7 +72,7 @@ class EvaluationResult:
 
 
 def evaluate(
-    act: BatchPolicy,
+    policy: Policy,
     config: WorldConfig,
     initial_states: Sequence[SceneState],
     *,
@@ -151,15 +81,11 @@ def evaluate(
 ) -> EvaluationResult:
     """Success on each initial state; `batched=False` rolls the states out one at a time."""
     if batched:
-        rollouts = rollout_batch(act, config, initial_states, horizon=horizon)
+        rollouts = rollout_batch(policy, config, initial_states, horizon=horizon)
     else:
-        rollouts = [
-            rollout_batch(act, config, [state], horizon=horizon)[0] for state in initial_states
-        ]
+        rollouts = [rollout(policy, config, state, horizon=horizon) for state in initial_states]
     return EvaluationResult(
-        tuple(
-            StateResult(i, r.success, r.success_step, len(r.states)) for i, r in enumerate(rollouts)
-        )
+        tuple(StateResult(i, r.success, r.success_step, r.steps) for i, r in enumerate(rollouts))
     )
 
 
@@ -171,11 +97,8 @@ def evaluate_policy(
     batched: bool = True,
 ) -> EvaluationResult:
     """Evaluate a trained policy, by default on the 30 held-out states."""
-    from lfd_study.learning.observations import StatePolicy
-    from lfd_study.sim.initial_states import held_out_states
-
     states = held_out_states(config) if initial_states is None else initial_states
-    return evaluate(StatePolicy(policy, config).act_batch, config, states, batched=batched)
+    return evaluate(StatePolicy(policy, config), config, states, batched=batched)
 
 
 @dataclass(frozen=True)

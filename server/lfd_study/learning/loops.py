@@ -35,9 +35,15 @@ Retrain = Literal["scratch", "finetune"]
 
 
 class Policy(Protocol[S_contra, U_co]):
-    """Maps a state to a control."""
+    """The policy face for any task: `reset` before an episode, `select_action` per step.
 
-    def __call__(self, state: S_contra) -> U_co: ...
+    The singulation task's `sim.rollout.Policy` is this face over `SceneState`s plus
+    `select_actions`, one step of many episodes at once (the batched rollout loop).
+    """
+
+    def reset(self) -> None: ...
+
+    def select_action(self, state: S_contra) -> U_co: ...
 
 
 @dataclass(frozen=True)
@@ -220,10 +226,14 @@ class MixedPolicy(Generic[S, U]):
         self.beta = beta
         self.rng = rng
 
-    def __call__(self, state: S) -> U:
+    def reset(self) -> None:
+        self.learner.reset()
+        self.expert.reset()
+
+    def select_action(self, state: S) -> U:
         if self.rng.random() < self.beta:
-            return self.expert(state)
-        return self.learner(state)
+            return self.expert.select_action(state)
+        return self.learner.select_action(state)
 
 
 def _check_counts(demo_counts: Sequence[int]) -> list[int]:

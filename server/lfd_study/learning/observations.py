@@ -1,4 +1,4 @@
-"""From `SceneState`s to the binary arrays a policy sees, and back to state-level policies.
+"""From `SceneState`s to the binary arrays a policy sees, and back to the rollout `Policy`.
 
 This is the one place where learning meets the simulator's renderer: everything
 downstream (datasets, training, the network) works on uint8 {0, 1} arrays.
@@ -15,9 +15,8 @@ from lfd_study.learning.dataset import Dataset
 from lfd_study.learning.policies import ImagePolicy
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.render import render_policy_views
+from lfd_study.sim.rollout import Control
 from lfd_study.sim.state import SceneState
-
-Control = NDArray[np.float64]
 
 
 def render_observations(
@@ -57,10 +56,11 @@ def dataset_from_states(
 
 
 class StatePolicy:
-    """An `ImagePolicy` seen as a `SceneState → control` policy (renders, then predicts).
+    """An `ImagePolicy` behind the rollout loop's `Policy` face: renders, then predicts.
 
-    `act_batch` is what batched evaluation and rollouts use: one forward pass for many
+    `select_actions` is what batched evaluation and rollouts use: one forward pass for many
     worlds. Controls come back as float64 normalised [-1, 1]² arrays, as the world takes.
+    A trained policy is a function of the image alone, so `reset` has nothing to forget.
     """
 
     def __init__(self, policy: ImagePolicy, config: WorldConfig) -> None:
@@ -68,12 +68,15 @@ class StatePolicy:
         self.config = config
         self.resolution = policy.config.resolution
 
-    def act_batch(self, states: Sequence[SceneState]) -> NDArray[np.float64]:
+    def reset(self) -> None:
+        """Stateless: nothing to forget between episodes."""
+
+    def select_actions(self, states: Sequence[SceneState]) -> NDArray[np.float64]:
         if not states:
             return np.zeros((0, 2))
         obs = render_observations(states, self.config, self.resolution)
         return self.policy.predict(obs).astype(np.float64)
 
-    def __call__(self, state: SceneState) -> Control:
-        control: Control = self.act_batch([state])[0]
+    def select_action(self, state: SceneState) -> Control:
+        control: Control = self.select_actions([state])[0]
         return control

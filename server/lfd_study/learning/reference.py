@@ -17,20 +17,20 @@ The reserved streams also supply `selection` sets for presets that select their 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from lfd_study.learning.evaluation import Rollout, SurrogateLoss
+from lfd_study.learning.evaluation import SurrogateLoss
 from lfd_study.learning.singulation import (
-    Supervisor,
     SupervisorDemonstrator,
     TrainingStateStream,
     Trajectory,
 )
 from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.rollout import Policy, Rollout
 from lfd_study.sim.state import SceneState
 
 #: Training-stream seeds reserved for the common test set and for selection sets.
@@ -38,8 +38,6 @@ from lfd_study.sim.state import SceneState
 REFERENCE_STREAM = 10**9
 SELECTION_STREAM = 10**9 + 1
 REFERENCE_DEMOS = 10
-
-BatchAct = Callable[[Sequence[SceneState]], NDArray[np.float64]]
 
 
 @dataclass(frozen=True)
@@ -52,7 +50,7 @@ class ReferenceDemos:
     def make(
         cls,
         config: WorldConfig,
-        supervisor: Supervisor,
+        supervisor: Policy,
         stream: int = REFERENCE_STREAM,
         count: int = REFERENCE_DEMOS,
     ) -> ReferenceDemos:
@@ -66,25 +64,29 @@ class ReferenceDemos:
         labels = [u for t in self.trajectories for _, u in t.labelled_pairs()]
         return states, np.asarray(labels, np.float64).reshape(-1, 2)
 
-    def loss(self, act: BatchAct, config: WorldConfig) -> SurrogateLoss:
+    def loss(self, policy: Policy, config: WorldConfig) -> SurrogateLoss:
         states, labels = self.pairs()
-        return state_loss(act, states, labels, config)
+        return state_loss(policy, states, labels, config)
 
 
 def state_loss(
-    act: BatchAct, states: Sequence[SceneState], labels: NDArray[np.float64], config: WorldConfig
+    policy: Policy,
+    states: Sequence[SceneState],
+    labels: NDArray[np.float64],
+    config: WorldConfig,
 ) -> SurrogateLoss:
     """Table I's units for any state-level policy (image, rich view or state vector)."""
     if not states:
         return SurrogateLoss.of(np.zeros((0, 2)), np.zeros((0, 2)), config.bounds)
-    predicted = np.concatenate([act(states[i : i + 500]) for i in range(0, len(states), 500)])
+    chunks = [policy.select_actions(states[i : i + 500]) for i in range(0, len(states), 500)]
+    predicted = np.concatenate(chunks)
     return SurrogateLoss.of(predicted, labels, config.bounds)
 
 
 def visited_loss(
-    act: BatchAct,
+    policy: Policy,
     rollouts: Sequence[Rollout],
-    supervisor: Supervisor,
+    supervisor: Policy,
     config: WorldConfig,
     stride: int = 5,
 ) -> SurrogateLoss:
@@ -93,6 +95,6 @@ def visited_loss(
     Subsampling keeps the supervisor's planning (~10 ms a state) affordable; the mean over
     every fifth state is an unbiased estimate of the mean over all of them.
     """
-    states = [s for r in rollouts for s in r.states[::stride]]
-    labels = np.asarray(supervisor.label_states(states), np.float64).reshape(-1, 2)
-    return state_loss(act, states, labels, config)
+    states = [s for r in rollouts for s in r.visited[::stride]]
+    labels = np.asarray(supervisor.select_actions(states), np.float64).reshape(-1, 2)
+    return state_loss(policy, states, labels, config)

@@ -4,7 +4,7 @@
   model the *noisy* control is both executed and recorded (a participant's hand is
   unsteady while driving, and the robot does what the hand did).
 - `PolicyRoller`: RC rollouts of the current policy, all worlds in lockstep with one
-  batched forward pass per step.
+  batched forward pass per step (`sim.rollout.rollout_batch`).
 - `SupervisorLabeller`: retroactive labels of the robot's states by the scripted
   supervisor passed through a noise model (`None` = no label, dropped). The study engine
   answers the same `Labeller` interface with a human participant.
@@ -23,37 +23,35 @@ so that HC's demonstrations 21–60 and RC's rollouts 21–60 can start from the
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import ClassVar, Protocol
+from collections.abc import Sequence
+from typing import ClassVar
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
 from lfd_study.learning.dataset import Dataset
-from lfd_study.learning.evaluation import rollout_batch
-from lfd_study.learning.loops import Aggregate, LabelledTrajectory, Policy
+from lfd_study.learning.loops import Aggregate, LabelledTrajectory
+from lfd_study.learning.loops import Policy as AnyPolicy
 from lfd_study.learning.observations import StatePolicy, labelled_arrays
 from lfd_study.learning.policies import CnnPolicy, LinearPolicy
 from lfd_study.learning.presets import PolicyConfig, get_preset
 from lfd_study.learning.training import ProgressCallback, train_policy
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.initial_states import training_state
+from lfd_study.sim.rollout import (
+    Control,
+    Policy,
+    StatewisePolicy,
+    label_episode,
+    rollout,
+    rollout_batch,
+)
 from lfd_study.sim.state import SceneState
-from lfd_study.sim.success import is_singulated
-from lfd_study.sim.world import SingulationWorld
-from lfd_study.supervisors.noise import LabelNoise
+from lfd_study.supervisors.noise import LabelNoise, NoNoise
+from lfd_study.supervisors.noisy_policy import NoisyPolicy
 
-Control = NDArray[np.float64]
 Trajectory = LabelledTrajectory[SceneState, Control]
-
-
-class Supervisor(Protocol):
-    """The scripted supervisor's interface (a human answers it through the study engine)."""
-
-    def act(self, state: SceneState) -> Control: ...
-
-    def label_states(self, states: Sequence[SceneState]) -> list[Control]: ...
 
 
 class TrainingStateStream:
@@ -76,49 +74,41 @@ class SupervisorDemonstrator:
     def __init__(
         self,
         config: WorldConfig,
-        supervisor: Supervisor,
+        supervisor: Policy,
         states: TrainingStateStream,
         noise: LabelNoise | None = None,
     ) -> None:
         self.config = config
-        self.supervisor = supervisor
+        self.hand = NoisyPolicy(supervisor, NoNoise() if noise is None else noise)
         self.states = states
-        self.noise = noise
 
     def demonstrate(self, count: int, rng: np.random.Generator) -> list[Trajectory]:
         """`rng` is unused: initial states come from the stream, noise has its own generator."""
         return [self._demonstrate(state) for state in self.states.take(count)]
 
     def _demonstrate(self, initial: SceneState) -> Trajectory:
-        world = SingulationWorld(self.config)
-        world.reset_to(initial)
-        state = initial
-        states: list[SceneState] = []
-        labels: list[Control | None] = []
-        done = is_singulated(initial, self.config)
-        for _ in range(self.config.horizon):
-            if done:
-                break
-            control = np.asarray(self.supervisor.act(state), dtype=np.float64)
-            label = control if self.noise is None else self.noise.apply(control)
-            states.append(state)
-            labels.append(label)
-            # A participant who gives no input leaves the robot still.
-            world.step(np.zeros(2) if label is None else label)
-            state = world.state()
-            done = world.is_success()
-        return LabelledTrajectory(tuple(states), tuple(labels), "supervisor")
+        # The labels are what the hand gave (None: nothing, and the robot stood still).
+        episode = rollout(self.hand, self.config, initial)
+        return LabelledTrajectory(episode.visited, tuple(self.hand.given), "supervisor")
 
 
-def act_batch_of(policy: Policy[SceneState, Control]) -> Callable[[Sequence[SceneState]], Control]:
-    """One forward pass for many states when the policy allows it, else one call each."""
-    if isinstance(policy, StatePolicy):
-        return policy.act_batch
+def lockstep(policy: AnyPolicy[SceneState, Control]) -> Policy:
+    """`policy` as the batched loop takes it: itself when it answers `select_actions` (one
+    forward pass for many worlds), else one state at a time (a β-mixture, say)."""
+    return policy if isinstance(policy, Policy) else _OneStateAtATime(policy)
 
-    def each(states: Sequence[SceneState]) -> Control:
-        return np.array([np.asarray(policy(s), dtype=np.float64) for s in states]).reshape(-1, 2)
 
-    return each
+class _OneStateAtATime(StatewisePolicy):
+    """A task-independent policy (one state per call) seen by the batched rollout loop."""
+
+    def __init__(self, policy: AnyPolicy[SceneState, Control]) -> None:
+        self.policy = policy
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def select_action(self, state: SceneState) -> Control:
+        return np.asarray(self.policy.select_action(state), dtype=np.float64)
 
 
 class PolicyRoller:
@@ -129,29 +119,28 @@ class PolicyRoller:
         self.states = states
 
     def rollout(
-        self, policy: Policy[SceneState, Control], count: int, rng: np.random.Generator
+        self, policy: AnyPolicy[SceneState, Control], count: int, rng: np.random.Generator
     ) -> list[list[SceneState]]:
         """The states in which the robot chose a control (β-mixing lives in the policy)."""
         initial = self.states.take(count)
-        rollouts = rollout_batch(act_batch_of(policy), self.config, initial)
-        return [list(r.states) for r in rollouts]
+        return [list(r.visited) for r in rollout_batch(lockstep(policy), self.config, initial)]
 
 
 class SupervisorLabeller:
     """Retroactive labels: the supervisor's control in each visited state, through noise."""
 
-    def __init__(self, supervisor: Supervisor, noise: LabelNoise | None = None) -> None:
+    def __init__(self, supervisor: Policy, noise: LabelNoise | None = None) -> None:
         self.supervisor = supervisor
         self.noise = noise
 
     def label(self, rollouts: Sequence[Sequence[SceneState]]) -> list[list[Control | None]]:
         out: list[list[Control | None]] = []
         for states in rollouts:
-            clean = self.supervisor.label_states(list(states)) if states else []
+            clean = label_episode(self.supervisor, states)
             if self.noise is None:
-                out.append([np.asarray(u, dtype=np.float64) for u in clean])
+                out.append(list(clean))
             else:
-                out.append([self.noise.apply(np.asarray(u, dtype=np.float64)) for u in clean])
+                out.append([self.noise.apply(u) for u in clean])
         return out
 
 
@@ -212,7 +201,7 @@ class PolicyFitter:
     def fit(
         self,
         data: Aggregate[SceneState, Control],
-        warm_start: Policy[SceneState, Control] | None,
+        warm_start: AnyPolicy[SceneState, Control] | None,
     ) -> StatePolicy:
         previous = warm_start.policy if isinstance(warm_start, StatePolicy) else None
         self.last_dataset = self.dataset(data)

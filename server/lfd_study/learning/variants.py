@@ -31,8 +31,9 @@ from lfd_study.learning.dataset import Dataset
 from lfd_study.learning.loops import Aggregate, Policy
 from lfd_study.learning.observations import StatePolicy, render_observations
 from lfd_study.learning.policies import CnnPolicy
-from lfd_study.learning.singulation import CnnFitter, Control, Trajectory
+from lfd_study.learning.singulation import CnnFitter, Trajectory
 from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.rollout import Control
 from lfd_study.sim.state import SceneState
 
 
@@ -53,7 +54,7 @@ def render_rich(
 class RichStatePolicy(StatePolicy):
     """A CNN policy that sees `render_rich` images."""
 
-    def act_batch(self, states: Sequence[SceneState]) -> NDArray[np.float64]:
+    def select_actions(self, states: Sequence[SceneState]) -> NDArray[np.float64]:
         if not states:
             return np.zeros((0, 2))
         return self.policy.predict(render_rich(states, self.config, self.resolution)).astype(
@@ -133,7 +134,10 @@ class StateMlpPolicy:
         self.config = config
         self.metadata = metadata
 
-    def act_batch(self, states: Sequence[SceneState]) -> NDArray[np.float64]:
+    def reset(self) -> None:
+        """A function of the state alone: nothing to forget."""
+
+    def select_actions(self, states: Sequence[SceneState]) -> NDArray[np.float64]:
         if not states:
             return np.zeros((0, 2))
         with torch.inference_mode():
@@ -141,8 +145,8 @@ class StateMlpPolicy:
             out: NDArray[np.float64] = self.net(x).numpy().astype(np.float64)
             return out
 
-    def __call__(self, state: SceneState) -> Control:
-        control: Control = self.act_batch([state])[0]
+    def select_action(self, state: SceneState) -> Control:
+        control: Control = self.select_actions([state])[0]
         return control
 
 

@@ -49,7 +49,7 @@ from lfd_study.study.kernel.trajectories import (
 from lfd_study.study.protocol import (
     Protocol,
 )
-from lfd_study.study.world import sampled_state_set
+from lfd_study.study.sim_setup import sampled_state_set
 
 
 @dataclass(frozen=True)

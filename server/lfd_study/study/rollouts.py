@@ -80,7 +80,7 @@ class RolloutResult:
 
 
 class RolloutRuntime(TypingProtocol):
-    """What robot rollouts need from the simulator and the learner (see study.runtime)."""
+    """What robot rollouts need from the simulator and the learner (see study.robots)."""
 
     def run(self, plan: RolloutPlan) -> RolloutResult: ...
 

@@ -30,8 +30,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.models import Evaluation, Job, JobStatus, Participant, Policy
+from lfd_study.sim.rollout import label_episode, rollout
 from lfd_study.sim.state import SceneState
-from lfd_study.sim.world import SingulationWorld
 from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.errors import Conflict
@@ -41,13 +41,14 @@ from lfd_study.study.labelling import finish_labelling, record_label, rollout_vi
 from lfd_study.study.progress import complete_phase
 from lfd_study.study.protocol import Protocol, Settings
 from lfd_study.study.questionnaires import answer_questionnaire
+from lfd_study.study.robots import SimRuntime
 from lfd_study.study.rollouts import (
     RolloutResult,
     execute_rollout,
     plan_robot_rollout,
     store_robot_rollout,
 )
-from lfd_study.study.runtime import SimRuntime
+from lfd_study.study.sim_setup import world_config
 from lfd_study.study.status import study_status
 from lfd_study.study.tasks import (
     ConsentTask,
@@ -64,8 +65,7 @@ from lfd_study.study.tasks import (
 )
 from lfd_study.study.teleop import decide_trajectory, finish_trajectory, start_trajectory
 from lfd_study.study.training.registry import load_backend
-from lfd_study.study.world import world_config
-from lfd_study.supervisors import ScriptedSupervisor
+from lfd_study.supervisors import NoisyPolicy, ScriptedSupervisor
 from lfd_study.supervisors.participants import ParticipantParams, RelabelModel, TeleopModel
 
 log = logging.getLogger(__name__)
@@ -170,15 +170,10 @@ class Simulation:
     def _teleoperate(self, p: SyntheticParticipant, index: int) -> None:
         with unit_of_work(self.factory) as s:
             info = start_trajectory(s, p.participant_id, index)
-        world = SingulationWorld(self.config)
-        world.reset_to(SceneState.from_json(info.initial_state))
-        teleop = TeleopModel(p.profile.teleop, p.rng)
-        teleop.reset()
+        hand = NoisyPolicy(self.supervisor, TeleopModel(p.profile.teleop, p.rng))
+        episode = rollout(hand, self.config, SceneState.from_json(info.initial_state))
         batch: list[StepIn] = []
-        t = 0
-        while t < self.config.horizon and not world.is_success():
-            state = world.state()
-            u = teleop.act(self.supervisor.act(state))
+        for t, (state, u) in enumerate(episode.pairs()):
             control = (float(u[0]), float(u[1]))
             batch.append(
                 StepIn(
@@ -188,14 +183,12 @@ class Simulation:
                     raw_input={"device": "synthetic", "axes": list(control)},
                 )
             )
-            world.step(np.array(control))
-            t += 1
             if len(batch) >= STEP_BATCH:
                 self._flush(info.trajectory_id, batch)
         if batch:
             self._flush(info.trajectory_id, batch)
         with unit_of_work(self.factory) as s:
-            finish_trajectory(s, info.trajectory_id, success=world.is_success())
+            finish_trajectory(s, info.trajectory_id, success=episode.success)
 
     def _flush(self, trajectory_id: int, batch: list[StepIn]) -> None:
         with unit_of_work(self.factory) as s:
@@ -216,8 +209,7 @@ class Simulation:
         with unit_of_work(self.factory) as s:
             view = rollout_view(s, p.participant_id, info.trajectory_id)
         labelled = {label.t for label in view.labels}
-        states = list(view.states)
-        labels = relabel.label(states, self.supervisor.label_states(states))
+        labels = relabel.label(view.states, label_episode(self.supervisor, view.states))
         pending: list[tuple[int, tuple[float, float]]] = []
         for t, label in enumerate(labels):
             if t in labelled:

@@ -30,6 +30,7 @@ from lfd_study.study import repository as repo
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.progress import on_evaluations_recorded
 from lfd_study.study.protocol import Settings
+from lfd_study.study.sim_setup import held_out_state_jsons, require_state_set, world_config
 from lfd_study.study.training.backends import DemoTrajectory, LearningBackend, TrainProgress
 from lfd_study.study.training.jobs import after_policies, create_policies
 from lfd_study.study.training.queue import (
@@ -42,7 +43,6 @@ from lfd_study.study.training.queue import (
     heartbeat,
 )
 from lfd_study.study.training.weights import write_atomically
-from lfd_study.study.world import held_out_state_jsons, require_state_set, world_config
 
 log = logging.getLogger(__name__)
 

@@ -1,5 +1,5 @@
 """Supervisors of the singulation task: the scripted state-feedback supervisor, noise
-models that make synthetic participants of it, and rollout helpers."""
+models that make synthetic participants of it, and a policy seen through such noise."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from lfd_study.supervisors.noise import (
     RandomLabelNoise,
     RetroactiveLabelNoise,
 )
-from lfd_study.supervisors.rollout import Rollout, SupportsAct, rollout, rollout_supervisor
+from lfd_study.supervisors.noisy_policy import NoisyPolicy
 from lfd_study.supervisors.scripted import ScriptedSupervisor, SupervisorParams
 
 __all__ = [
@@ -19,12 +19,9 @@ __all__ = [
     "GaussianLabelNoise",
     "LabelNoise",
     "NoNoise",
+    "NoisyPolicy",
     "RandomLabelNoise",
     "RetroactiveLabelNoise",
-    "Rollout",
     "ScriptedSupervisor",
     "SupervisorParams",
-    "SupportsAct",
-    "rollout",
-    "rollout_supervisor",
 ]

@@ -31,7 +31,9 @@ import numpy.typing as npt
 from scipy import optimize, special
 
 from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.rollout import Policy, label_episode, rollout
 from lfd_study.sim.state import SceneState
+from lfd_study.supervisors.noisy_policy import NoisyPolicy
 from lfd_study.supervisors.participants import (
     ParticipantParams,
     RelabelModel,
@@ -40,7 +42,6 @@ from lfd_study.supervisors.participants import (
     TeleopParams,
     near_contact,
 )
-from lfd_study.supervisors.rollout import SupportsAct, rollout
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -70,8 +71,8 @@ class ConsistencyTrajectory:
             if getattr(self, name).shape != (n, 2):
                 raise ValueError(f"{name} must have shape ({n}, 2)")
 
-    def with_intent(self, supervisor: SupportsAct) -> ConsistencyTrajectory:
-        intended = np.array([supervisor.act(s) for s in self.states]).reshape(-1, 2)
+    def with_intent(self, supervisor: Policy) -> ConsistencyTrajectory:
+        intended = np.array(label_episode(supervisor, self.states)).reshape(-1, 2)
         return ConsistencyTrajectory(
             self.participant, self.states, self.teleop, self.relabel, intended
         )
@@ -171,7 +172,7 @@ class Calibration:
 def calibrate(
     trajectories: Sequence[ConsistencyTrajectory],
     config: WorldConfig,
-    supervisor: SupportsAct,
+    supervisor: Policy,
     *,
     max_steps: int = MAX_STEPS,
 ) -> Calibration:
@@ -218,7 +219,7 @@ def calibrate(
 
 def simulate_consistency(
     config: WorldConfig,
-    supervisor: SupportsAct,
+    supervisor: Policy,
     population: ParticipantParams,
     initial_states: Sequence[Sequence[SceneState]],
     rng: np.random.Generator,
@@ -228,22 +229,12 @@ def simulate_consistency(
     out: list[ConsistencyTrajectory] = []
     for i, starts in enumerate(initial_states):
         person = population.draw(rng)
-        teleop = TeleopModel(person.teleop, rng)
+        hand = NoisyPolicy(supervisor, TeleopModel(person.teleop, rng))
         relabel = RelabelModel(person.relabel, config, rng)
         for start in starts:
-            teleop.reset()
-            intended: list[FloatArray] = []
-
-            def act(
-                state: SceneState,
-                intended: list[FloatArray] = intended,
-                teleop: TeleopModel = teleop,
-            ) -> FloatArray:
-                intended.append(np.asarray(supervisor.act(state), dtype=np.float64))
-                return teleop.act(intended[-1])
-
-            result = rollout(config, start, act)
-            states = tuple(result.states[:-1])
+            result = rollout(hand, config, start)
+            states = result.visited
+            intended = hand.intended
             labels = relabel.label(states, intended)
             relabelled = np.array([[np.nan, np.nan] if u is None else u for u in labels])
             out.append(

@@ -63,7 +63,7 @@ class CommittedSupervisor(ScriptedSupervisor):
         self.retract_slack_cm = retract_slack_cm
         self.commit_penalty_cm = commit_penalty_cm
 
-    def act(self, state: SceneState) -> FloatArray:
+    def select_action(self, state: SceneState) -> FloatArray:
         """Normalised control in [-1, 1]² with a non-negative extension."""
         if is_singulated(state, self.config):
             return np.zeros(2)

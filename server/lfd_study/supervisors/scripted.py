@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +34,7 @@ import numpy.typing as npt
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import world_vertices
+from lfd_study.sim.rollout import StatewisePolicy
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.success import is_singulated
 from lfd_study.supervisors.clearance import Edges
@@ -75,8 +75,9 @@ class _Candidates:
     in_contact: npt.NDArray[np.bool_]
 
 
-class ScriptedSupervisor:
-    """Deterministic state-feedback supervisor for the singulation task."""
+class ScriptedSupervisor(StatewisePolicy):
+    """Deterministic state-feedback supervisor for the singulation task (no memory: the
+    `reset` it inherits has nothing to forget)."""
 
     def __init__(self, config: WorldConfig, params: SupervisorParams | None = None) -> None:
         self.config = config
@@ -88,7 +89,7 @@ class ScriptedSupervisor:
 
     # -- public -------------------------------------------------------------------------
 
-    def act(self, state: SceneState) -> FloatArray:
+    def select_action(self, state: SceneState) -> FloatArray:
         """Normalised control in [-1, 1]² for `state` (zero once an object is singulated)."""
         if is_singulated(state, self.config):
             return np.zeros(2)
@@ -101,10 +102,6 @@ class ScriptedSupervisor:
         if candidates.in_contact[choice] or self._in_push_zone(scene, i, heading):
             return self._push(scene, i, heading)
         return self._move_towards(scene, waypoint, exact=is_final)
-
-    def label_states(self, states: Sequence[SceneState]) -> list[FloatArray]:
-        """Labels for a batch of states (what RC asks of its supervisor)."""
-        return [self.act(state) for state in states]
 
     # -- candidates ---------------------------------------------------------------------
 

@@ -56,9 +56,9 @@ from lfd_study.study.errors import Conflict, InvalidInput, NotFound
 from lfd_study.study.kernel.audit import audit
 from lfd_study.study.kernel.context import get_study
 from lfd_study.study.kernel.plans import study_protocol
+from lfd_study.study.sim_setup import world_config
 from lfd_study.study.status import order_key, participant_progress
 from lfd_study.study.training.jobs import request_evaluation
-from lfd_study.study.world import world_config
 
 MAX_LIVE_FRAMES = 300
 MAX_REPLAY_STEPS = 5000

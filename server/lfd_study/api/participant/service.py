@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 from sqlalchemy.orm import Session
 
 from lfd_study.api.participant.schemas import (
@@ -45,8 +44,8 @@ from lfd_study.api.services import AppServices
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant
 from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.rollout import replay
 from lfd_study.sim.state import SceneState
-from lfd_study.sim.world import SingulationWorld
 from lfd_study.study import labelling, tasks
 from lfd_study.study.consent import give_consent
 from lfd_study.study.errors import Conflict, WrongPhase
@@ -55,8 +54,8 @@ from lfd_study.study.labelling import RolloutView, record_label, rollout_view, s
 from lfd_study.study.progress import complete_phase
 from lfd_study.study.questionnaires import answer_questionnaire
 from lfd_study.study.rollouts import execute_rollout, plan_robot_rollout, store_robot_rollout
+from lfd_study.study.sim_setup import world_config
 from lfd_study.study.teleop import decide_trajectory
-from lfd_study.study.world import world_config
 
 #: Titles of phases whose protocol entry gives none.
 TITLES = {
@@ -229,10 +228,7 @@ def _frames(
     """One frame per stored step, plus the state the last control led to (for the eye)."""
     frames = [pose_frame(s, config) for s in states]
     if states:
-        world = SingulationWorld(config)
-        world.reset_to(states[-1])
-        world.step(np.array(controls[-1]))
-        frames.append(pose_frame(world.state(), config))
+        frames.append(pose_frame(replay(config, states[-1], controls[-1:]).final_state, config))
     return frames
 
 

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.api.ws.runtime import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
+from lfd_study.api.ws.connection import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
 from lfd_study.db.engine import unit_of_work
 from lfd_study.sim.state import SceneState
 from lfd_study.study import repository as repo
@@ -15,9 +15,9 @@ from lfd_study.study.errors import WrongPhase
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.steps import StepIn, record_steps
 from lfd_study.study.kernel.trajectories import owned_trajectory
+from lfd_study.study.sim_setup import world_config
 from lfd_study.study.tasks import TeleopTask, get_current_task
 from lfd_study.study.teleop import finish_trajectory, start_trajectory
-from lfd_study.study.world import world_config
 
 
 def participant_id_for_token(session_factory: sessionmaker[Session], token: str) -> int:

@@ -14,7 +14,7 @@ from lfd_study.study.protocol import (
     HcDemosPhase,
     RcIterationsPhase,
 )
-from lfd_study.study.world import initial_state_json, require_state_set, world_config
+from lfd_study.study.sim_setup import initial_state_json, require_state_set, world_config
 
 
 def _stream(ctx: ParticipantContext) -> int:

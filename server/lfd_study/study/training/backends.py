@@ -10,7 +10,6 @@ spending minutes in torch.
 from __future__ import annotations
 
 import io
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,10 +18,10 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from lfd_study.sim.rollout import Control, Policy, StatewisePolicy, rollout
+from lfd_study.sim.state import SceneState
 from lfd_study.study.protocol import Settings
-from lfd_study.study.world import rollout, world_config
-
-Control = tuple[float, float]
+from lfd_study.study.sim_setup import world_config
 
 
 @dataclass(frozen=True)
@@ -32,7 +31,7 @@ class DemoTrajectory:
     trajectory_id: int
     kind: str
     states: list[str]
-    controls: list[Control]
+    controls: list[tuple[float, float]]
 
 
 @dataclass(frozen=True)
@@ -53,10 +52,6 @@ class TrainOutcome:
 class EpisodeResult:
     success: bool
     steps: int
-
-
-class Controller(Protocol):
-    def __call__(self, state_json: str) -> Control: ...
 
 
 class LearningBackend(Protocol):
@@ -83,20 +78,21 @@ class LearningBackend(Protocol):
         self, weights: Path, *, preset: str, states: Sequence[str], settings: Settings
     ) -> list[EpisodeResult]: ...
 
-    def controller(self, weights: Path, *, preset: str, settings: Settings) -> Controller: ...
+    def policy(self, weights: Path, *, preset: str, settings: Settings) -> Policy:
+        """The saved policy behind the rollout loop's face (what RC rollouts run)."""
+        ...
 
 
-def scene_features(state_json: str) -> NDArray[np.float64]:
+def scene_features(state: SceneState) -> NDArray[np.float64]:
     """Gripper pose and each object's offset from the gripper, objects sorted by distance."""
-    data = json.loads(state_json)
-    robot = data["robot"]
-    gx, gy = robot["gripper_position"]
+    robot = state.robot
+    gx, gy = robot.gripper_position
     centres = []
-    for obj in data["objects"]:
-        centre = np.asarray(obj["position"], dtype=np.float64)
+    for obj in state.objects:
+        centre = np.asarray(obj.position, dtype=np.float64)
         centres.append(centre - (gx, gy))
     centres.sort(key=lambda c: float(np.hypot(*c)))
-    feats = [1.0, robot["rotation"], robot["extension"] / 50.0, gx / 100.0, gy / 100.0]
+    feats = [1.0, robot.rotation, robot.extension / 50.0, gx / 100.0, gy / 100.0]
     for c in centres:
         feats.extend([c[0] / 50.0, c[1] / 50.0])
     mean = np.mean(centres, axis=0)
@@ -122,7 +118,7 @@ class FeatureRidgeBackend:
         settings: Settings,
         progress: Callable[[TrainProgress], None],
     ) -> TrainOutcome:
-        x = np.array([scene_features(s) for d in demos for s in d.states])
+        x = np.array([scene_features(SceneState.from_json(s)) for d in demos for s in d.states])
         y = np.array([c for d in demos for c in d.controls], dtype=np.float64)
         if len(x) == 0:
             raise ValueError("cannot train on an empty dataset")
@@ -141,22 +137,26 @@ class FeatureRidgeBackend:
     def _load(self, weights: Path) -> NDArray[np.float64]:
         return np.load(io.BytesIO(weights.read_bytes()), allow_pickle=False)  # type: ignore[no-any-return]
 
-    def controller(self, weights: Path, *, preset: str, settings: Settings) -> Controller:
-        w = self._load(weights)
-
-        def act(state_json: str) -> Control:
-            u = np.clip(scene_features(state_json) @ w, -1.0, 1.0)
-            return float(u[0]), float(u[1])
-
-        return act
+    def policy(self, weights: Path, *, preset: str, settings: Settings) -> Policy:
+        return FeatureRidgePolicy(self._load(weights))
 
     def evaluate(
         self, weights: Path, *, preset: str, states: Sequence[str], settings: Settings
     ) -> list[EpisodeResult]:
-        act = self.controller(weights, preset=preset, settings=settings)
+        policy = self.policy(weights, preset=preset, settings=settings)
         config = world_config(settings)
         out = []
         for state in states:
-            result = rollout(config, state, lambda s: act(s.to_json()))
-            out.append(EpisodeResult(result.success, len(result.controls)))
+            result = rollout(policy, config, SceneState.from_json(state))
+            out.append(EpisodeResult(result.success, result.steps))
         return out
+
+
+class FeatureRidgePolicy(StatewisePolicy):
+    """The ridge weights applied to one state's features, clipped to [-1, 1]²."""
+
+    def __init__(self, weights: NDArray[np.float64]) -> None:
+        self.weights = weights
+
+    def select_action(self, state: SceneState) -> Control:
+        return np.clip(scene_features(state) @ self.weights, -1.0, 1.0)

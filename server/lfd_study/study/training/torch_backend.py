@@ -30,15 +30,13 @@ from lfd_study.learning.training import TrainingProgress, splits, train_policy
 from lfd_study.sim.config import ControlBounds, WorldConfig
 from lfd_study.sim.state import SceneState
 from lfd_study.study.protocol import Settings
+from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import (
-    Control,
-    Controller,
     DemoTrajectory,
     EpisodeResult,
     TrainOutcome,
     TrainProgress,
 )
-from lfd_study.study.world import world_config
 from lfd_study.supervisors import ScriptedSupervisor
 
 #: `Policy.training_metrics` key of Table I's surrogate loss: the policy's test split (10
@@ -125,8 +123,9 @@ class TorchBackend:
         metrics[HOLDOUT_SURROGATE_KEY] = _holdout_surrogate(
             policy, dataset, policy_config, seed, config.bounds
         )
-        act = StatePolicy(policy, config).act_batch
-        metrics[REFERENCE_SURROGATE_KEY] = _reference_demos(config).loss(act, config).to_dict()
+        state_policy = StatePolicy(policy, config)
+        reference = _reference_demos(config).loss(state_policy, config)
+        metrics[REFERENCE_SURROGATE_KEY] = reference.to_dict()
         return TrainOutcome(policy, metrics)
 
     def save(self, model: Any, path: Path) -> None:
@@ -149,11 +148,5 @@ class TorchBackend:
         )
         return [EpisodeResult(r.success, r.steps) for r in result.results]
 
-    def controller(self, weights: Path, *, preset: str, settings: Settings) -> Controller:
-        state_policy = StatePolicy(self._load(weights, preset, settings), world_config(settings))
-
-        def act(state_json: str) -> Control:
-            u = state_policy(SceneState.from_json(state_json))
-            return float(u[0]), float(u[1])
-
-        return act
+    def policy(self, weights: Path, *, preset: str, settings: Settings) -> StatePolicy:
+        return StatePolicy(self._load(weights, preset, settings), world_config(settings))

@@ -1,22 +1,13 @@
-"""The engine's view of the simulator: configs from protocol settings, initial states,
-server-side rollouts. Kept in one small module so the engine itself stays sim-agnostic."""
+"""How a study sets the simulator up: the world config its protocol's settings describe and
+the initial states it draws. Kept in one small module so the engine stays sim-agnostic (the
+robot's rollouts themselves run in `study.robots`, through `sim.rollout`)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-
-import numpy as np
-
 from lfd_study.sim.config import ControlBounds, WorldConfig
 from lfd_study.sim.initial_states import STATE_SET_VERSION, held_out_states, training_state
-from lfd_study.sim.state import SceneState
-from lfd_study.sim.world import SingulationWorld
 from lfd_study.study.errors import Conflict
 from lfd_study.study.protocol import Settings
-
-Control = tuple[float, float]
-Actor = Callable[[SceneState], Control]
 
 SUBSTEPS = 20
 
@@ -62,34 +53,3 @@ def initial_state_json(config: WorldConfig, stream: int, index: int) -> str:
 
 def held_out_state_jsons(config: WorldConfig) -> list[str]:
     return [s.to_json() for s in held_out_states(config)]
-
-
-@dataclass(frozen=True)
-class Rollout:
-    """States before each control, the controls executed, and whether the task succeeded."""
-
-    states: list[str]
-    controls: list[Control]
-    success: bool
-
-
-def rollout(
-    config: WorldConfig, initial_json: str, act: Actor, *, stop_on_success: bool = True
-) -> Rollout:
-    """Run `act` from the initial state for up to `config.horizon` steps."""
-    world = SingulationWorld(config)
-    world.reset_to(SceneState.from_json(initial_json))
-    states: list[str] = []
-    controls: list[Control] = []
-    success = world.is_success()
-    for _ in range(config.horizon):
-        if success and stop_on_success:
-            break
-        state = world.state()
-        rot, ext = act(state)
-        control = (float(np.clip(rot, -1.0, 1.0)), float(np.clip(ext, -1.0, 1.0)))
-        states.append(state.to_json())
-        controls.append(control)
-        world.step(np.array(control))
-        success = world.is_success()
-    return Rollout(states, controls, success)

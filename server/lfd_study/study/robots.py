@@ -1,0 +1,74 @@
+"""Robot rollouts on the server: which robot drives each kind of rollout.
+
+- ``watch_robot``: the scripted supervisor, standing in for "a trained robot performing the
+  task successfully" (the paper showed a trained policy; the supervisor is the policy such
+  training converges to, and it needs no weights before anyone has demonstrated).
+- ``practice_rc``: the supervisor with strong Gaussian noise, so the rollout has mistakes
+  worth correcting, and no learned policy is needed before the participant's first demo.
+- ``rc_rollout``: the participant's current policy θ_k, loaded from its weights file.
+
+Each is a `sim.rollout.Policy` run by the one rollout loop; the engine stores step `t` as
+(`states[t]`, `controls[t]`) of the `Rollout` — the frame a labeller sees at step `t`.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+
+from lfd_study.sim.rollout import Policy, rollout
+from lfd_study.sim.state import SceneState
+from lfd_study.study.protocol import Settings
+from lfd_study.study.rollouts import RolloutPlan, RolloutResult
+from lfd_study.study.sim_setup import world_config
+from lfd_study.study.training.backends import LearningBackend
+from lfd_study.supervisors import GaussianLabelNoise, NoisyPolicy, ScriptedSupervisor
+
+PRACTICE_NOISE_STD = 0.6
+
+
+class SimRuntime:
+    """Runs the rollouts a :class:`RolloutPlan` describes with the simulator."""
+
+    def __init__(self, backend: LearningBackend, cache_size: int = 8) -> None:
+        self.backend = backend
+        self._policies: OrderedDict[tuple[str, str], Policy] = OrderedDict()
+        self._cache_size = cache_size
+
+    def _learned(self, path: str, preset: str, settings: Settings) -> Policy:
+        key = (path, preset)
+        if key in self._policies:
+            self._policies.move_to_end(key)
+            return self._policies[key]
+        policy = self.backend.policy(Path(path), preset=preset, settings=settings)
+        self._policies[key] = policy
+        while len(self._policies) > self._cache_size:
+            self._policies.popitem(last=False)
+        return policy
+
+    def policy(self, plan: RolloutPlan) -> Policy:
+        """The robot that drives `plan`'s rollout."""
+        settings = Settings.model_validate(plan.settings)
+        if plan.kind == "rc_rollout":
+            if plan.policy_path is None or plan.policy_preset is None:
+                raise ValueError("an rc_rollout plan needs a policy")
+            return self._learned(plan.policy_path, plan.policy_preset, settings)
+        supervisor = ScriptedSupervisor(world_config(settings))
+        if plan.kind == "watch_robot":
+            return supervisor
+        noise = GaussianLabelNoise(
+            PRACTICE_NOISE_STD, np.random.default_rng(plan.initial_state_seed)
+        )
+        return NoisyPolicy(supervisor, noise)
+
+    def run(self, plan: RolloutPlan) -> RolloutResult:
+        settings = Settings.model_validate(plan.settings)
+        initial = SceneState.from_json(plan.initial_state)
+        episode = rollout(self.policy(plan), world_config(settings), initial)
+        return RolloutResult(
+            [s.to_json() for s in episode.visited],
+            [(float(u[0]), float(u[1])) for u in episode.controls],
+            episode.success,
+        )
