@@ -174,7 +174,9 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
     # Teleop at 800×600: the controls in view before Begin; after the outcome, the reason
     # only Continue is offered.
     page.locator("#use-keyboard").click()
-    assert_in_view(page, ["#begin", "#teleop-legend"])
+    # The pile is drawn before Begin, so the participant can look at it first.
+    wait_for_js(page, "document.querySelector('#app').dataset.preview === '1'")
+    assert_in_view(page, ["#begin", "#teleop-legend", "canvas.overlay"])
     page.locator("#begin").click()
     wait_for_js(page, "document.querySelector('#app').dataset.episode !== undefined")
     assert_in_view(page, ["canvas.overlay", ".inset-box canvas"])
@@ -188,7 +190,10 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
     page.keyboard.down("ArrowUp")
     expect(page.locator("#outcome")).to_be_visible(timeout=30_000)
     page.keyboard.up("ArrowUp")
-    if page.locator("#redo-rule").count():
+    failed = "fail" in (page.locator("#outcome").get_attribute("class") or "")
+    # This part allows no redo: an unsuccessful demo says so beside "Continue".
+    expect(page.locator("#redo-rule")).to_have_count(1 if failed else 0)
+    if failed:
         expect(page.locator("#redo-rule")).to_contain_text("no redo")
     page.get_by_role("button", name="Continue").click()
 

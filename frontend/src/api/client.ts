@@ -14,6 +14,7 @@ export const api = {
     call<"answerQuestionnaire">("POST", "/api/participant/questionnaire", b),
   teleopDecision: (b: Body<"decideTeleopAttempt">) =>
     call<"decideTeleopAttempt">("POST", "/api/participant/teleop/decision", b),
+  teleopPreview: () => call<"getTeleopPreview">("GET", "/api/participant/teleop/preview"),
   watch: () => call<"getWatchRollout">("GET", "/api/participant/watch"),
   rollout: () => call<"getCurrentRollout">("GET", "/api/participant/rollout"),
   putLabel: (trajectoryId: number, t: number, b: Body<"putLabel">) =>

@@ -610,6 +610,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/participant/teleop/preview": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Teleop Preview
+         * @description The pile the next demonstration starts from, to look at before Begin.
+         */
+        get: operations["getTeleopPreview"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/participant/watch": {
         parameters: {
             query?: never;
@@ -1701,6 +1721,16 @@ export interface components {
             redo: boolean;
             /** Trajectory Id */
             trajectory_id: number;
+        };
+        /**
+         * TeleopPreviewOut
+         * @description The pile the next demonstration starts from, shown before Begin.
+         */
+        TeleopPreviewOut: {
+            frame: components["schemas"]["PoseFrameOut"];
+            /** Phase Index */
+            phase_index: number;
+            scene: components["schemas"]["SceneSpecOut"];
         };
         /**
          * TeleopTask
@@ -4182,6 +4212,71 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ParticipantStateOut"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    getTeleopPreview: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["TeleopPreviewOut"];
                 };
             };
             /** @description Unauthorized */

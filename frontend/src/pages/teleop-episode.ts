@@ -15,13 +15,28 @@ import type { View } from "../render/geometry.js";
 import { browserSocketFactory, TeleopClient } from "../teleop/client.js";
 import { describeMapping } from "./device-check.js";
 
+/** What the canvas draws of a frame (a socket frame, or the HTTP preview's pose). */
+type Pose = Pick<Frame, "t" | "arm" | "bodies" | "success">;
+
 /** The scene with the command the participant holds: a joystick square and its motion. */
 export class TeleopCanvas {
   private stack: CanvasStack | null = null;
   private sample: InputSample | null = null;
-  private frame: Frame | null = null;
+  private frame: Pose | null = null;
+  private live = false;
 
   constructor(private readonly layout: HTMLElement) {}
+
+  /** Whether an episode has drawn on the canvas (a preview must not overwrite it). */
+  started(): boolean {
+    return this.live;
+  }
+
+  /** The episode's scene: from now on frames come from the socket. */
+  startEpisode(scene: SceneSpec): void {
+    this.live = true;
+    this.setScene(scene);
+  }
 
   setScene(scene: SceneSpec): void {
     if (this.stack === null) {
@@ -36,7 +51,7 @@ export class TeleopCanvas {
     this.stack?.overlay.focus({ preventScroll: true });
   }
 
-  showFrame(f: Frame): void {
+  showFrame(f: Pose): void {
     this.frame = f;
     this.stack?.show({ t: f.t, arm: f.arm, bodies: f.bodies, success: f.success });
     this.stack?.refreshOverlay();
@@ -140,7 +155,7 @@ export function runEpisode(e: EpisodeSetup): () => void {
   const client = new TeleopClient(browserSocketFactory(SUBPROTOCOL), e.source, {
     episode: (ep: EpisodeMessage) => {
       step = ep.t;
-      e.canvas.setScene(ep.scene);
+      e.canvas.startEpisode(ep.scene);
       // Focus goes to the scene before the button it was on disappears (not to the body).
       if (document.activeElement === begin || document.activeElement === document.body) e.canvas.focus();
       begin.remove();

@@ -1,7 +1,8 @@
 /**
- * Teleoperation: a device check before the first demo (`device-check.ts`), then the
- * episode over the WebSocket (`teleop-episode.ts`), then the outcome and, where the
- * protocol allows, a redo.
+ * Teleoperation: the pile drawn at once (the participant can look at it before Begin), a
+ * device check before the first demo (`device-check.ts`), then the episode over the
+ * WebSocket (`teleop-episode.ts`), then the outcome and, where the protocol allows, a redo
+ * (or the reason there is none).
  */
 import { api, type TaskOf } from "../api/client.js";
 import type { AppContext } from "../context.js";
@@ -25,6 +26,17 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
 
   const keyboard = new KeyboardSource(window);
   const canvas = new TeleopCanvas(layout);
+  let disposed = false;
+  api.teleopPreview().then(
+    (p) => {
+      // The episode's own first frame replaces this one when it starts.
+      if (disposed || canvas.started()) return;
+      canvas.setScene(p.scene);
+      canvas.showFrame(p.frame);
+      root.dataset["preview"] = "1";
+    },
+    () => {}, // no preview (the phase moved on): the episode shows the scene at Begin
+  );
   const pref = loadPref();
   let stop: () => void = () => {};
   const episode = (source: InputSource): void => {
@@ -42,6 +54,7 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
 
   return {
     dispose() {
+      disposed = true;
       stop();
       canvas.dispose();
       keyboard.dispose();

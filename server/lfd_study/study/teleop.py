@@ -100,6 +100,21 @@ def start_trajectory(
     return trajectory_info(session, traj)
 
 
+def preview_state(session: Session, participant_id: int, phase_index: int) -> str:
+    """The pile the participant's next demonstration in this phase starts from (JSON), so
+    the page can show it before Begin; the open attempt's own pile when one is recording.
+    Nothing is written: `start_trajectory` draws the same pile (streams are deterministic)."""
+    participant = get_participant(session, participant_id)
+    ctx = context_of(session, participant)
+    require_phase(ctx, phase_index, TELEOP_PHASES)
+    trajectories = repo.phase_trajectories(session, participant_id, phase_index)
+    for traj in trajectories:
+        if traj.status == TrajectoryStatus.RECORDING:
+            return traj.initial_state
+    state, _ = initial_state(ctx, phase_index, next_slot(filled_slots(trajectories)))
+    return state
+
+
 def finish_trajectory(session: Session, trajectory_id: int, *, success: bool) -> FinishResult:
     """Close a teleoperated trajectory; it fills its slot unless a redo is on offer."""
     traj = repo.get_trajectory(session, trajectory_id)

@@ -306,5 +306,13 @@ class WatchOut(BaseModel):
     success: bool
 
 
+class TeleopPreviewOut(BaseModel):
+    """The pile the next demonstration starts from, shown before Begin."""
+
+    phase_index: int
+    scene: SceneSpecOut
+    frame: PoseFrameOut
+
+
 class OkOut(BaseModel):
     ok: bool = True

@@ -34,6 +34,7 @@ from lfd_study.api.participant.schemas import (
     StoppedTask,
     Task,
     TeleopDecisionIn,
+    TeleopPreviewOut,
     TeleopTask,
     WaitingTask,
     WatchOut,
@@ -47,15 +48,17 @@ from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.rollout import replay
 from lfd_study.sim.state import SceneState
 from lfd_study.study import labelling, tasks
+from lfd_study.study import repository as repo
 from lfd_study.study.consent import give_consent
 from lfd_study.study.errors import Conflict, WrongPhase
+from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.trajectories import owned_trajectory
 from lfd_study.study.labelling import RolloutView, record_label, rollout_view, start_relabel
 from lfd_study.study.progress import complete_phase
 from lfd_study.study.questionnaires import answer_questionnaire
 from lfd_study.study.rollouts import execute_rollout, plan_robot_rollout, store_robot_rollout
 from lfd_study.study.sim_setup import world_config
-from lfd_study.study.teleop import decide_trajectory
+from lfd_study.study.teleop import decide_trajectory, preview_state
 
 #: Titles of phases whose protocol entry gives none.
 TITLES = {
@@ -300,6 +303,22 @@ def watch(services: AppServices, session: Session, participant: Participant) -> 
         frames=out.frames,
         rate_hz=view.settings.control_hz,
         success=bool(view.success),
+    )
+
+
+def teleop_preview(session: Session, participant: Participant) -> TeleopPreviewOut:
+    """The next demonstration's pile, drawn as the episode will start (before Begin)."""
+    task = tasks.get_current_task(session, participant.id)
+    if not isinstance(task, tasks.TeleopTask):
+        raise WrongPhase("there is no demonstration to give now")
+    state = SceneState.from_json(preview_state(session, participant.id, task.phase_index))
+    study = repo.get_study(session, participant.study_id)
+    assert study is not None
+    config = world_config(study_protocol(study).settings)
+    return TeleopPreviewOut(
+        phase_index=task.phase_index,
+        scene=scene_spec(config, state),
+        frame=pose_frame(state, config),
     )
 
 

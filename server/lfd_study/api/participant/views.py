@@ -23,6 +23,7 @@ from lfd_study.api.participant.schemas import (
     QuestionnaireIn,
     RolloutOut,
     TeleopDecisionIn,
+    TeleopPreviewOut,
     WatchOut,
 )
 from lfd_study.study.enrolment import participant_for_token
@@ -111,6 +112,12 @@ def teleop_decision(
     """After a demonstration: redo it (if the protocol allows) or keep it and go on."""
     service.teleop_decision(services, session, participant, body)
     return service.state(services, session, participant)
+
+
+@router.get("/teleop/preview", operation_id="getTeleopPreview")
+def get_teleop_preview(participant: CurrentParticipant, session: SessionDep) -> TeleopPreviewOut:
+    """The pile the next demonstration starts from, to look at before Begin."""
+    return service.teleop_preview(session, participant)
 
 
 @router.get("/watch", operation_id="getWatchRollout")

@@ -3,10 +3,21 @@
 Streams are fixed by the study seed and the participant's enrolment number, so a slot's
 initial state is the same however often (and by whichever build of the same state set) it
 is drawn.
+
+Every pile handed out is reachable within the protocol's horizon (`sim.reach`): a pile no
+object of which the gripper can touch in time (the pilot's 40 steps reach 65 cm; some
+piles lie further) is **resampled**, deterministically, from the same stream at the next
+`RESAMPLE_STRIDE` offset, so the slot still draws the same pile every time and HC and RC
+slots sharing a pile still share the resampled one. A protocol whose horizon reaches no
+pile in `MAX_DRAWS` draws is refused with a problem naming the horizon and bounds.
 """
 
 from __future__ import annotations
 
+from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.reach import pile_gap_cm
+from lfd_study.sim.state import SceneState
+from lfd_study.study.errors import InvalidInput
 from lfd_study.study.kernel.context import (
     ParticipantContext,
 )
@@ -26,6 +37,26 @@ def _stream(ctx: ParticipantContext) -> int:
 SHARED_BLOCK_STREAM = 9_999
 #: Index offset of block data slots within that stream (clear of phase_index * 1000 + slot).
 BLOCK_SLOT_BASE = 900_000
+#: A resampled slot's k-th redraw is index + k * RESAMPLE_STRIDE (clear of every slot index).
+RESAMPLE_STRIDE = 10_000_000
+#: Draws before a slot's pile is declared out of the protocol's reach.
+MAX_DRAWS = 50
+
+
+def reachable_state_json(config: WorldConfig, stream: int, index: int) -> tuple[str, int]:
+    """Member `index` of `stream`, or its first redraw the gripper can reach in time."""
+    best = float("inf")
+    for k in range(MAX_DRAWS):
+        drawn = index + k * RESAMPLE_STRIDE
+        state = initial_state_json(config, stream, drawn)
+        gap = pile_gap_cm(config, SceneState.from_json(state), config.horizon)
+        if gap == 0.0:
+            return state, drawn
+        best = min(best, gap)
+    raise InvalidInput(
+        f"no pile within reach in {config.horizon} steps after {MAX_DRAWS} draws (the nearest "
+        f"stayed {best:.1f} cm out of reach): raise the protocol's horizon or control bounds"
+    )
 
 
 def initial_state(ctx: ParticipantContext, phase_index: int, slot: int) -> tuple[str, int]:
@@ -48,6 +79,6 @@ def initial_state(ctx: ParticipantContext, phase_index: int, slot: int) -> tuple
     ):
         index = BLOCK_SLOT_BASE + slot
         stream = (ctx.study.seed % 100_000) * 10_000 + SHARED_BLOCK_STREAM
-        return initial_state_json(config, stream, index), index
+        return reachable_state_json(config, stream, index)
     index = phase_index * 1000 + slot
-    return initial_state_json(config, _stream(ctx), index), index
+    return reachable_state_json(config, _stream(ctx), index)
