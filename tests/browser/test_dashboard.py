@@ -143,6 +143,8 @@ def test_experimenter_runs_a_study_from_the_dashboard(
         links = [t.inner_text() for t in page.get_by_test_id("link").all()]
         assert all("/p/" in link for link in links)
         assert page.locator("img.qr").count() == 2
+        # The header's count follows the enrolment (it said "0 participants").
+        expect(page.get_by_test_id("participant-count")).to_have_text("2 participants")
 
         page.click("[data-tab=counterbalancing]")
         cb = page.get_by_test_id("counterbalancing")
@@ -185,6 +187,7 @@ def test_experimenter_runs_a_study_from_the_dashboard(
         ).to_be_visible()
         figure = page.locator("img[data-figure=fig5_success_vs_demos]")
         expect(figure).to_be_visible()
+        assert "success rate" in (figure.get_attribute("alt") or ""), "alt text says what it shows"
         figure_loaded = "(img) => img.complete && img.naturalWidth > 0"
         wait_for_js(page, f"() => ({figure_loaded})(document.querySelector('img[data-figure]'))")
 

@@ -36,6 +36,19 @@ function p(x: unknown, key = "p_value"): string {
   return typeof v === "number" ? v.toPrecision(3) : String(obj(x)["note"] ?? "—");
 }
 
+/** What a figure shows, for its alt text (the file name says nothing to a screen reader). */
+function figureAlt(name: string): string {
+  const known: Record<string, string> = {
+    fig5_success_vs_demos: "Line chart: success rate of the learned policy against the number of demonstrations, HC and RC, mean ± standard error (Fig. 5).",
+    table1_surrogate_loss: "Bar chart: surrogate loss on held-out demonstrations, translation and rotation, HC and RC (Table I).",
+    fig7_consistency: "Scatter plots: teleoperated against retroactive labels of the same frames, rotation and translation, with Pearson r (Fig. 7).",
+    fig1_trajectory_overlay: "Gripper paths of HC and RC demonstrations drawn over one initial pile (Fig. 1).",
+  };
+  if (name in known) return known[name] ?? name;
+  if (name.startsWith("questionnaire_")) return `Bar chart: questionnaire answers (${name.slice("questionnaire_".length).replace(/_/g, " ")}), HC and RC, per item.`;
+  return `Figure: ${name.replace(/_/g, " ")}`;
+}
+
 export async function analysisPanel(studyId: number): Promise<HTMLElement> {
   const data = await adminApi.analysis(studyId);
   const r = data.result;
@@ -46,9 +59,9 @@ export async function analysisPanel(studyId: number): Promise<HTMLElement> {
     h(
       "p",
       { "data-testid": "analysis-participants" },
-      `${participants.length} participants analysed`,
-      excluded.length ? ` (${excluded.length} withdrawn, excluded: ${excluded.join(", ")})` : "",
-      ". Mean ± standard error over participants; HC vs RC compared within participants (paired t, Wilcoxon signed-rank; Holm across demonstration counts).",
+      `${participants.length} participant${participants.length === 1 ? "" : "s"} included (everyone enrolled and not withdrawn, with or without data yet)`,
+      excluded.length ? `; ${excluded.length} withdrawn, excluded: ${excluded.join(", ")}` : "",
+      ". Each cell's n counts the participants measured in that cell, and the paired tests those measured in both conditions. Mean ± standard error over participants; HC vs RC compared within participants (paired t, Wilcoxon signed-rank; Holm across demonstration counts).",
     ),
   );
   const success = arr(r["success"]).map(obj);
@@ -95,9 +108,18 @@ export async function analysisPanel(studyId: number): Promise<HTMLElement> {
   );
   const q = arr(r["questionnaire"]).map(obj);
   parts.push(h("h3", {}, "Questionnaires (NASA-TLX and others)"));
+  const outside = Object.entries(obj(r["questionnaire_outside_blocks"])).filter(([, n]) => typeof n === "number" && n > 0);
+  const outsideNote =
+    outside.length === 0
+      ? null
+      : h(
+          "p",
+          { class: "muted", "data-testid": "answers-outside-blocks" },
+          `${outside.map(([k, n]) => `${String(n)} ${k} answer${n === 1 ? "" : "s"}`).join(", ")} given outside the HC and RC blocks: they belong to neither condition, so they are not compared here (they are in the exports).`,
+        );
   parts.push(
     q.length === 0
-      ? h("p", { class: "muted" }, "No answers yet.")
+      ? h("p", { class: "muted", "data-testid": "no-answers" }, outside.length === 0 ? "No answers yet." : "No answers inside a condition block yet.")
       : table(
           ["instrument", "item", "HC", "RC", "paired t p"],
           q.map((item) => {
@@ -106,10 +128,11 @@ export async function analysisPanel(studyId: number): Promise<HTMLElement> {
           }),
         ),
   );
+  if (outsideNote !== null) parts.push(outsideNote);
   parts.push(h("h3", {}, "Figures"));
   const figs = h("div", { class: "figures" });
   for (const name of data.figures) {
-    const img = h("img", { alt: name, loading: "lazy", "data-figure": name });
+    const img = h("img", { alt: figureAlt(name), loading: "lazy", "data-figure": name });
     img.src = exportUrls.figure(studyId, name);
     figs.append(h("figure", {}, img, h("figcaption", {}, name)));
   }

@@ -15,6 +15,13 @@ export function ago(iso: string | null, now: number = Date.now()): string {
   return `${Math.floor(s / 3600)}h ago`;
 }
 
+/** A participant's place in the protocol: "3/10 initial_hc (hc_block)", or "10/10 done" once
+ * completed (the server's phase index is then one past the last phase: it read "11/10"). */
+export function phaseText(phaseIndex: number, total: number, phaseId: string | null, blockId: string | null): string {
+  if (phaseIndex >= total || phaseId === null) return `${total}/${total} done`;
+  return `${phaseIndex + 1}/${total} ${phaseId}${blockId ? ` (${blockId})` : ""}`;
+}
+
 export function fmtNum(x: unknown, digits = 3): string {
   return typeof x === "number" && Number.isFinite(x) ? x.toFixed(digits) : "—";
 }

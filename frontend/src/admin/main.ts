@@ -19,7 +19,7 @@ import {
   type Progress,
   type Study,
 } from "./api.js";
-import { ago, fmtTime, svgImage } from "./format.js";
+import { ago, fmtTime, phaseText, svgImage } from "./format.js";
 import { liveView, replayPlayer } from "./player.js";
 
 const root = document.getElementById("admin") as HTMLElement;
@@ -174,7 +174,7 @@ function progressRow(p: ParticipantProgress): Child[] {
   return [
     h("a", { href: `#/participant/${p.participant_id}` }, p.code),
     h("span", { class: `status ${p.status}` }, p.status),
-    `${p.phase_index + 1}/${p.phases_total} ${p.phase_id ?? "done"}${p.block_id ? ` (${p.block_id})` : ""}`,
+    phaseText(p.phase_index, p.phases_total, p.phase_id, p.block_id),
     h("span", { "data-testid": `demos-${p.code}` }, `HC ${p.demos["hc"] ?? 0} · RC ${p.demos["rc"] ?? 0}`),
     String(p.demos_in_phase),
     p.waiting_for_training ? h("strong", {}, "waiting for training") : training.join("; ") || "—",
@@ -183,7 +183,7 @@ function progressRow(p: ParticipantProgress): Child[] {
   ];
 }
 
-function progressPanel(studyId: number): HTMLElement {
+function progressPanel(studyId: number, setCount: (n: number) => void): HTMLElement {
   const body = h("div", { "data-testid": "progress" }, h("p", { class: "muted" }, "Loading…"));
   const stamp = h("p", { class: "muted", "aria-live": "off" });
   let timer: number | null = null;
@@ -200,6 +200,7 @@ function progressPanel(studyId: number): HTMLElement {
       h("p", {}, `jobs: ${Object.entries(prog.jobs).map(([k, v]) => `${k} ${v}`).join(", ") || "none"}`),
     );
     stamp.textContent = `updated ${new Date(prog.at).toLocaleTimeString()}`;
+    setCount(prog.participants.length);
   };
   const tick = async (): Promise<void> => {
     try {
@@ -235,13 +236,16 @@ function enrolmentSheet(enrolled: Enrolment[]): HTMLElement {
   );
 }
 
-function enrolPanel(studyId: number): HTMLElement {
+function enrolPanel(studyId: number, setCount: (n: number) => void): HTMLElement {
   const n = h("input", { id: "enrol-n", type: "number", min: 1, max: 200, value: 2 });
   const out = h("div", {});
   const go = button("Enrol", () => {
     adminApi
       .enrol(studyId, Number(n.value))
-      .then((r) => out.replaceChildren(enrolmentSheet(r.enrolled)))
+      .then((r) => {
+        out.replaceChildren(enrolmentSheet(r.enrolled));
+        return adminApi.study(studyId).then((s) => setCount(s.study.participants));
+      })
       .catch((e: unknown) => out.replaceChildren(errorBox(e)));
   }, { id: "enrol-button" });
   return h("div", {}, h("p", {}, h("label", { for: "enrol-n" }, "Participants to enrol "), n, " ", go), out);
@@ -313,9 +317,15 @@ async function studyView(studyId: number, tab: Tab): Promise<HTMLElement> {
     { class: "tabs", "aria-label": "study sections" },
     ...TABS.map((t) => h("a", { href: `#/study/${studyId}/${t}`, class: t === tab ? "active" : "", "aria-current": t === tab ? "page" : undefined, "data-tab": t }, t[0]?.toUpperCase() + t.slice(1))),
   );
+  // The header's count follows enrolments and the progress poll (it was read once).
+  const count = h("span", { "data-testid": "participant-count" });
+  const setCount = (n: number): void => {
+    count.textContent = `${n} participant${n === 1 ? "" : "s"}`;
+  };
+  setCount(d.study.participants);
   let panel: HTMLElement;
-  if (tab === "progress") panel = progressPanel(studyId);
-  else if (tab === "enrol") panel = enrolPanel(studyId);
+  if (tab === "progress") panel = progressPanel(studyId, setCount);
+  else if (tab === "enrol") panel = enrolPanel(studyId, setCount);
   else if (tab === "counterbalancing") panel = await counterbalancePanel(studyId);
   else if (tab === "analysis") panel = await analysisPanel(studyId);
   else if (tab === "exports") panel = exportsPanel(studyId);
@@ -324,7 +334,7 @@ async function studyView(studyId: number, tab: Tab): Promise<HTMLElement> {
     "div",
     {},
     h("h1", { "data-testid": "study-title" }, `${d.study.name}`),
-    h("p", { class: "muted" }, `study ${d.study.id} · ${d.study.protocol_name} v${d.study.protocol_version} · sha256 ${d.study.protocol_sha256.slice(0, 12)}… · ${d.study.participants} participants`),
+    h("p", { class: "muted" }, `study ${d.study.id} · ${d.study.protocol_name} v${d.study.protocol_version} · sha256 ${d.study.protocol_sha256.slice(0, 12)}… · `, count),
     nav,
     h("section", { class: "panel", "data-panel": tab }, panel),
   );

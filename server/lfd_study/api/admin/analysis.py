@@ -18,7 +18,16 @@ import matplotlib as mpl
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from lfd_study.db.models import AuditEvent, Evaluation, Participant, Policy, Step, Trajectory
+from lfd_study.db.models import (
+    AuditEvent,
+    Evaluation,
+    Participant,
+    ParticipantStatus,
+    Policy,
+    QuestionnaireAnswer,
+    Step,
+    Trajectory,
+)
 from lfd_study.study.errors import NotFound
 
 FIXED_FIGURES = (
@@ -102,7 +111,26 @@ def figure_names(computed: _Computed) -> list[str]:
 def analysis(session: Session, study_id: int) -> tuple[dict[str, Any], list[str]]:
     computed = _computed(session, study_id)
     result: dict[str, Any] = computed.result.to_dict()
+    result["questionnaire_outside_blocks"] = answers_outside_blocks(session, study_id)
     return result, figure_names(computed)
+
+
+def answers_outside_blocks(session: Session, study_id: int) -> dict[str, int]:
+    """Numeric answers given outside a condition block, per instrument (participants not
+    withdrawn): they belong to neither HC nor RC, so the comparison leaves them out and the
+    dashboard says how many there are rather than "no answers"."""
+    rows = session.execute(
+        select(QuestionnaireAnswer.questionnaire, func.count())
+        .join(Participant, Participant.id == QuestionnaireAnswer.participant_id)
+        .where(
+            Participant.study_id == study_id,
+            Participant.status != ParticipantStatus.WITHDRAWN,
+            QuestionnaireAnswer.block_id.is_(None),
+            QuestionnaireAnswer.value.is_not(None),
+        )
+        .group_by(QuestionnaireAnswer.questionnaire)
+    ).all()
+    return {str(name): int(n) for name, n in rows}
 
 
 def figure_svg(session: Session, study_id: int, name: str) -> bytes:
