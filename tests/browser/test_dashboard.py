@@ -23,6 +23,7 @@ from playwright.sync_api import Browser, expect
 from sqlalchemy.orm import Session, sessionmaker
 
 from api.live import FRONTEND_DIST, free_port, start_uvicorn, stop_uvicorn
+from browser.axe import assert_accessible
 from browser.waiting import csp_violations, wait_for_js
 from lfd_study.api.admin import auth
 from lfd_study.api.app import create_app
@@ -145,6 +146,7 @@ def test_experimenter_runs_a_study_from_the_dashboard(
         assert page.locator("img.qr").count() == 2
         # The header's count follows the enrolment (it said "0 participants").
         expect(page.get_by_test_id("participant-count")).to_have_text("2 participants")
+        assert_accessible(page, "dashboard: enrolment")
 
         page.click("[data-tab=counterbalancing]")
         cb = page.get_by_test_id("counterbalancing")
@@ -188,6 +190,7 @@ def test_experimenter_runs_a_study_from_the_dashboard(
         figure = page.locator("img[data-figure=fig5_success_vs_demos]")
         expect(figure).to_be_visible()
         assert "success rate" in (figure.get_attribute("alt") or ""), "alt text says what it shows"
+        assert_accessible(page, "dashboard: analysis")
         figure_loaded = "(img) => img.complete && img.naturalWidth > 0"
         wait_for_js(page, f"() => ({figure_loaded})(document.querySelector('img[data-figure]'))")
 

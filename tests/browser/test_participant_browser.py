@@ -19,6 +19,7 @@ from playwright.sync_api import Browser, Page, expect
 from sqlalchemy import func, select
 
 from api.live import REPO_ROOT, LiveServer
+from browser.axe import assert_accessible
 from browser.waiting import csp_violations, wait_for_js
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Label, Step, Trajectory, TrajectoryKind
@@ -75,9 +76,16 @@ def consent_to_first_demo(page: Page) -> None:
     page.get_by_label("I have read the above and agree to take part.").check()
     page.get_by_role("button", name="Continue").click()
     wait_page(page, ("instructions",))
+    assert_accessible(page, "instructions")
     page.get_by_role("button", name="Continue").click()
     wait_page(page, ("watch_robot",))
     expect(page.get_by_role("button", name="Continue")).to_be_enabled(timeout=30_000)
+    assert_accessible(page, "watch the robot")
+    # The run's status is announced at its start and end, not per step.
+    status = page.locator("#watch-status")
+    assert status.get_attribute("aria-live") == "polite"
+    expect(status).to_contain_text("Done")
+    assert page.locator("#watch-step").get_attribute("aria-live") is None
     page.get_by_role("button", name="Continue").click()
 
 

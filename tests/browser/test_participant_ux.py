@@ -18,6 +18,7 @@ from playwright.sync_api import Browser, Page, expect, sync_playwright
 from sqlalchemy import select
 
 from api.live import LiveServer, live_server
+from browser.axe import assert_accessible, axe_violations
 from browser.conftest import CHROMIUM, CHROMIUM_ARGS
 from browser.waiting import csp_violations, wait_for_js
 from lfd_study.db.engine import unit_of_work
@@ -126,6 +127,7 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(f"{ux_server.base_url}/p/{ux_server.tokens[0]}")
     page_is(page, "consent")
+    assert_accessible(page, "consent")
     # The participant leaves the consent form for another page and consents from there
     # (the same session); Back brings the app back from the browser's back/forward cache
     # with its old DOM: it must show the current step, not the form.
@@ -146,6 +148,7 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
 
     # A questionnaire draft survives a reload; an unmoved NASA-TLX slider reads "not
     # answered", never its midpoint.
+    assert_accessible(page, "questionnaire")
     sliders = page.locator("input[type=range]")
     assert sliders.count() == 6
     assert sliders.first.get_attribute("aria-valuetext") == "not answered"
@@ -177,6 +180,7 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
     # The pile is drawn before Begin, so the participant can look at it first.
     wait_for_js(page, "document.querySelector('#app').dataset.preview === '1'")
     assert_in_view(page, ["#begin", "#teleop-legend", "canvas.overlay"])
+    assert_accessible(page, "teleop before Begin")
     page.locator("#begin").click()
     wait_for_js(page, "document.querySelector('#app').dataset.episode !== undefined")
     assert_in_view(page, ["canvas.overlay", ".inset-box canvas"])
@@ -195,6 +199,7 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
     expect(page.locator("#redo-rule")).to_have_count(1 if failed else 0)
     if failed:
         expect(page.locator("#redo-rule")).to_contain_text("no redo")
+    assert_accessible(page, "teleop outcome")
     page.get_by_role("button", name="Continue").click()
 
     # Labelling at 800×600: every control in view.
@@ -202,6 +207,7 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
     expect(page.locator("#finish")).to_be_visible(timeout=30_000)
     controls = ["#play", "#scrub", "#finish", "canvas.overlay", "#strip", "#frame-info"]
     assert_in_view(page, controls)
+    assert_accessible(page, "labelling")
     rollout = page.evaluate("fetch('/api/participant/rollout').then(r => r.json())")
     tid = int(rollout["trajectory_id"])
     steps = len(rollout["frames"]) - 1
@@ -305,6 +311,10 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
         "document.querySelector('canvas.overlay').getBoundingClientRect().bottom <= 600",
     )
     assert_in_view(page, controls)
+    assert_accessible(page, "labelling after a resize")
+    # The scan is not vacuous: an image without a text alternative is found.
+    page.evaluate("document.querySelector('#app').append(document.createElement('img'))")
+    assert "image-alt" in {v["id"] for v in axe_violations(page)}
     assert errors == []
     assert refused == []
     context.close()
