@@ -227,6 +227,8 @@ def test_participant_completes_pilot_in_chromium(
 
     # initial demo 1: the injected gamepad; a reload in the middle resumes at the same step.
     wait_page(page, ("teleop",))
+    # The header tells the place within the phase, not only the phase.
+    expect(page.locator("#progress")).to_contain_text("demonstration 1 of 2")
     gamepad_check(page)
     page.locator("#begin").click()
     set_pad(page, axes=[-0.6, -1.0, 0, 0])
@@ -272,7 +274,8 @@ def test_participant_completes_pilot_in_chromium(
             page.get_by_role("button", name="Submit answers").click()
             wait_for_js(page, "document.querySelector('#app').dataset.page !== 'questionnaire'")
         elif kind == "waiting":
-            pass  # the waiting page turns into the next page by itself
+            # The page turns into the next one by itself; it speaks of progress, not loss.
+            assert "loss" not in page.locator("#app").inner_text()
         else:
             break
     expect(page.get_by_role("heading", name="Thank you")).to_be_visible()

@@ -192,6 +192,13 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
     focused = page.evaluate("document.activeElement && document.activeElement.tagName")
     assert focused != "BODY", "focus must not fall to the page body during a demo"
     page.keyboard.down("ArrowUp")
+    wait_for_js(page, "Number(document.querySelector('#app').dataset.acked || -1) >= 2")
+    # The participant's words: time left, moves saved, a connection that is good or slow.
+    panel = page.locator("aside.panel").inner_text()
+    for jargon in ("Latency", "Saved up to", " ms", "loss"):
+        assert jargon not in panel, (jargon, panel)
+    assert "Time left" in panel
+    expect(page.locator("#acked")).to_have_text("saved")
     expect(page.locator("#outcome")).to_be_visible(timeout=30_000)
     page.keyboard.up("ArrowUp")
     failed = "fail" in (page.locator("#outcome").get_attribute("class") or "")

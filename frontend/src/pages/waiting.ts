@@ -2,21 +2,26 @@ import { api, type TaskOf } from "../api/client.js";
 import { h, type Disposable } from "../dom.js";
 import type { AppContext } from "../context.js";
 
-/** Real training progress, polled; the page changes by itself once the server moves on. */
+/**
+ * Real training progress, polled; the page changes by itself once the server moves on. In
+ * the participant's words (how far, not the training loss), and announced to a screen
+ * reader at each quarter, not at every poll.
+ */
 export function waitingPage(root: HTMLElement, t: TaskOf<"waiting">, ctx: AppContext): Disposable {
-  const list = h("div", { class: "jobs", "aria-live": "polite" });
+  const list = h("div", { class: "jobs" });
+  const announce = h("p", { class: "visually-hidden", "aria-live": "polite", id: "waiting-status" });
+  let lastSaid = "";
   const render = (task: TaskOf<"waiting">): void => {
+    const first = task.jobs[0];
+    const quarter = first === undefined ? -1 : Math.floor(Math.max(0, Math.min(1, first.fraction)) * 4);
+    const said = first === undefined ? "Waiting to start." : `The robot is learning: ${quarter * 25}% done.`;
+    if (said !== lastSaid) announce.textContent = lastSaid = said;
     list.replaceChildren(
       ...(task.jobs.length === 0
         ? [h("p", { class: "muted" }, "Queued…")]
         : task.jobs.map((j) => {
             const pct = Math.round(Math.max(0, Math.min(1, j.fraction)) * 100);
-            const detail = [
-              j.epoch !== null && j.epoch !== undefined && j.epochs ? `epoch ${j.epoch} of ${j.epochs}` : null,
-              j.loss !== null && j.loss !== undefined ? `loss ${j.loss.toFixed(4)}` : null,
-            ]
-              .filter(Boolean)
-              .join(" · ");
+            const detail = j.epoch !== null && j.epoch !== undefined && j.epochs ? `practice round ${j.epoch} of ${j.epochs}` : "";
             return h(
               "div",
               { class: "job" },
@@ -27,7 +32,7 @@ export function waitingPage(root: HTMLElement, t: TaskOf<"waiting">, ctx: AppCon
     );
   };
   root.append(
-    h("section", { class: "card" }, h("h1", {}, t.title || "Please wait"), h("p", {}, t.reason), list),
+    h("section", { class: "card" }, h("h1", {}, t.title || "Please wait"), h("p", {}, t.reason), list, announce),
   );
   render(t);
   let stopped = false;
