@@ -122,8 +122,14 @@ const ctx: AppContext = {
   },
 };
 
-/** Re-render only if the server's current step differs from the page shown. */
-async function resync(): Promise<void> {
+/**
+ * Re-render only if the server's current step differs from the page shown. A focus or a
+ * tab shown again leaves a demonstration's outcome on screen (the server has moved on, but
+ * the participant has not read it yet: "Continue" moves on); a page restored from the
+ * back/forward cache is always brought up to date.
+ */
+async function resync(restored: boolean): Promise<void> {
+  if (!restored && root.dataset["outcome"] !== undefined) return;
   const before = renders;
   try {
     const s = await api.state();
@@ -139,12 +145,12 @@ window.addEventListener("pageshow", (e) => {
   // its old DOM and must ask where the participant is now.
   if (e.persisted) {
     document.body.dataset["restored"] = String(Number(document.body.dataset["restored"] ?? 0) + 1);
-    void resync();
+    void resync(true);
   }
 });
-window.addEventListener("focus", () => void resync());
+window.addEventListener("focus", () => void resync(false));
 document.addEventListener("visibilitychange", () => {
-  if (document.visibilityState === "visible") void resync();
+  if (document.visibilityState === "visible") void resync(false);
 });
 
 void ctx.refresh();

@@ -207,6 +207,12 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
     if failed:
         expect(page.locator("#redo-rule")).to_contain_text("no redo")
     assert_accessible(page, "teleop outcome")
+    # The server has moved on to labelling; the window regaining focus (or the tab shown
+    # again) leaves the outcome on screen until the participant continues.
+    page.evaluate("window.dispatchEvent(new Event('focus'))")
+    page.evaluate("document.dispatchEvent(new Event('visibilitychange'))")
+    page.wait_for_timeout(500)
+    expect(page.locator("#outcome")).to_be_visible()
     page.get_by_role("button", name="Continue").click()
 
     # Labelling at 800×600: every control in view.

@@ -16,8 +16,10 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
   const layout = h("div", { class: "layout" }, panel);
   root.append(layout);
   const heading = h("h1", {}, `${t.title} — ${Math.min(t.done + 1, t.n)} of ${t.n}`);
-  const outcome = (success: boolean, canRedo: boolean, trajectoryId: number): void =>
+  const outcome = (success: boolean, canRedo: boolean, trajectoryId: number): void => {
+    root.dataset["outcome"] = success ? "success" : "fail"; // main.ts leaves it on screen
     showOutcome(panel, heading, { success, canRedo, trajectoryId, phaseIndex: t.phase_index, redoRule: redoRule(t, success) }, ctx);
+  };
 
   if (t.kind === "review") {
     outcome(t.success, t.can_redo, t.trajectory_id);
