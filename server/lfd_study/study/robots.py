@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from lfd_study.sim.rollout import Policy, rollout
+from lfd_study.sim.rollout import Policy, Rollout, rollout
 from lfd_study.sim.state import SceneState
 from lfd_study.study.protocol import Settings
-from lfd_study.study.rollouts import RolloutPlan, RolloutResult
+from lfd_study.study.rollouts import RolloutPlan
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import LearningBackend
 from lfd_study.supervisors import GaussianLabelNoise, NoisyPolicy, ScriptedSupervisor
@@ -63,12 +63,7 @@ class SimRuntime:
         )
         return NoisyPolicy(supervisor, noise)
 
-    def run(self, plan: RolloutPlan) -> RolloutResult:
+    def run(self, plan: RolloutPlan) -> Rollout:
         settings = Settings.model_validate(plan.settings)
         initial = SceneState.from_json(plan.initial_state)
-        episode = rollout(self.policy(plan), world_config(settings), initial)
-        return RolloutResult(
-            [s.to_json() for s in episode.visited],
-            [(float(u[0]), float(u[1])) for u in episode.controls],
-            episode.success,
-        )
+        return rollout(self.policy(plan), world_config(settings), initial)

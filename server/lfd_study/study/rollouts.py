@@ -21,6 +21,7 @@ from lfd_study.db.models import (
     TrajectoryStatus,
     utcnow,
 )
+from lfd_study.sim.rollout import Rollout
 from lfd_study.study import repository as repo
 from lfd_study.study.errors import (
     Conflict,
@@ -72,17 +73,10 @@ class RolloutPlan:
     existing_trajectory_id: int | None = None
 
 
-@dataclass(frozen=True)
-class RolloutResult:
-    states: list[str]
-    controls: list[tuple[float, float]]
-    success: bool
-
-
 class RolloutRuntime(TypingProtocol):
     """What robot rollouts need from the simulator and the learner (see study.robots)."""
 
-    def run(self, plan: RolloutPlan) -> RolloutResult: ...
+    def run(self, plan: RolloutPlan) -> Rollout: ...
 
 
 def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) -> RolloutPlan:
@@ -144,15 +138,20 @@ def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) 
     )
 
 
-def execute_rollout(plan: RolloutPlan, runtime: RolloutRuntime) -> RolloutResult:
+def execute_rollout(plan: RolloutPlan, runtime: RolloutRuntime) -> Rollout:
     """Run the rollout a plan describes (no database access: keep it out of transactions)."""
     return runtime.run(plan)
 
 
 def store_robot_rollout(
-    session: Session, plan: RolloutPlan, result: RolloutResult
+    session: Session, plan: RolloutPlan, result: Rollout | None
 ) -> TrajectoryInfo:
-    """Store a robot rollout in one transaction (all its steps, complete)."""
+    """Store a robot rollout in one transaction (all its steps, complete).
+
+    Step `t` is (`result.states[t]`, `result.controls[t]`): the state the robot chose its
+    control in, the frame a labeller is shown at `t` (`sim.rollout`'s convention). `result`
+    may be None for a plan that names an existing trajectory.
+    """
     if plan.existing_trajectory_id is not None:
         traj = repo.get_trajectory(session, plan.existing_trajectory_id)
         if traj is None:  # pragma: no cover
@@ -164,8 +163,8 @@ def store_robot_rollout(
     for traj in repo.phase_trajectories(session, plan.participant_id, plan.phase_index):
         if traj.slot == plan.slot and traj.attempt == plan.attempt:
             return trajectory_info(session, traj)  # a concurrent request stored it first
-    if not result.states or len(result.states) != len(result.controls):
-        raise InvalidInput("a rollout needs as many states as controls, at least one")
+    if result is None or result.steps == 0:
+        raise InvalidInput("a robot rollout needs at least one step")
     kind = TrajectoryKind(plan.kind)
     traj = Trajectory(
         participant_id=plan.participant_id,
@@ -188,8 +187,13 @@ def store_robot_rollout(
         session,
         traj.id,
         [
-            StepIn(t=i, state=s, control=c, driver=Driver.ROBOT.value)
-            for i, (s, c) in enumerate(zip(result.states, result.controls, strict=True))
+            StepIn(
+                t=t,
+                state=state.to_json(),
+                control=(float(u[0]), float(u[1])),
+                driver=Driver.ROBOT.value,
+            )
+            for t, (state, u) in enumerate(result.pairs())
         ],
     )
     traj.status = TrajectoryStatus.COMPLETE

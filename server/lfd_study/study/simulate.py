@@ -43,7 +43,6 @@ from lfd_study.study.protocol import Protocol, Settings
 from lfd_study.study.questionnaires import answer_questionnaire
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.rollouts import (
-    RolloutResult,
     execute_rollout,
     plan_robot_rollout,
     store_robot_rollout,
@@ -162,7 +161,7 @@ class Simulation:
             plan = plan_robot_rollout(s, p.participant_id, index)
         if plan.existing_trajectory_id is not None:
             with unit_of_work(self.factory) as s:
-                return store_robot_rollout(s, plan, RolloutResult([], [], False))
+                return store_robot_rollout(s, plan, None)
         result = execute_rollout(plan, self.runtime)  # outside any transaction
         with unit_of_work(self.factory) as s:
             return store_robot_rollout(s, plan, result)
