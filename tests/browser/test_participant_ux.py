@@ -3,8 +3,9 @@ labelling replay (click, keys, during play and pause) stores each label on the f
 the frame survives a reload; Back/Forward shows the server's current step; questionnaire
 drafts survive a reload; every control is in view; the canvas follows a resize.
 
-A short protocol (consent, questionnaire, one practice demo, one practice rollout) keeps
-the walk short; the pilot's full walk is `test_participant_browser.py`.
+A short protocol (consent, questionnaire, the robot's run, one practice demo, one practice
+rollout) keeps the walk short; the browser asks for reduced motion. The pilot's full walk
+is `test_participant_browser.py`.
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ phases:
     items:
       - {type: likert, id: ease, text: "I use computers every day.", anchors: ["no", "yes"]}
       - {type: nasa_tlx}
+  - kind: watch_robot
+    id: watch_robot
+    n: 1
   - kind: practice_hc
     id: practice_hc
     n: 1
@@ -120,7 +124,7 @@ def labels_of(live: LiveServer, trajectory_id: int) -> dict[int, list[tuple[int,
 def test_back_forward_drafts_scrubbing_and_small_screen(
     browser: Browser, ux_server: LiveServer
 ) -> None:
-    context = browser.new_context(viewport=VIEWPORT)
+    context = browser.new_context(viewport=VIEWPORT, reduced_motion="reduce")
     page = context.new_page()
     refused = csp_violations(page)
     errors: list[str] = []
@@ -168,11 +172,21 @@ def test_back_forward_drafts_scrubbing_and_small_screen(
         page.locator("input[type=range]").nth(i).focus()
         page.keyboard.press("ArrowLeft")
     page.get_by_role("button", name="Submit answers").click()
-    page_is(page, "teleop")
-    drafts = page.evaluate(
+    page_is(page, "watch_robot")
+    drafts_left = page.evaluate(
         "Object.keys(localStorage).filter(k => k.startsWith('lfd.draft.questionnaire'))"
     )
-    assert drafts == [], "the draft goes once the server has the answers"
+    # Reduced motion asked for: the robot's run waits for Play (nothing moves by itself).
+    play_run = page.get_by_role("button", name="Play the robot's run")
+    expect(play_run).to_be_enabled(timeout=30_000)
+    page.wait_for_timeout(300)
+    assert page.locator("#watch-step").inner_text() == ""
+    expect(page.get_by_role("button", name="Continue")).to_be_disabled()
+    play_run.click()
+    expect(page.get_by_role("button", name="Continue")).to_be_enabled(timeout=30_000)
+    page.get_by_role("button", name="Continue").click()
+    page_is(page, "teleop")
+    assert drafts_left == [], "the draft goes once the server has the answers"
 
     # Teleop at 800×600: the controls in view before Begin; after the outcome, the reason
     # only Continue is offered.

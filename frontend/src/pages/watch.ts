@@ -40,6 +40,7 @@ export function watchPage(root: HTMLElement, t: TaskOf<"watch_robot">, ctx: AppC
             if (timer !== null) clearInterval(timer);
             status.textContent = w.success ? "Done: the robot singulated an object." : "Done.";
             again.disabled = false;
+            again.textContent = "Watch again";
             go.disabled = false;
             go.focus();
             return;
@@ -50,7 +51,15 @@ export function watchPage(root: HTMLElement, t: TaskOf<"watch_robot">, ctx: AppC
         }, 1000 / w.rate_hz);
       };
       again.addEventListener("click", play);
-      play();
+      // With reduced motion asked for, nothing moves until the participant starts it.
+      if (globalThis.matchMedia?.("(prefers-reduced-motion: reduce)").matches) {
+        const first = w.frames[0];
+        if (first !== undefined) s.show(first);
+        again.textContent = "Play the robot's run";
+        again.disabled = false;
+        status.textContent = "Press Play to watch the robot.";
+        again.focus();
+      } else play();
     },
     (err) => ctx.error(err),
   );
