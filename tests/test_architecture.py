@@ -134,7 +134,7 @@ FORBIDDEN: dict[str, set[str]] = {
 
 #: Layers inside `lfd_study.study`, bottom to top.
 STUDY_LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "protocol", "counterbalance", "repository", "world"),
+    ("errors", "protocol", "counterbalance", "repository", "sim_setup"),
     ("kernel",),
     ("training",),
     ("progress",),
@@ -149,7 +149,7 @@ STUDY_LAYERS: tuple[tuple[str, ...], ...] = (
         "tasks",
         "status",
     ),
-    ("worker", "runtime", "simulate"),
+    ("worker", "robots", "simulate"),
 )
 FEATURES = set(STUDY_LAYERS[4])
 

@@ -1166,6 +1166,37 @@ export interface components {
             title: string;
         };
         /**
+         * LabellingReplayOut
+         * @description A whole rollout, sent before playback so that scrubbing is instant.
+         */
+        LabellingReplayOut: {
+            bounds: components["schemas"]["ControlBoundsOut"];
+            /** Executed */
+            executed: [
+                number,
+                number
+            ][];
+            /** Frames */
+            frames: components["schemas"]["PoseFrameOut"][];
+            /** Kind */
+            kind: string;
+            /** Labels */
+            labels: components["schemas"]["LabelOut"][];
+            /** Phase Index */
+            phase_index: number;
+            /** Playback Speed */
+            playback_speed: number;
+            /** Rate Hz */
+            rate_hz: number;
+            /** Required Steps */
+            required_steps: number;
+            scene: components["schemas"]["SceneSpecOut"];
+            /** Show Executed */
+            show_executed: boolean;
+            /** Trajectory Id */
+            trajectory_id: number;
+        };
+        /**
          * LiveOut
          * @description The participant's open trajectory, as committed so far (the read-only live view).
          */
@@ -1534,37 +1565,6 @@ export interface components {
             success: boolean;
             /** Title */
             title: string;
-            /** Trajectory Id */
-            trajectory_id: number;
-        };
-        /**
-         * RolloutOut
-         * @description A whole rollout, sent before playback so that scrubbing is instant.
-         */
-        RolloutOut: {
-            bounds: components["schemas"]["ControlBoundsOut"];
-            /** Executed */
-            executed: [
-                number,
-                number
-            ][];
-            /** Frames */
-            frames: components["schemas"]["PoseFrameOut"][];
-            /** Kind */
-            kind: string;
-            /** Labels */
-            labels: components["schemas"]["LabelOut"][];
-            /** Phase Index */
-            phase_index: number;
-            /** Playback Speed */
-            playback_speed: number;
-            /** Rate Hz */
-            rate_hz: number;
-            /** Required Steps */
-            required_steps: number;
-            scene: components["schemas"]["SceneSpecOut"];
-            /** Show Executed */
-            show_executed: boolean;
             /** Trajectory Id */
             trajectory_id: number;
         };
@@ -3938,7 +3938,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": components["schemas"]["RolloutOut"];
+                    "application/json": components["schemas"]["LabellingReplayOut"];
                 };
             };
             /** @description Unauthorized */

@@ -12,7 +12,7 @@ import type { CanvasStack } from "../render/canvas-stack.js";
 import { clamp1, dragToControl, forwardKinematics, jointsAfter, toCm, toPx, type Pt, type View } from "../render/geometry.js";
 import { tracePolygon } from "../render/scene.js";
 
-type Rollout = Schemas["RolloutOut"];
+type Rollout = Schemas["LabellingReplayOut"];
 type Arm = [number, number, number, number];
 export type Control = [number, number];
 

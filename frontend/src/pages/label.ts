@@ -11,7 +11,7 @@ import { h, type Disposable } from "../dom.js";
 import { CanvasStack, canvasSize } from "../render/canvas-stack.js";
 import { LabelCanvas, type Control } from "./label-canvas.js";
 
-type Rollout = Schemas["RolloutOut"];
+type Rollout = Schemas["LabellingReplayOut"];
 
 interface Saved {
   u: Control;

@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from lfd_study.api.ws.connection import Hub
 from lfd_study.api.ws.step_store import StudyTeleopStore, participant_id_for_token
 from lfd_study.study.robots import SimRuntime
-from lfd_study.study.rollouts import RolloutRuntime
+from lfd_study.study.rollouts import RobotRolloutRuntime
 from lfd_study.study.training.registry import load_backend
 
 RunSync = Callable[..., Awaitable[Any]]
@@ -34,14 +34,14 @@ class AppServices:
     hub: Hub
     teleop_store: StudyTeleopStore
     #: Robot rollouts: the supervisor for watch/practice, θ_k for RC rollouts.
-    runtime: RolloutRuntime
+    runtime: RobotRolloutRuntime
 
     def participant_id_for_token(self, token: str) -> int:
         """The participant a link token belongs to (404 for an unknown one)."""
         return participant_id_for_token(self.session_factory, token)
 
 
-def make_rollout_runtime(backend_spec: str) -> RolloutRuntime:
+def make_rollout_runtime(backend_spec: str) -> RobotRolloutRuntime:
     """The study's own runtime over the named learning backend."""
     return SimRuntime(load_backend(backend_spec))
 

@@ -89,7 +89,7 @@ class StepLabel:
 
 
 @dataclass(frozen=True)
-class RolloutView:
+class ReplayView:
     """A stored rollout as the participant replays it: states, executed controls, labels."""
 
     trajectory_id: int
@@ -127,7 +127,7 @@ def _ack(session: Session, traj: Trajectory, t: int, revision: int, duplicate: b
     )
 
 
-def rollout_view(session: Session, participant_id: int, trajectory_id: int) -> RolloutView:
+def rollout_view(session: Session, participant_id: int, trajectory_id: int) -> ReplayView:
     """One of the participant's own stored rollouts (any other reads as missing)."""
     traj = owned_trajectory(session, participant_id, trajectory_id)
     study = repo.get_study(session, get_participant(session, participant_id).study_id)
@@ -136,7 +136,7 @@ def rollout_view(session: Session, participant_id: int, trajectory_id: int) -> R
     steps = repo.trajectory_steps(session, traj.id)
     states = tuple(SceneState.from_json(s.state) for s in steps)
     latest = repo.latest_labels(session, traj.id)
-    return RolloutView(
+    return ReplayView(
         trajectory_id=traj.id,
         phase_index=traj.phase_index,
         kind=traj.kind.value,

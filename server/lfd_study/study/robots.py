@@ -21,7 +21,7 @@ import numpy as np
 from lfd_study.sim.rollout import Policy, Rollout, rollout
 from lfd_study.sim.state import SceneState
 from lfd_study.study.protocol import Settings
-from lfd_study.study.rollouts import RolloutPlan
+from lfd_study.study.rollouts import RobotRolloutPlan
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import LearningBackend
 from lfd_study.supervisors import GaussianLabelNoise, NoisyPolicy, ScriptedSupervisor
@@ -30,7 +30,7 @@ PRACTICE_NOISE_STD = 0.6
 
 
 class SimRuntime:
-    """Runs the rollouts a :class:`RolloutPlan` describes with the simulator."""
+    """Runs the rollouts a :class:`RobotRolloutPlan` describes with the simulator."""
 
     def __init__(self, backend: LearningBackend, cache_size: int = 8) -> None:
         self.backend = backend
@@ -48,7 +48,7 @@ class SimRuntime:
             self._policies.popitem(last=False)
         return policy
 
-    def policy(self, plan: RolloutPlan) -> Policy:
+    def policy(self, plan: RobotRolloutPlan) -> Policy:
         """The robot that drives `plan`'s rollout."""
         settings = Settings.model_validate(plan.settings)
         if plan.kind == "rc_rollout":
@@ -63,7 +63,7 @@ class SimRuntime:
         )
         return NoisyPolicy(supervisor, noise)
 
-    def run(self, plan: RolloutPlan) -> Rollout:
+    def run(self, plan: RobotRolloutPlan) -> Rollout:
         settings = Settings.model_validate(plan.settings)
         initial = SceneState.from_json(plan.initial_state)
         return rollout(self.policy(plan), world_config(settings), initial)

@@ -57,7 +57,7 @@ from lfd_study.study.protocol import (
 
 
 @dataclass(frozen=True)
-class RolloutPlan:
+class RobotRolloutPlan:
     participant_id: int
     phase_index: int
     kind: str
@@ -73,13 +73,13 @@ class RolloutPlan:
     existing_trajectory_id: int | None = None
 
 
-class RolloutRuntime(TypingProtocol):
+class RobotRolloutRuntime(TypingProtocol):
     """What robot rollouts need from the simulator and the learner (see study.robots)."""
 
-    def run(self, plan: RolloutPlan) -> Rollout: ...
+    def run(self, plan: RobotRolloutPlan) -> Rollout: ...
 
 
-def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) -> RolloutPlan:
+def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) -> RobotRolloutPlan:
     """What the next robot rollout of this phase is (reads only; nothing is written)."""
     participant = get_participant(session, participant_id)
     ctx = context_of(session, participant)
@@ -93,7 +93,7 @@ def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) 
             and not traj.kept
             and traj.discard_reason is None
         ):
-            return RolloutPlan(
+            return RobotRolloutPlan(
                 participant_id,
                 phase_index,
                 traj.kind.value,
@@ -122,7 +122,7 @@ def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) 
             raise TrainingPending(f"policy θ_{iteration} ({n} demos) is still being trained")
     attempt = sum(1 for t in trajectories if t.slot == slot)
     state, seed = initial_state(ctx, phase_index, slot)
-    return RolloutPlan(
+    return RobotRolloutPlan(
         participant_id=participant_id,
         phase_index=phase_index,
         kind=TRAJECTORY_KIND[phase.kind].value,
@@ -138,13 +138,13 @@ def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) 
     )
 
 
-def execute_rollout(plan: RolloutPlan, runtime: RolloutRuntime) -> Rollout:
+def execute_rollout(plan: RobotRolloutPlan, runtime: RobotRolloutRuntime) -> Rollout:
     """Run the rollout a plan describes (no database access: keep it out of transactions)."""
     return runtime.run(plan)
 
 
 def store_robot_rollout(
-    session: Session, plan: RolloutPlan, result: Rollout | None
+    session: Session, plan: RobotRolloutPlan, result: Rollout | None
 ) -> TrajectoryInfo:
     """Store a robot rollout in one transaction (all its steps, complete).
 

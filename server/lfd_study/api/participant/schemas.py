@@ -265,7 +265,7 @@ class LabelOut(BaseModel):
     revision: int
 
 
-class RolloutOut(BaseModel):
+class LabellingReplayOut(BaseModel):
     """A whole rollout, sent before playback so that scrubbing is instant."""
 
     trajectory_id: int

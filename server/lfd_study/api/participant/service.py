@@ -22,6 +22,7 @@ from lfd_study.api.participant.schemas import (
     JobProgressOut,
     LabelAck,
     LabelIn,
+    LabellingReplayOut,
     LabelOut,
     LabelTask,
     ParticipantStateOut,
@@ -30,7 +31,6 @@ from lfd_study.api.participant.schemas import (
     QuestionnaireIn,
     QuestionnaireTask,
     ReviewTask,
-    RolloutOut,
     StoppedTask,
     Task,
     TeleopDecisionIn,
@@ -53,7 +53,7 @@ from lfd_study.study.consent import give_consent
 from lfd_study.study.errors import Conflict, WrongPhase
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.trajectories import owned_trajectory
-from lfd_study.study.labelling import RolloutView, record_label, rollout_view, start_relabel
+from lfd_study.study.labelling import ReplayView, record_label, rollout_view, start_relabel
 from lfd_study.study.progress import complete_phase
 from lfd_study.study.questionnaires import answer_questionnaire
 from lfd_study.study.rollouts import execute_rollout, plan_robot_rollout, store_robot_rollout
@@ -235,10 +235,10 @@ def _frames(
     return frames
 
 
-def _rollout_out(view: RolloutView) -> RolloutOut:
+def _rollout_out(view: ReplayView) -> LabellingReplayOut:
     settings = view.settings
     config = world_config(settings)
-    return RolloutOut(
+    return LabellingReplayOut(
         trajectory_id=view.trajectory_id,
         phase_index=view.phase_index,
         kind=view.kind,
@@ -272,7 +272,9 @@ def _ensure_robot_rollout(services: AppServices, participant_id: int, phase_inde
     return info.trajectory_id
 
 
-def rollout(services: AppServices, session: Session, participant: Participant) -> RolloutOut:
+def rollout(
+    services: AppServices, session: Session, participant: Participant
+) -> LabellingReplayOut:
     """The rollout to label now; made (and stored) on first request."""
     task = tasks.get_current_task(session, participant.id)
     if not isinstance(task, tasks.LabelTask):

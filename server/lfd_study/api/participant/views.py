@@ -18,10 +18,10 @@ from lfd_study.api.participant.schemas import (
     ConsentIn,
     LabelAck,
     LabelIn,
+    LabellingReplayOut,
     OkOut,
     ParticipantStateOut,
     QuestionnaireIn,
-    RolloutOut,
     TeleopDecisionIn,
     TeleopPreviewOut,
     WatchOut,
@@ -131,7 +131,7 @@ def get_watch(
 @router.get("/rollout", operation_id="getCurrentRollout")
 def get_rollout(
     participant: CurrentParticipant, session: SessionDep, services: ServicesDep
-) -> RolloutOut:
+) -> LabellingReplayOut:
     """The rollout to label now (made on first request), with any labels already given."""
     return service.rollout(services, session, participant)
 
