@@ -24,8 +24,12 @@ BASELINE = "baseline"
 
 
 def summarise_cells(rows: Sequence[AblationRow]) -> list[dict[str, Any]]:
-    """One summary per cell, in the order cells first appear in `rows`."""
-    order = list(dict.fromkeys(r.cell for r in rows))
+    """One summary per cell, in the order of `CELLS` (merged runs read the same way)."""
+    known = list(CELLS_BY_NAME)
+    order = sorted(
+        dict.fromkeys(r.cell for r in rows),
+        key=lambda c: known.index(c) if c in known else len(known),
+    )
     counts = sorted({r.point.n_demos for r in rows})
     last = counts[-1] if counts else 0
     out = []
