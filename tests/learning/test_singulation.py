@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from lfd_study.learning.baselines import held_out_baselines
 from lfd_study.learning.dataset import Dataset
 from lfd_study.learning.evaluation import evaluate, evaluate_policy, surrogate_loss_physical
 from lfd_study.learning.loops import Aggregate, learn_dagger, learn_hc
@@ -296,3 +297,9 @@ def test_learn_curve_command_writes_csv_png_json(tmp_path: Any) -> None:
     rows = (out / "curves.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 2 * 4
     assert (out / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The figure and the summary carry the state set's baselines on the same states.
+    bars = held_out_baselines().summary()
+    assert summary["baselines"] == bars | {
+        "best_constant_control": list(bars["best_constant_control"])
+    }
+    assert json.loads((out / "summary.json").read_text())["baselines"] == summary["baselines"]

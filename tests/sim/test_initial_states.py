@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import hashlib
 import math
 
 import numpy as np
@@ -20,7 +21,9 @@ from lfd_study.sim.initial_states import (
     sample_initial_state,
     training_states,
 )
+from lfd_study.sim.spread import realised_spread
 from lfd_study.sim.state import SceneState
+from lfd_study.sim.state_sets import STATE_SETS, V2, V3, GaussianPlacement, ReachPlacement
 from lfd_study.sim.success import is_singulated
 
 TOUCHING_CM = 0.05
@@ -37,13 +40,16 @@ def _connected(polygons: list[np.ndarray]) -> bool:
     return len(reached) == len(polygons)
 
 
-def test_a_thousand_initial_piles_are_connected_unsingulated_and_valid(
-    config: WorldConfig,
+@pytest.mark.parametrize(("spec", "n"), [(V2, 1000), (V3, 300)], ids=["v2", "v3"])
+def test_initial_piles_are_connected_unsingulated_and_valid(
+    config: WorldConfig, spec: object, n: int
 ) -> None:
+    assert spec in STATE_SETS.values()
     low, high = config.vertex_range
-    tip_offsets = []
-    for seed in range(1000):
-        state = sample_initial_state(config, np.random.default_rng(seed))
+    states = []
+    for seed in range(n):
+        state = sample_initial_state(config, np.random.default_rng(seed), spec)  # type: ignore[arg-type]
+        states.append(state)
         polygons = [world_vertices(o) for o in state.objects]
         assert len(polygons) == config.n_objects
         assert _connected(polygons), seed
@@ -57,17 +63,68 @@ def test_a_thousand_initial_piles_are_connected_unsingulated_and_valid(
                 assert penetration_depth(polygon, other) == 0.0
             tip = np.asarray(state.robot.gripper_position)
             assert point_polygon_distance(tip, polygon) > config.gripper_radius_cm
-        tip_offsets.append(np.mean(state.centers, axis=0) - config.cluster_center_cm)
+    spread = realised_spread(config, states, spec)  # type: ignore[arg-type]
+    assert spread["states"] == n
+    assert spread["state_set_version"] == spec.version  # type: ignore[attr-defined]
+    # Every start leaves the gripper time to reach the pile and push (30 steps; the
+    # supervisor's pushes take 10-25) within the horizon.
+    assert spread["steps_to_nearest_object"]["max"] <= config.horizon - 30
+
+
+def test_v2_realised_spread_is_the_truncated_gaussian(config: WorldConfig) -> None:
     # The pile's centroid is the truncated Gaussian's draw: within the truncation disc,
     # and with the per-axis standard deviation of a Gaussian truncated at radius c·σ,
     # σ·sqrt(1 − a·e^−a / (1 − e^−a)) with a = c²/2 (0.68 σ at c = 1.5).
-    offsets = np.asarray(tip_offsets)
-    limit = config.cluster_max_offset_sigmas * config.cluster_spread_cm
+    placement = V2.placement
+    assert isinstance(placement, GaussianPlacement)
+    states = [sample_initial_state(config, np.random.default_rng(s), V2) for s in range(1000)]
+    offsets = np.array([np.mean(s.centers, axis=0) for s in states]) - placement.centre_cm
+    limit = placement.max_offset_sigmas * placement.spread_cm
     assert np.hypot(offsets[:, 0], offsets[:, 1]).max() <= limit + 1e-9
-    a = config.cluster_max_offset_sigmas**2 / 2.0
-    expected = config.cluster_spread_cm * math.sqrt(1.0 - a * math.exp(-a) / (1.0 - math.exp(-a)))
-    spread = np.std(offsets, axis=0)
+    a = placement.max_offset_sigmas**2 / 2.0
+    expected = placement.spread_cm * math.sqrt(1.0 - a * math.exp(-a) / (1.0 - math.exp(-a)))
+    report = realised_spread(config, states, V2)
+    assert report["configured"]["expected_sd_cm"] == pytest.approx(expected)
+    spread = np.array([report["pile_centre_cm"]["sd_x"], report["pile_centre_cm"]["sd_y"]])
+    assert np.allclose(spread, np.std(offsets, axis=0))
     assert np.all(np.abs(spread - expected) < 0.12 * expected), (spread, expected)
+
+
+def test_v3_realised_spread_fills_its_configured_ranges(config: WorldConfig) -> None:
+    placement = V3.placement
+    assert isinstance(placement, ReachPlacement)
+    states = [sample_initial_state(config, np.random.default_rng(s), V3) for s in range(300)]
+    report = realised_spread(config, states, V3)
+    assert report["configured"]["placement"]["kind"] == "ReachPlacement"
+    limit = math.degrees(config.rotation_limits_rad[1])
+
+    def within(key: str, low: float, high: float, cover: float) -> None:
+        got = report[key]
+        assert low - 1e-9 <= got["min"], (key, got)
+        assert got["max"] <= high + 1e-9, (key, got)
+        assert got["max"] - got["min"] >= cover * (high - low), (key, got)
+
+    within(
+        "start_rotation_deg",
+        -(limit - placement.start_rotation_margin_deg),
+        limit - placement.start_rotation_margin_deg,
+        0.85,
+    )
+    within("start_extension_cm", *placement.start_extension_cm, 0.85)
+    # The pile's centroid is its draw (the pile is centred on it before it is placed).
+    within(
+        "pile_bearing_deg",
+        -(limit - placement.pile_bearing_margin_deg),
+        limit - placement.pile_bearing_margin_deg,
+        0.7,
+    )
+    within("pile_distance_cm", *placement.pile_distance_cm, 0.7)
+    separations = [math.dist(np.mean(s.centers, axis=0), s.robot.gripper_position) for s in states]
+    assert placement.separation_cm[0] - 1e-9 <= min(separations)
+    assert max(separations) <= placement.separation_cm[1] + 1e-9
+    # Piles in every direction: the bearing spreads as widely as the arm turns.
+    assert report["pile_bearing_deg"]["sd"] > 0.3 * limit
+    assert report["nearest_object_cm"]["min"] > 20.0
 
 
 def test_object_sizes_are_about_ten_centimetres(config: WorldConfig) -> None:
@@ -92,8 +149,28 @@ def test_state_sets_are_fixed_sized_and_disjoint(config: WorldConfig) -> None:
     assert len(benchmark) == 200
     keys = [s.to_json() for s in held_out + benchmark + training]
     assert len(set(keys)) == len(keys)
-    assert isinstance(STATE_SET_VERSION, str)
-    assert STATE_SET_VERSION
+    assert V2.version == STATE_SET_VERSION
+
+
+def test_older_sets_are_drawn_bit_for_bit_as_they_were(config: WorldConfig) -> None:
+    """v1 and v2 states, as the builds that sampled them drew them (SHA-256 of the JSON)."""
+
+    def digest(states: list[SceneState]) -> str:
+        return hashlib.sha256("\n".join(s.to_json() for s in states).encode()).hexdigest()
+
+    v1 = held_out_states(config, version="singulation-states-v1")
+    v2 = held_out_states(config, version="singulation-states-v2")
+    assert digest(v1).startswith("89268e75c1948c2a")
+    assert digest(v2).startswith("69ba09950326ee72")
+    assert digest(training_states(config, 0, 5, version="singulation-states-v2")).startswith(
+        "3d972e9fd08bb618"
+    )
+    assert held_out_states(config, version=V3.version) != v2
+
+
+def test_unknown_state_sets_are_refused(config: WorldConfig) -> None:
+    with pytest.raises(ValueError, match="unknown initial-state set"):
+        held_out_states(config, version="singulation-states-v0")
 
 
 def test_state_sets_are_reproducible(config: WorldConfig) -> None:

@@ -9,6 +9,7 @@ import pytest
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import (
     forward_kinematics,
+    inverse_kinematics,
     penetration_depth,
     point_polygon_distance,
     world_vertices,
@@ -100,12 +101,23 @@ def test_replay_from_a_stored_state_is_bit_identical(
     assert first[-1].step == recorded[-1].step
 
 
+def _into_pile(config: WorldConfig, state: SceneState, beyond: int) -> np.ndarray:
+    """Constant controls that drive the gripper (straight in joint space) at the pile's
+    centre and `beyond` steps on: the start pose is random (states v3), so a fixed push
+    would miss the pile."""
+    target = inverse_kinematics(config, tuple(np.mean(state.centers, axis=0)))
+    delta = np.array([target[0] - state.robot.rotation, target[1] - state.robot.extension])
+    delta /= config.bounds.scale
+    steps = int(np.ceil(np.abs(delta).max()))
+    return np.tile(delta / steps, (steps + beyond, 1))
+
+
 def test_direct_chipmunk_substeps_equal_space_step(
     config: WorldConfig, initial_state: SceneState, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The sub-step fast path (chipmunk called directly) changes no bit of any state."""
     rng = np.random.default_rng(5)
-    controls = np.concatenate([np.tile([0.0, 1.0], (40, 1)), rng.uniform(-1, 1, (60, 2))])
+    controls = np.concatenate([_into_pile(config, initial_state, 10), rng.uniform(-1, 1, (60, 2))])
     fast = _run(config, initial_state, controls)
 
     def plain(space: pymunk.Space, dt: float, n: int) -> None:
@@ -200,8 +212,8 @@ def test_pushing_moves_objects_and_they_stop(
     config: WorldConfig, initial_state: SceneState
 ) -> None:
     world = make_world(config, initial_state)
-    for _ in range(60):
-        world.step(np.array([0.0, 1.0]))
+    for control in _into_pile(config, initial_state, 20):
+        world.step(control)
     moved = [
         math.dist(a.position, b.position)
         for a, b in zip(initial_state.objects, world.state().objects, strict=True)

@@ -83,8 +83,9 @@ def test_order_override_is_audited_and_refused_once_blocks_started(
         )
 
 
+@pytest.mark.parametrize("other", ["singulation-states-v1", "singulation-states-v3"])
 def test_a_study_keeps_to_the_initial_state_set_it_began_with(
-    factory: sessionmaker[Session],
+    factory: sessionmaker[Session], other: str
 ) -> None:
     study_id, (e, _) = make_study(factory)
     with unit_of_work(factory) as s:
@@ -95,10 +96,10 @@ def test_a_study_keeps_to_the_initial_state_set_it_began_with(
     with unit_of_work(factory) as s:
         study = repo.get_study(s, study_id)
         assert study is not None
-        study.state_set_version = "singulation-states-v1"  # as if begun by an older build
+        study.state_set_version = other  # as if begun by another build
     with unit_of_work(factory) as s:
         before = store_counts(s)
-    with pytest.raises(Conflict, match="singulation-states-v1"), unit_of_work(factory) as s:
+    with pytest.raises(Conflict, match=other), unit_of_work(factory) as s:
         start_trajectory(s, e.participant_id, task.phase_index)
     with unit_of_work(factory) as s:
         assert store_counts(s) == before  # nothing drawn, nothing stored

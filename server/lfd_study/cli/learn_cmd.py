@@ -59,6 +59,7 @@ def learn_curve(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
+    from lfd_study.learning.baselines import held_out_baselines
     from lfd_study.learning.curve_report import (
         plot_curves,
         summarise,
@@ -111,11 +112,13 @@ def learn_curve(
         f"{supervisors} synthetic {supervisor} supervisors, preset {preset}\n"
         f"HC noise {hc_noise}, RC noise {rc_noise}; mean ± SE"
     )
-    png_path = plot_curves(summary, out / "curves.png", title)
-    full = write_summary(settings, points, seconds, out / "summary.json")
+    baselines = held_out_baselines().summary()
+    png_path = plot_curves(summary, out / "curves.png", title, baselines)
+    full = write_summary(settings, points, seconds, out / "summary.json", baselines)
 
     if as_json:
-        typer.echo(json.dumps({k: full[k] for k in ("settings", "wall_seconds", "curves")}))
+        keys = ("settings", "wall_seconds", "curves", "baselines")
+        typer.echo(json.dumps({k: full[k] for k in keys}))
         return
     table = Table(title=f"Success on 30 held-out states ({seconds:.0f} s)")
     headers = ("algorithm", "demos", "success", "± SE", "stalled", "retreat")
@@ -135,4 +138,9 @@ def learn_curve(
             ),
         )
     Console().print(table)
+    typer.echo(
+        f"baselines on the same states ({baselines['state_set_version']}): supervisor "
+        f"{baselines['supervisor']:.2f}, best constant {baselines['best_constant']:.2f} "
+        f"{baselines['best_constant_control']}, random {baselines['random']:.2f}"
+    )
     typer.echo(f"wrote {csv_path}, {png_path}, {out / 'summary.json'}")

@@ -72,8 +72,17 @@ def write_csv(points: Sequence[CurvePoint], path: Path) -> Path:
     return path
 
 
-def plot_curves(summary: Sequence[dict[str, Any]], path: Path, title: str) -> Path:
-    """Success vs demonstrations, HC and RC, mean ± standard error (the paper's Fig. 6)."""
+def plot_curves(
+    summary: Sequence[dict[str, Any]],
+    path: Path,
+    title: str,
+    baselines: dict[str, Any] | None = None,
+) -> Path:
+    """Success vs demonstrations, HC and RC, mean ± standard error (the paper's Fig. 6).
+
+    `baselines` (`learning.baselines.Baselines.summary()`) draws the supervisor, best
+    constant and random success on the same states as horizontal lines.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -92,6 +101,10 @@ def plot_curves(summary: Sequence[dict[str, Any]], path: Path, title: str) -> Pa
         y = [r["success_mean"] for r in rows]
         e = [r["success_se"] for r in rows]
         ax.errorbar(x, y, yerr=e, label=label, color=colour, marker=marker, capsize=4, lw=1.8)
+    if baselines is not None:
+        from lfd_study.learning.baselines import draw_baselines
+
+        draw_baselines(ax, baselines)
     ax.set_xlabel("demonstrations")
     ax.set_ylabel("success on 30 held-out states")
     ax.set_ylim(-0.02, 1.02)
@@ -107,12 +120,17 @@ def plot_curves(summary: Sequence[dict[str, Any]], path: Path, title: str) -> Pa
 
 
 def write_summary(
-    settings: CurveSettings, points: Sequence[CurvePoint], seconds: float, path: Path
+    settings: CurveSettings,
+    points: Sequence[CurvePoint],
+    seconds: float,
+    path: Path,
+    baselines: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     summary = {
         "settings": asdict(settings),
         "wall_seconds": seconds,
         "curves": summarise(points),
+        "baselines": baselines,
         "points": [asdict(p) for p in points],
     }
     path.write_text(json.dumps(summary, indent=2, default=str))

@@ -17,18 +17,6 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
-#: The paper samples the cluster translation from "an isotropic Gaussian with variance of
-#: 20 cm". The unit is a length, so we read 20 cm as the per-axis standard deviation.
-#: Draws are truncated at `PAPER_CLUSTER_MAX_OFFSET_SIGMAS` (a 30 cm disc around the
-#: table's centre of work) so that every pile stays on the table and within the arm's
-#: reach. The first landing read it as a variance of 20 cm² (σ ≈ 4.47 cm): every pile then
-#: sat straight ahead of the gripper, and a *constant* push forward singulated 0.9 of the
-#: held-out piles, so a policy did not need its camera. At this spread the best of ten
-#: constant controls singulates about a third, the scripted supervisor 0.995 (see the
-#: tests and DEVELOPERS.md).
-PAPER_CLUSTER_SPREAD_CM = 20.0
-PAPER_CLUSTER_MAX_OFFSET_SIGMAS = 1.5
-
 
 @dataclass(frozen=True)
 class ControlBounds:
@@ -102,10 +90,6 @@ class WorldConfig:
     collision_slop_cm: float = 0.05
     wall_thickness_cm: float = 2.0
 
-    cluster_center_cm: tuple[float, float] = (60.0, 55.0)
-    cluster_spread_cm: float = PAPER_CLUSTER_SPREAD_CM
-    cluster_max_offset_sigmas: float = PAPER_CLUSTER_MAX_OFFSET_SIGMAS
-    cluster_rotation_deg: float = 15.0
     contact_gap_cm: float = 0.02
 
     horizon: int = 100

@@ -1,22 +1,19 @@
 """Initial states of the singulation task and the fixed, versioned sets drawn from them.
 
-The distribution follows the paper (IV-C): the pile's relative layout is random, the pile
-is rotated uniformly in ±`cluster_rotation_deg` and translated by an isotropic Gaussian
-(`cluster_spread_cm` is its per-axis standard deviation; see `config.PAPER_CLUSTER_SPREAD_CM`
-for how we read the paper's "variance of 20 cm"; draws beyond `cluster_max_offset_sigmas`
-are redrawn so that the pile stays within reach).
-
-Versions: v1 used σ ≈ 4.47 cm truncated at 3σ; v2 (now) σ = 20 cm truncated at 1.5σ.
+What is drawn is set by a versioned `state_sets.StateSetSpec` (the paper, IV-C: the
+pile's relative layout is random, the pile is rotated uniformly and translated at random;
+how far and from where the robot starts is what the versions differ in, see
+`state_sets`). Every function takes the version and defaults to the current one.
 
 A pile is built by dropping objects one at a time: each new object is slid along a random
-ray towards a random already placed object until it first touches the pile, so the pile is
-one connected, touching cluster by construction. Piles in which some object is already
-singulated are rejected.
+ray towards a random already placed object until it first touches the pile, so the pile
+is one connected, touching cluster by construction. Piles in which some object is
+already singulated are rejected.
 
 State sets are disjoint by construction: every state has its own `SeedSequence` whose
 spawn key names its set (training / held-out / benchmark), its stream and its index,
-under an entropy derived from `STATE_SET_VERSION`. Changing the sampler means bumping the
-version, so stored studies can tell which states they saw.
+under an entropy derived from the version's name. A version's sampling never changes, so
+stored studies can tell which states they saw, and redraw them.
 """
 
 from __future__ import annotations
@@ -30,18 +27,25 @@ import numpy.typing as npt
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import (
+    forward_kinematics,
     penetration_depth,
     point_polygon_distance,
     random_convex_polygon,
     world_vertices,
 )
-from lfd_study.sim.state import ObjectState, SceneState
+from lfd_study.sim.state import ObjectState, RobotState, SceneState
+from lfd_study.sim.state_sets import STATE_SET_VERSION as STATE_SET_VERSION
+from lfd_study.sim.state_sets import (
+    GaussianPlacement,
+    ReachPlacement,
+    StateSetSpec,
+    state_set,
+)
 from lfd_study.sim.success import is_singulated
 from lfd_study.sim.world import home_robot_state
 
 FloatArray = npt.NDArray[np.float64]
 
-STATE_SET_VERSION = "singulation-states-v2"
 HELD_OUT_SIZE = 30
 #: The name evaluations on the held-out states are stored under (protocols, rows, exports).
 HELD_OUT_SET = f"held_out_{HELD_OUT_SIZE}"
@@ -137,12 +141,42 @@ def _sample_pile(
     return shapes, stacked - stacked.mean(axis=0), angles
 
 
-def _cluster_offset(config: WorldConfig, rng: np.random.Generator) -> FloatArray:
-    limit = config.cluster_max_offset_sigmas * config.cluster_spread_cm
+def _gaussian_offset(placement: GaussianPlacement, rng: np.random.Generator) -> FloatArray:
+    limit = placement.max_offset_sigmas * placement.spread_cm
     while True:
-        offset = rng.normal(0.0, config.cluster_spread_cm, size=2)
+        offset = rng.normal(0.0, placement.spread_cm, size=2)
         if float(np.hypot(*offset)) <= limit:
             return np.asarray(offset)
+
+
+def _reach_start(
+    config: WorldConfig, placement: ReachPlacement, rng: np.random.Generator
+) -> RobotState:
+    margin = math.radians(placement.start_rotation_margin_deg)
+    low, high = config.rotation_limits_rad
+    rotation = float(rng.uniform(low + margin, high - margin))
+    extension = float(rng.uniform(*placement.start_extension_cm))
+    return RobotState(rotation, extension, forward_kinematics(config, rotation, extension))
+
+
+_CENTRE_TRIES = 1000
+
+
+def _reach_centre(
+    config: WorldConfig, placement: ReachPlacement, robot: RobotState, rng: np.random.Generator
+) -> FloatArray | None:
+    """A pile centre at the placement's bearing, distance and gripper separation."""
+    margin = math.radians(placement.pile_bearing_margin_deg)
+    low, high = config.rotation_limits_rad
+    near, far = placement.separation_cm
+    for _ in range(_CENTRE_TRIES):
+        bearing = float(rng.uniform(low + margin, high - margin))
+        distance = float(rng.uniform(*placement.pile_distance_cm))
+        centre = np.array(forward_kinematics(config, bearing, distance))
+        separation = float(np.hypot(*(centre - np.asarray(robot.gripper_position))))
+        if near <= separation <= far:
+            return centre
+    return None
 
 
 def _fits(config: WorldConfig, state: SceneState) -> bool:
@@ -160,15 +194,30 @@ def _fits(config: WorldConfig, state: SceneState) -> bool:
     return not is_singulated(state, config)
 
 
-def sample_initial_state(config: WorldConfig, rng: np.random.Generator) -> SceneState:
-    """Draw one initial state: a connected, unsingulated pile and the robot at home."""
-    robot = home_robot_state(config)
-    max_rotation = math.radians(config.cluster_rotation_deg)
+def sample_initial_state(
+    config: WorldConfig, rng: np.random.Generator, spec: StateSetSpec | None = None
+) -> SceneState:
+    """Draw one initial state of `spec` (default: the current set)."""
+    spec = state_set() if spec is None else spec
+    placement = spec.placement
+    max_rotation = math.radians(spec.pile_rotation_deg)
     while True:
+        if isinstance(placement, ReachPlacement):
+            robot = _reach_start(config, placement, rng)
+        else:
+            robot = home_robot_state(config)
         shapes, centers, angles = _sample_pile(config, rng)
         turn = float(rng.uniform(-max_rotation, max_rotation))
-        offset = _cluster_offset(config, rng)
-        positions = _rotated(centers, turn) + np.asarray(config.cluster_center_cm) + offset
+        positions = _rotated(centers, turn)
+        if isinstance(placement, ReachPlacement):
+            centre = _reach_centre(config, placement, robot, rng)
+            if centre is None:
+                continue
+            positions = positions + centre
+        else:
+            # Added in this order, as v1/v2 always were: their states stay bit for bit.
+            offset = _gaussian_offset(placement, rng)
+            positions = positions + np.asarray(placement.centre_cm) + offset
         objects = tuple(
             ObjectState(
                 vertices=tuple((float(x), float(y)) for x, y in shape),
@@ -182,38 +231,46 @@ def sample_initial_state(config: WorldConfig, rng: np.random.Generator) -> Scene
             return state
 
 
-def _version_entropy() -> int:
-    return int.from_bytes(hashlib.sha256(STATE_SET_VERSION.encode()).digest()[:16], "little")
+def _version_entropy(version: str) -> int:
+    return int.from_bytes(hashlib.sha256(version.encode()).digest()[:16], "little")
 
 
-def state_rng(*spawn_key: int) -> np.random.Generator:
+def state_rng(*spawn_key: int, version: str = STATE_SET_VERSION) -> np.random.Generator:
     """The generator of one member of a state set, named by its spawn key."""
-    sequence = np.random.SeedSequence(entropy=_version_entropy(), spawn_key=spawn_key)
+    sequence = np.random.SeedSequence(entropy=_version_entropy(version), spawn_key=spawn_key)
     return np.random.Generator(np.random.PCG64(sequence))
 
 
-def training_state(config: WorldConfig, seed: int, index: int) -> SceneState:
+def training_state(
+    config: WorldConfig, seed: int, index: int, *, version: str = STATE_SET_VERSION
+) -> SceneState:
     """Member `index` of training stream `seed` (any member can be drawn on its own)."""
     if seed < 0 or index < 0:
         raise ValueError("seed and index must be non-negative")
-    return sample_initial_state(config, state_rng(_TRAINING_KEY, seed, index))
+    rng = state_rng(_TRAINING_KEY, seed, index, version=version)
+    return sample_initial_state(config, rng, state_set(version))
 
 
-def training_states(config: WorldConfig, seed: int, n: int) -> list[SceneState]:
+def training_states(
+    config: WorldConfig, seed: int, n: int, *, version: str = STATE_SET_VERSION
+) -> list[SceneState]:
     """The first `n` states of training stream `seed`."""
-    return [training_state(config, seed, i) for i in range(n)]
+    return [training_state(config, seed, i, version=version) for i in range(n)]
 
 
 @lru_cache(maxsize=8)
-def _fixed_set(config: WorldConfig, key: int, size: int) -> tuple[SceneState, ...]:
-    return tuple(sample_initial_state(config, state_rng(key, i)) for i in range(size))
+def _fixed_set(config: WorldConfig, key: int, size: int, version: str) -> tuple[SceneState, ...]:
+    spec = state_set(version)
+    return tuple(
+        sample_initial_state(config, state_rng(key, i, version=version), spec) for i in range(size)
+    )
 
 
-def held_out_states(config: WorldConfig) -> list[SceneState]:
+def held_out_states(config: WorldConfig, *, version: str = STATE_SET_VERSION) -> list[SceneState]:
     """The 30 held-out test states (the paper's evaluation set)."""
-    return list(_fixed_set(config, _HELD_OUT_KEY, HELD_OUT_SIZE))
+    return list(_fixed_set(config, _HELD_OUT_KEY, HELD_OUT_SIZE, version))
 
 
-def benchmark_states(config: WorldConfig) -> list[SceneState]:
+def benchmark_states(config: WorldConfig, *, version: str = STATE_SET_VERSION) -> list[SceneState]:
     """The 200 states on which the scripted supervisor is benchmarked."""
-    return list(_fixed_set(config, _BENCHMARK_KEY, BENCHMARK_SIZE))
+    return list(_fixed_set(config, _BENCHMARK_KEY, BENCHMARK_SIZE, version))

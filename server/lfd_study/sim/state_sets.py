@@ -1,0 +1,116 @@
+"""The versioned initial-state distributions of the singulation task.
+
+A study records the version it draws from (`studies.state_set_version`), so every version
+a study may have been stored under stays defined here, sampled exactly as it was: its
+parameters are frozen in its `StateSetSpec` and its random streams are keyed by its name.
+Changing how states are drawn means adding a version, never editing one.
+
+- v1: the pile's translation ~ isotropic Gaussian, σ = √20 cm (the first landing read the
+  paper's "variance of 20 cm" as 20 cm²), truncated at 3σ; robot at home. Every pile sat
+  straight ahead and a constant forward push singulated about 0.9 of them.
+- v2 (current): σ = 20 cm (20 cm read as a length), truncated at 1.5σ; robot at home.
+  The best of ten constant pushes singulated 0.33 of the held-out states, the
+  supervisor's mean control 0.50: a blind policy still did half the task.
+- v3 (defined, not yet the default): the robot starts anywhere in its workspace and the
+  pile lies 40–60 cm from its gripper, anywhere the arm can reach (`ReachPlacement`). A
+  push that touches a pile singulates an object 0.7–1.0 of the time (measured), so what a
+  constant control can do is bounded by how many piles its one path touches; from a
+  random start to a far pile that is about a fifth (`lfd-study sim --baselines`,
+  DEVELOPERS.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+#: The paper samples the cluster translation from "an isotropic Gaussian with variance of
+#: 20 cm"; v2 reads 20 cm as the per-axis standard deviation.
+PAPER_CLUSTER_SPREAD_CM = 20.0
+PAPER_CLUSTER_ROTATION_DEG = 15.0
+
+
+@dataclass(frozen=True)
+class GaussianPlacement:
+    """The robot at home; the pile's centre at `centre_cm` + an isotropic Gaussian offset.
+
+    Offsets beyond `max_offset_sigmas`·σ are redrawn (the pile stays on the table).
+    """
+
+    centre_cm: tuple[float, float]
+    spread_cm: float
+    max_offset_sigmas: float
+
+
+@dataclass(frozen=True)
+class ReachPlacement:
+    """The robot starts at a random pose; the pile is far from its gripper, any direction.
+
+    Start: rotation uniform within the joint limits less `start_rotation_margin_deg`,
+    extension uniform in `start_extension_cm`. Pile centre: bearing (from the robot's
+    base) uniform within the limits less `pile_bearing_margin_deg`, distance from the base
+    uniform in `pile_distance_cm`, kept when its distance from the gripper lies in
+    `separation_cm`. The margins keep the pile off the joint limits, so a control that
+    saturates a joint and slides along its limit does not sweep piles for free.
+    """
+
+    start_rotation_margin_deg: float
+    start_extension_cm: tuple[float, float]
+    pile_bearing_margin_deg: float
+    pile_distance_cm: tuple[float, float]
+    separation_cm: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class StateSetSpec:
+    """One versioned initial-state distribution (the pile turns in ±`pile_rotation_deg`)."""
+
+    version: str
+    placement: GaussianPlacement | ReachPlacement
+    pile_rotation_deg: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready parameters, with the placement's kind."""
+        data = asdict(self)
+        data["placement"]["kind"] = type(self.placement).__name__
+        return data
+
+
+V1 = StateSetSpec(
+    "singulation-states-v1",
+    GaussianPlacement((60.0, 55.0), math.sqrt(20.0), 3.0),
+    PAPER_CLUSTER_ROTATION_DEG,
+)
+V2 = StateSetSpec(
+    "singulation-states-v2",
+    GaussianPlacement((60.0, 55.0), PAPER_CLUSTER_SPREAD_CM, 1.5),
+    PAPER_CLUSTER_ROTATION_DEG,
+)
+V3 = StateSetSpec(
+    "singulation-states-v3",
+    ReachPlacement(
+        start_rotation_margin_deg=3.0,
+        start_extension_cm=(20.0, 85.0),
+        pile_bearing_margin_deg=5.0,
+        pile_distance_cm=(30.0, 80.0),
+        separation_cm=(40.0, 60.0),
+    ),
+    pile_rotation_deg=180.0,
+)
+
+STATE_SETS: dict[str, StateSetSpec] = {spec.version: spec for spec in (V1, V2, V3)}
+#: The set new studies draw from. Still v2: v3 misses issue 11's bar for the best constant
+#: control (0.20 > 0.15), the `fast` CNN clears that constant by little on it, and the
+#: calibrated synthetic participants were fitted on v2; switching is the lead's call.
+STATE_SET_VERSION = V2.version
+
+
+def state_set(version: str | None = None) -> StateSetSpec:
+    """The spec of `version` (default: the current set); unknown versions are an error."""
+    name = STATE_SET_VERSION if version is None else version
+    try:
+        return STATE_SETS[name]
+    except KeyError:
+        known = ", ".join(sorted(STATE_SETS))
+        raise ValueError(f"unknown initial-state set {name!r} (known: {known})") from None
