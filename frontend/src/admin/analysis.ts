@@ -85,6 +85,17 @@ export async function analysisPanel(studyId: number): Promise<HTMLElement> {
           { "data-testid": "success-table" },
         ),
   );
+  const bars = obj(r["baselines"]);
+  parts.push(
+    typeof bars["supervisor"] === "number"
+      ? h(
+          "p",
+          { "data-testid": "success-baselines" },
+          `On the same held-out states of ${String(bars["state_set_version"])}: scripted supervisor ${fmtNum(bars["supervisor"], 2)}, ` +
+            `best constant control ${fmtNum(bars["best_constant"], 2)} (at ${String(bars["best_constant_control"])}), random ${fmtNum(bars["random"], 2)}.`,
+        )
+      : h("p", { class: "muted", "data-testid": "success-baselines" }, "Baselines not computed for this study's state set: run lfd-study sim --baselines."),
+  );
   const loss = obj(r["surrogate_loss"]);
   parts.push(h("h3", {}, "Surrogate loss on held-out demonstrations (Table I)"));
   parts.push(

@@ -9,8 +9,9 @@ image; SVG ids and dates are pinned so that the same study gives byte-identical 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib as mpl
 import numpy as np
@@ -60,10 +61,18 @@ def _empty(ax: Axes, message: str) -> None:
     ax.set_yticks([])
 
 
-def success_figure(result: AnalysisResult) -> Figure:
-    """Fig. 5: success rate vs number of demonstrations, HC vs RC, mean ± SE."""
+def success_figure(result: AnalysisResult, baselines: Mapping[str, Any] | None = None) -> Figure:
+    """Fig. 5: success rate vs number of demonstrations, HC vs RC, mean ± SE.
+
+    `baselines` (`learning.baselines.Baselines.summary()`) adds the supervisor, best
+    constant and random success on the same states as horizontal lines.
+    """
     figure = _new_figure(4.8, 3.4)
     ax = figure.add_subplot()
+    if baselines is not None:
+        from lfd_study.learning.baselines import draw_baselines
+
+        draw_baselines(ax, dict(baselines))
     points = result.success
     if not points:
         _empty(ax, "no evaluated policies")

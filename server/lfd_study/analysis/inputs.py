@@ -10,8 +10,9 @@ units by `ControlScale` where a table reports them, exactly as the policies see 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Literal, Union
+from typing import Any, Literal, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -245,6 +246,9 @@ class AnalysisInput:
     excluded: tuple[str, ...] = ()
     consistency_participants: tuple[str, ...] = ()
     control_scale: ControlScale = ControlScale()
+    #: Supervisor / best constant / random success on the same held-out states
+    #: (`learning.baselines.Baselines.summary()`), when they have been computed.
+    baselines: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         known = set(self.participants)

@@ -417,4 +417,19 @@ def load_analysis_input(
         excluded=excluded,
         consistency_participants=tuple(c for c in consistency_codes if c not in participants),
         control_scale=scale,
+        baselines=_baselines(study),
     )
+
+
+def _baselines(study: m.Study) -> dict[str, Any] | None:
+    """The study's state-set baselines, if cached (a report never spends minutes on them)."""
+    from lfd_study.learning.baselines import cached_baselines
+    from lfd_study.study.protocol import protocol_from_snapshot
+    from lfd_study.study.sim_setup import world_config
+
+    try:
+        protocol = protocol_from_snapshot(dict(study.protocol_snapshot))
+        found = cached_baselines(world_config(protocol.settings), version=study.state_set_version)
+    except ValueError:
+        return None
+    return None if found is None else found.summary()

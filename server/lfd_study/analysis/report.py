@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import html
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from matplotlib.figure import Figure
 
@@ -214,7 +215,7 @@ def _per_participant_rows(data: AnalysisInput) -> list[list[Cell]]:
 
 def _figures(data: AnalysisInput, result: AnalysisResult, out: Path) -> list[Path]:
     drawn: list[tuple[str, Figure]] = [
-        ("fig5_success_vs_demos", figures.success_figure(result)),
+        ("fig5_success_vs_demos", figures.success_figure(result, data.baselines)),
         ("table1_surrogate_loss", figures.surrogate_loss_figure(result)),
         ("fig7_consistency", figures.consistency_figure(data, result)),
         ("fig1_trajectory_overlay", figures.overlay_figure(data, result)),
@@ -267,6 +268,24 @@ figcaption{font-size:0.85rem;color:#555}
 """
 
 
+def _baselines_html(baselines: Mapping[str, Any] | None) -> str:
+    """The state set's baselines on the same held-out states, or how to compute them."""
+    if baselines is None:
+        return (
+            '<p class="baselines">Baselines (supervisor, best constant, random) not computed '
+            "for this study's state set and settings: run <code>lfd-study sim --baselines"
+            "</code>.</p>"
+        )
+    control = baselines.get("best_constant_control")
+    return (
+        f'<p class="baselines">On the same held-out states of '
+        f"{html.escape(str(baselines['state_set_version']))}: scripted supervisor "
+        f"{baselines['supervisor']:.2f}, best constant control "
+        f"{baselines['best_constant']:.2f} (at {html.escape(str(control))}), random "
+        f"{baselines['random']:.2f}.</p>"
+    )
+
+
 def render_html(
     data: AnalysisInput,
     result: AnalysisResult,
@@ -296,6 +315,7 @@ def render_html(
 
     parts.append("<h2>Success vs number of demonstrations (Fig. 5)</h2>")
     parts.append(figure_html("fig5_success_vs_demos", "Success rate, mean ± SE over participants"))
+    parts.append(_baselines_html(data.baselines))
     rows = []
     for p in result.success:
         t_text, w_text = _test_text(p.paired)

@@ -112,6 +112,8 @@ def analysis(session: Session, study_id: int) -> tuple[dict[str, Any], list[str]
     computed = _computed(session, study_id)
     result: dict[str, Any] = computed.result.to_dict()
     result["questionnaire_outside_blocks"] = answers_outside_blocks(session, study_id)
+    baselines = computed.data.baselines
+    result["baselines"] = None if baselines is None else dict(baselines)
     return result, figure_names(computed)
 
 
@@ -140,7 +142,7 @@ def figure_svg(session: Session, study_id: int, name: str) -> bytes:
     computed = _computed(session, study_id)
     data, result = computed.data, computed.result
     if name == "fig5_success_vs_demos":
-        figure = figures.success_figure(result)
+        figure = figures.success_figure(result, data.baselines)
     elif name == "table1_surrogate_loss":
         figure = figures.surrogate_loss_figure(result)
     elif name == "fig7_consistency":
