@@ -6,7 +6,9 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 FRONTEND_STAMP := frontend/dist/index.html
 
-.PHONY: run test lint format frontend venv bench screenshots clean
+NODE_STAMP := frontend/node_modules/.installed-stamp
+
+.PHONY: run test lint format frontend venv bench screenshots clean chromium
 
 venv: $(STAMP)
 
@@ -18,15 +20,33 @@ $(STAMP): pyproject.toml
 
 frontend: $(FRONTEND_STAMP)
 
-$(FRONTEND_STAMP): $(shell find frontend -path frontend/node_modules -prune -o -path frontend/dist -prune -o -type f -print 2>/dev/null)
-	@if [ -f frontend/package.json ]; then \
-		cd frontend && (test -d node_modules || npm ci --no-audit --no-fund) && npm run build; \
-	else mkdir -p frontend/dist && echo '<!doctype html><title>lfd-study</title>' > $(FRONTEND_STAMP); fi
+# Reinstalled whenever the lock file changes (a checkout that adds a package, e.g. axe-core
+# for the browser tests, must not keep an older node_modules).
+$(NODE_STAMP): frontend/package-lock.json
+	cd frontend && npm ci --no-audit --no-fund
+	touch $(NODE_STAMP)
+
+$(FRONTEND_STAMP): $(NODE_STAMP) $(shell find frontend -path frontend/node_modules -prune -o -path frontend/dist -prune -o -type f -print 2>/dev/null)
+	cd frontend && npm run build
+
+# The browser tests run in Debian's Chromium; `make test` installs it when it can (root
+# with apt-get) and otherwise stops with the command to run, rather than skipping them.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || test -x "$${LFD_CHROMIUM:-/usr/bin/chromium}" || { \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+			echo "make test: installing Debian's chromium for the browser tests"; \
+			export DEBIAN_FRONTEND=noninteractive; \
+			apt-get update -qq && apt-get install -y -qq chromium >/dev/null; \
+		else \
+			echo "make test: the browser tests need Chromium; install it with"; \
+			echo "  sudo apt-get install chromium   (or set LFD_CHROMIUM=/path/to/chromium)"; \
+			exit 1; \
+		fi; }
 
 run: venv frontend
 	$(BIN)/lfd-study demo
 
-test: venv frontend
+test: venv frontend chromium
 	$(BIN)/python -m pytest -q
 
 lint: venv
@@ -43,7 +63,7 @@ bench: venv
 	$(BIN)/python benchmarks/bench_learning.py
 	$(BIN)/python benchmarks/bench_ws.py
 
-screenshots: venv frontend
+screenshots: venv frontend chromium
 	LFD_UPDATE_SCREENSHOTS=1 $(BIN)/python -m pytest -q tests/browser/test_participant_browser.py
 
 clean:

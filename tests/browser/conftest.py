@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -9,7 +10,7 @@ from playwright.sync_api import Browser, sync_playwright
 
 from api.live import FRONTEND_DIST, LiveServer, live_server
 
-CHROMIUM = "/usr/bin/chromium"
+CHROMIUM = os.environ.get("LFD_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--no-sandbox",
     "--disable-gpu",
@@ -25,8 +26,13 @@ DIST = FRONTEND_DIST
 def browser() -> Iterator[Browser]:
     """Chromium for one test module: Playwright's sync API keeps an event loop running
     while it is open, which a later module's `asyncio.run` would trip over."""
-    if not Path(CHROMIUM).exists() and shutil.which("chromium") is None:
-        pytest.skip("Debian's chromium is not installed (.ci/run installs it)")
+    if not Path(CHROMIUM).exists():
+        # A failure, not a skip: a suite that passes without its browser tests would hide
+        # every regression a participant meets. `make test` installs Chromium where it can.
+        pytest.fail(
+            "the browser tests need Chromium: `sudo apt-get install chromium`, or set "
+            "LFD_CHROMIUM=/path/to/chromium (`make test` installs it when run as root)"
+        )
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         yield b
