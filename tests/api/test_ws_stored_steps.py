@@ -10,6 +10,7 @@ test that only counts steps; these read the steps themselves.
 from __future__ import annotations
 
 import datetime as dt
+import time
 
 import numpy as np
 import pytest
@@ -74,6 +75,7 @@ def test_a_resumed_demonstration_stores_the_same_steps(server: LiveServer) -> No
         for _ in range(5):
             command(ws, ep, (0.4, 1.0))
         first = ep.trajectory_id
+    _wait_stored(server, first, 5)  # a reconnect racing the last flush is issue 13's item 3
     with open_socket(server.ws_url, server.tokens[0]) as ws:
         ep = start(ws)
         assert ep.trajectory_id == first
@@ -88,12 +90,22 @@ def _step_count(server: LiveServer, trajectory_id: int) -> int:
         return int(n or 0)
 
 
+def _wait_stored(server: LiveServer, trajectory_id: int, n: int) -> None:
+    deadline = time.monotonic() + 10
+    while _step_count(server, trajectory_id) < n:
+        assert time.monotonic() < deadline, f"the {n} executed steps were never stored"
+        time.sleep(0.05)
+
+
 def test_the_store_refuses_another_participants_trajectory(server: LiveServer) -> None:
     to_teleop(server, server.tokens[0])
     with open_socket(server.ws_url, server.tokens[0]) as ws:
         ep = start(ws)
         for _ in range(3):
             command(ws, ep, (0.0, 1.0))
+    # The socket's last batch commits on the server's flush after the close: wait for
+    # every executed step to be stored before taking the "before" picture.
+    _wait_stored(server, ep.trajectory_id, ep.t)
     owner = participant_id_for_token(server.factory, server.tokens[0])
     intruder = participant_id_for_token(server.factory, server.tokens[1])
     assert owner != intruder
