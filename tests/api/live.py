@@ -17,6 +17,7 @@ import uvicorn
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.app import create_app
+from lfd_study.api.serving import uvicorn_config
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.study.enrolment import create_study, enrol
@@ -56,9 +57,13 @@ def free_port() -> int:
 
 
 def start_uvicorn(app: Any, port: int, **options: Any) -> tuple[uvicorn.Server, threading.Thread]:
-    """uvicorn serving `app` on 127.0.0.1:`port` from a daemon thread, once it is up."""
-    config = uvicorn.Config(
-        app, host="127.0.0.1", port=port, log_level="warning", lifespan="on", **options
+    """uvicorn serving `app` on 127.0.0.1:`port` from a daemon thread, once it is up.
+
+    The configuration is the product's (`api.serving`), built from the app's own settings,
+    so the tests meet the same forwarded-header and WebSocket limits as `lfd-study serve`.
+    """
+    config = uvicorn_config(
+        app, app.state.settings, "127.0.0.1", port, log_level="warning", lifespan="on", **options
     )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, daemon=True)
@@ -106,7 +111,7 @@ def live_server(
     running: dict[str, tuple[uvicorn.Server, threading.Thread]] = {}
 
     def start() -> None:
-        running["server"] = start_uvicorn(create_app(settings), port, ws_max_size=1 << 20)
+        running["server"] = start_uvicorn(create_app(settings), port)
 
     start()
     ctx = WorkerContext(factory, load_backend("feature_ridge"), policy_dir)

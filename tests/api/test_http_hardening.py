@@ -7,24 +7,21 @@ import contextlib
 import json
 import re
 import struct
-import threading
-import time
 from collections.abc import Iterator
 
 import cv2
 import httpx
 import numpy as np
 import pytest
-import uvicorn
+from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from api.live import FRONTEND_DIST, LiveServer, free_port
+from api.live import FRONTEND_DIST, LiveServer, free_port, start_uvicorn, stop_uvicorn
 from api.test_admin_security import AdminEnv, admin_env, admin_routes, fast_hasher, login
 from lfd_study.api import limits
 from lfd_study.api.admin import auth
 from lfd_study.api.app import create_app
 from lfd_study.api.http_headers import CONTENT_SECURITY_POLICY
-from lfd_study.api.serving import uvicorn_config
 from lfd_study.api.settings import ApiSettings
 from lfd_study.study.protocol import TextItem
 
@@ -189,23 +186,15 @@ def test_a_chunked_body_over_the_bound_gets_413(server: LiveServer) -> None:
 
 
 @contextlib.contextmanager
-def _served(settings: ApiSettings) -> Iterator[tuple[str, object]]:
+def _served(settings: ApiSettings) -> Iterator[tuple[str, FastAPI]]:
     """The app behind the product's own uvicorn configuration, on a free port."""
     port = free_port()
     app = create_app(settings)
-    server = uvicorn.Server(uvicorn_config(app, settings, "127.0.0.1", port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not server.started:
-        assert time.monotonic() < deadline, "server did not start"
-        assert thread.is_alive(), "server thread died"
-        time.sleep(0.02)
+    running = start_uvicorn(app, port)
     try:
         yield f"http://127.0.0.1:{port}", app
     finally:
-        server.should_exit = True
-        thread.join(timeout=15)
+        stop_uvicorn(*running)
 
 
 @pytest.mark.parametrize("trusted", [False, True])
@@ -216,7 +205,7 @@ def test_forwarded_for_is_believed_only_from_trusted_proxies(
         update={"trusted_proxies": ["127.0.0.1"] if trusted else []}
     )
     with _served(settings) as (url, app):
-        app.state.admin_client_limiter = auth.ClientLimiter(max_failures=3)  # type: ignore[attr-defined]
+        app.state.admin_client_limiter = auth.ClientLimiter(max_failures=3)
         with httpx.Client(base_url=url, timeout=30) as client:
             codes = []
             for i in range(5):
