@@ -160,3 +160,16 @@ def test_early_stopping_waits_for_min_epochs(blob_dataset: Blobs) -> None:
     meta = train_policy(data, config, seed=0, selection=selection).metadata
     assert 12 <= meta.epochs < 200
     assert meta.best_epoch <= meta.epochs
+
+
+def test_images_prepared_once_give_the_per_batch_bits() -> None:
+    """Training casts and scales the whole set once (`Net6.prepare`) and indexes it: the
+    network must see exactly what it saw when each minibatch was cast on its own."""
+    net = Net6(FAST)
+    images = torch.from_numpy((np.random.default_rng(0).random((7, 32, 32)) > 0.7).astype(np.uint8))
+    prepared = net.prepare(images)
+    with torch.no_grad():
+        whole = net.raw_prepared(prepared[2:5])
+        per_batch = net.raw(images[2:5])
+    assert prepared.dtype == torch.float32
+    assert torch.equal(whole, per_batch)

@@ -33,16 +33,33 @@ class Net6(nn.Module):
         self.fc = nn.Linear(flat, config.hidden)
         self.out = nn.Linear(config.hidden, 2 * config.bins if config.head == "bins" else 2)
 
-    def features(self, images: torch.Tensor) -> torch.Tensor:
-        """The flattened convolution activations (B, filters·R·R)."""
+    def prepare(self, images: torch.Tensor) -> torch.Tensor:
+        """uint8 or float (B, R, R) images → the scaled float (B, 1, R, R) the convolution eats.
+
+        Elementwise, so preparing a whole training set once and indexing it gives the same
+        bits as preparing each minibatch: training does it once (the per-batch cast and
+        scale were a sixth to a quarter of an SGD step at 32 px).
+        """
         x = images.to(self.conv.weight.dtype).unsqueeze(1)
         if self.input_scale != 1.0:
             x = x * self.input_scale
+        return x
+
+    def features(self, images: torch.Tensor) -> torch.Tensor:
+        """The flattened convolution activations (B, filters·R·R)."""
+        return self.features_prepared(self.prepare(images))
+
+    def features_prepared(self, x: torch.Tensor) -> torch.Tensor:
+        """`features` of images already through `prepare`."""
         return torch.relu(self.conv(x)).flatten(1)
 
     def raw(self, images: torch.Tensor) -> torch.Tensor:
         """The head's pre-activation output: what `training_loss` compares with labels."""
-        out: torch.Tensor = self.out(torch.relu(self.fc(self.features(images))))
+        return self.raw_prepared(self.prepare(images))
+
+    def raw_prepared(self, x: torch.Tensor) -> torch.Tensor:
+        """`raw` of images already through `prepare` (the training loop's path)."""
+        out: torch.Tensor = self.out(torch.relu(self.fc(self.features_prepared(x))))
         return out
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:

@@ -184,10 +184,11 @@ def _train_cnn(
     net.to(device)
     optimiser = torch.optim.SGD(net.parameters(), lr=config.learning_rate, momentum=config.momentum)
 
-    x_train = torch.from_numpy(train.observations).to(device)
+    # Cast and scale the images once, not per minibatch (`Net6.prepare`: the same bits).
+    x_train = net.prepare(torch.from_numpy(train.observations).to(device))
     y_train = torch.from_numpy(train.controls).to(device)
     loss_of = functools.partial(training_loss, config)
-    x_val = torch.from_numpy(val.observations).to(device) if val is not None else None
+    x_val = net.prepare(torch.from_numpy(val.observations).to(device)) if val is not None else None
     y_val = torch.from_numpy(val.controls).to(device) if val is not None else None
     n = len(train)
     steps_per_epoch = math.ceil(n / config.batch_size)
@@ -217,7 +218,7 @@ def _train_cnn(
             if config.max_steps is not None and step >= config.max_steps:
                 break
             idx = order[start : start + config.batch_size]
-            loss = loss_of(net.raw(x_train[idx]), y_train[idx])
+            loss = loss_of(net.raw_prepared(x_train[idx]), y_train[idx])
             optimiser.zero_grad(set_to_none=True)
             loss.backward()  # type: ignore[no-untyped-call]
             optimiser.step()
@@ -263,12 +264,13 @@ def _train_cnn(
 
 
 def _mean_loss(net: Net6, x: torch.Tensor, y: torch.Tensor, batch_size: int) -> float:
+    """Mean training loss over prepared images `x` (`Net6.prepare`)."""
     net.eval()
     total = 0.0
     with torch.inference_mode():
         for start in range(0, len(x), batch_size):
             xb, yb = x[start : start + batch_size], y[start : start + batch_size]
-            total += float(training_loss(net.config, net.raw(xb), yb)) * len(xb)
+            total += float(training_loss(net.config, net.raw_prepared(xb), yb)) * len(xb)
     return total / len(x)
 
 
