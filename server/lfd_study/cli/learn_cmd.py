@@ -1,4 +1,4 @@
-"""`lfd-study learn-curve`: the paper's HC-vs-RC learning curves offline, no database.
+"""`lfd-study learn-curve`: the paper's HC-vs-RC (and HG) learning curves offline, no database.
 
 Writes `curves.csv` (one row per policy), `curves.png` (success vs demonstrations, mean ±
 standard error over supervisors) and `summary.json` into `--out`.
@@ -7,6 +7,7 @@ standard error over supervisors) and `summary.json` into `--out`.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -50,11 +51,27 @@ def learn_curve(
             "(committed, retracts straight towards its push when the tip is past it)."
         ),
     ] = "planning",
+    arms: Annotated[
+        str,
+        typer.Option(help="Curves to draw, comma-separated: hc, rc, hg (HG-DAgger interventions)."),
+    ] = "hc,rc",
+    takeover_threshold: Annotated[
+        float, typer.Option(help="HG: take over when intent and robot differ by more (norm).")
+    ] = 0.6,
+    reaction_steps: Annotated[
+        int, typer.Option(min=0, help="HG: reaction delay before taking over (steps).")
+    ] = 3,
+    hand_back_threshold: Annotated[
+        float, typer.Option(help="HG: the robot has recovered when it agrees within this.")
+    ] = 0.3,
+    recover_steps: Annotated[
+        int, typer.Option(min=0, help="HG: hand back after this many agreeing steps.")
+    ] = 4,
     seed: Annotated[int, typer.Option(help="Seed of states, noise and training.")] = 0,
     threads: Annotated[int, typer.Option(min=1, help="Torch threads.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
-    """Train and evaluate HC and RC policies for S synthetic supervisors; plot the curves."""
+    """Train and evaluate HC, RC (and HG) policies for S synthetic supervisors; plot the curves."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
@@ -66,12 +83,16 @@ def learn_curve(
         write_csv,
         write_summary,
     )
-    from lfd_study.learning.curves import SUPERVISORS, CurveSettings, timed
+    from lfd_study.learning.curves import ARMS, SUPERVISORS, CurveSettings, timed
+    from lfd_study.supervisors.intervention import InterventionParams
 
     if retrain not in ("scratch", "finetune"):
         raise typer.BadParameter("retrain must be scratch or finetune", param_hint="--retrain")
     if supervisor not in SUPERVISORS:
         raise typer.BadParameter(f"use one of {SUPERVISORS}", param_hint="--supervisor")
+    chosen = tuple(a.strip() for a in arms.split(",") if a.strip())
+    if not chosen or any(a not in ARMS for a in chosen):
+        raise typer.BadParameter(f"use a comma-separated subset of {ARMS}", param_hint="--arms")
     try:
         settings = CurveSettings(
             supervisors=supervisors,
@@ -86,6 +107,13 @@ def learn_curve(
             supervisor=SUPERVISORS[SUPERVISORS.index(supervisor)],
             seed=seed,
             threads=threads,
+            arms=tuple(ARMS[ARMS.index(a)] for a in chosen),
+            intervention=InterventionParams(
+                threshold=takeover_threshold,
+                delay_steps=reaction_steps,
+                hand_back_threshold=hand_back_threshold,
+                recover_steps=recover_steps,
+            ),
         )
     except (ValueError, KeyError) as error:
         raise typer.BadParameter(str(error)) from None
@@ -112,6 +140,8 @@ def learn_curve(
         f"{supervisors} synthetic {supervisor} supervisors, preset {preset}\n"
         f"HC noise {hc_noise}, RC noise {rc_noise}; mean ± SE"
     )
+    if "hg" in chosen:
+        title += f"; HG take-over > {takeover_threshold}"
     baselines = held_out_baselines().summary()
     png_path = plot_curves(summary, out / "curves.png", title, baselines)
     full = write_summary(settings, points, seconds, out / "summary.json", baselines)
@@ -138,6 +168,13 @@ def learn_curve(
             ),
         )
     Console().print(table)
+    for row in summary:
+        if row["algorithm"] == "hg" and not math.isnan(row["intervention_rate_mean"]):
+            typer.echo(
+                f"HG @ {row['n_demos']}: the person drove {row['intervention_rate_mean']:.2f} "
+                f"± {row['intervention_rate_se']:.2f} of the steps added last, take-overs of "
+                f"{row['intervention_mean_steps_mean']:.1f} steps on average"
+            )
     typer.echo(
         f"baselines on the same states ({baselines['state_set_version']}): supervisor "
         f"{baselines['supervisor']:.2f}, best constant {baselines['best_constant']:.2f} "

@@ -37,6 +37,14 @@ def summarise(points: Sequence[CurvePoint]) -> list[dict[str, Any]]:
                     for metric in _SUMMARISED
                     for k, v in mean_se(metric, [float(getattr(p, metric)) for p in group]).items()
                 },
+                **{
+                    k: v
+                    for metric in _INTERVENTION
+                    for k, v in mean_se(
+                        metric, [_or_nan(getattr(p, metric)) for p in group]
+                    ).items()
+                    if algorithm == "hg"
+                },
             }
         )
     return out
@@ -53,6 +61,14 @@ _SUMMARISED = (
     "retreat_fraction",
     "conflict_fraction",
 )
+
+
+#: HG's take-over statistics (None for other arms and HG's first policy).
+_INTERVENTION = ("intervention_rate", "intervention_mean_steps")
+
+
+def _or_nan(value: float | None) -> float:
+    return math.nan if value is None else float(value)
 
 
 def mean_se(name: str, values: Sequence[float]) -> dict[str, float]:
@@ -78,7 +94,7 @@ def plot_curves(
     title: str,
     baselines: dict[str, Any] | None = None,
 ) -> Path:
-    """Success vs demonstrations, HC and RC, mean ± standard error (the paper's Fig. 6).
+    """Success vs demonstrations per arm (HC, RC, HG), mean ± SE (the paper's Fig. 6).
 
     `baselines` (`learning.baselines.Baselines.summary()`) draws the supervisor, best
     constant and random success on the same states as horizontal lines.
@@ -92,6 +108,7 @@ def plot_curves(
     styles = {
         "hc": ("HC (teleoperation)", "tab:blue", "o"),
         "rc": ("RC (DAgger)", "tab:orange", "s"),
+        "hg": ("HG (interventions)", "tab:green", "^"),
     }
     for algorithm, (label, colour, marker) in styles.items():
         rows = [r for r in summary if r["algorithm"] == algorithm]

@@ -8,6 +8,10 @@ own training-state stream):
   then K = 2 DAgger iterations of n = 20 rollouts, labelled retroactively through the RC
   noise model; policies at 40 and 60. RC's rollouts start from the same initial states as
   HC's demonstrations 21–60, so the comparison is paired.
+- HG (`arms` includes "hg"): the same 20, then K rounds of n rollouts of θ_k gated by the
+  synthetic intervention participant (`supervisors.intervention`, `learning.hg_dagger`),
+  from the same initial states as RC's; each HG point carries the take-over rate and mean
+  length of the rollouts added last.
 
 Every policy is evaluated on the 30 held-out states. The surrogate loss is reported three
 ways: Table I's, on the test split of each policy's own trajectories (10 of 60, never
@@ -24,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -32,6 +36,11 @@ import numpy as np
 from lfd_study.learning.dataset import Dataset
 from lfd_study.learning.diagnostics import label_conflicts, retreat_fraction, stalled_steps
 from lfd_study.learning.evaluation import surrogate_loss_physical
+from lfd_study.learning.hg_dagger import (
+    IterationInterventions,
+    SyntheticIntervener,
+    learn_hg_dagger,
+)
 from lfd_study.learning.loops import (
     Aggregate,
     Checkpoint,
@@ -71,9 +80,12 @@ from lfd_study.supervisors import (
     ScriptedSupervisor,
 )
 from lfd_study.supervisors.committed import CommittedSupervisor
+from lfd_study.supervisors.intervention import InterventionParams
 
 SupervisorKind = Literal["planning", "committed", "committed-retract"]
 SUPERVISORS: tuple[SupervisorKind, ...] = ("planning", "committed", "committed-retract")
+Arm = Literal["hc", "rc", "hg"]
+ARMS: tuple[Arm, ...] = ("hc", "rc", "hg")
 
 
 def make_supervisor(kind: str, config: WorldConfig) -> Policy:
@@ -130,8 +142,14 @@ class CurveSettings:
     threads: int | None = 1
     #: Every how many visited states the supervisor labels for the visited-states loss.
     visited_stride: int = 5
+    #: Which curves to draw, in this order; HG's take-overs follow `intervention`, and its
+    #: human's commands `hc_noise` (the person teleoperates while holding the button).
+    arms: tuple[Arm, ...] = ("hc", "rc")
+    intervention: InterventionParams = field(default_factory=InterventionParams)
 
     def __post_init__(self) -> None:
+        if not self.arms or len(set(self.arms)) != len(self.arms) or set(self.arms) - set(ARMS):
+            raise ValueError(f"arms must be distinct members of {ARMS}, got {self.arms}")
         if self.supervisor not in SUPERVISORS:
             raise ValueError(f"unknown supervisor {self.supervisor!r}; use one of {SUPERVISORS}")
         if self.supervisors < 1 or self.initial_demos < 1 or self.rollouts_per_iteration < 1:
@@ -152,7 +170,7 @@ class CurvePoint:
     """One policy of one supervisor's curve."""
 
     supervisor: int
-    algorithm: Literal["hc", "rc"]
+    algorithm: Arm
     n_demos: int
     n_pairs: int
     success_rate: float
@@ -171,6 +189,10 @@ class CurvePoint:
     conflict_fraction: float
     epochs: int
     train_seconds: float
+    #: HG only: share of steps the person drove, and mean take-over length (steps), in the
+    #: rollouts added last (θ_{k-1}'s); None for other arms and HG's first policy.
+    intervention_rate: float | None = None
+    intervention_mean_steps: float | None = None
 
 
 EventCallback = Callable[[str, int, int], None]
@@ -341,7 +363,7 @@ def _run(
     on_point: Callable[[CurvePoint], None] | None,
 ) -> list[CurvePoint]:
     counts = settings.demo_counts
-    per_supervisor = 2 * len(counts)
+    per_supervisor = len(settings.arms) * len(counts)
     total = per_supervisor * settings.supervisors
     points: list[CurvePoint] = []
     caches = CurveCaches() if caches is None else caches
@@ -356,7 +378,8 @@ def _run(
     for s in range(settings.supervisors):
         stream_seed = settings.seed * 1000 + s
         noise_seed = np.random.SeedSequence([settings.seed, s])
-        hc_rng, rc_rng, loop_rng = (np.random.default_rng(q) for q in noise_seed.spawn(3))
+        hc_rng, rc_rng, loop_rng, hg_rng = (np.random.default_rng(q) for q in noise_seed.spawn(4))
+        interventions: list[IterationInterventions] = []
         phase = [""]
 
         def training(p: TrainingProgress, phase: list[str] = phase) -> None:
@@ -376,13 +399,18 @@ def _run(
             checkpoint: Checkpoint[SceneState, Control],
             s: int = s,
             fitter: _SharedFirstFit = fitter,
+            interventions: list[IterationInterventions] = interventions,
         ) -> None:
             event(f"supervisor {s + 1}: evaluating {checkpoint.algorithm} @ {checkpoint.n_demos}")
-            points.append(
-                _point(
-                    s, checkpoint, fitter, supervisor, reference, config, settings.visited_stride
-                )
+            point = _point(
+                s, checkpoint, fitter, supervisor, reference, config, settings.visited_stride
             )
+            if checkpoint.algorithm == "hg" and checkpoint.iteration > 0:
+                last = interventions[checkpoint.iteration - 1]
+                point = replace(
+                    point, intervention_rate=last.rate, intervention_mean_steps=last.mean_length
+                )
+            points.append(point)
             if on_point is not None:
                 on_point(points[-1])
             event(f"supervisor {s + 1}: {checkpoint.algorithm} @ {checkpoint.n_demos} done")
@@ -399,25 +427,42 @@ def _run(
             caches.demos.setdefault((settings.supervisor, stream_seed), []) if cache_demos else None
         )
         recording = _Recording(demonstrator, cache)
-        learn_hc(recording, fitter, counts, loop_rng, on_checkpoint=record)
-        phase[0] = f"supervisor {s + 1}: RC"
-        event(f"{phase[0]} rollouts and labels")
+        if "hc" in settings.arms:
+            learn_hc(recording, fitter, counts, loop_rng, on_checkpoint=record)
+        else:
+            recording.demonstrate(settings.initial_demos, loop_rng)
         initial = Aggregate(list(recording.demos[: settings.initial_demos]))
-        learn_dagger(
-            demonstrator,
-            PolicyRoller(config, TrainingStateStream(config, stream_seed, settings.initial_demos)),
-            SupervisorLabeller(supervisor, make_noise(settings.rc_noise, rc_rng)),
-            fitter,
-            initial_demos=settings.initial_demos,
-            iterations=settings.iterations,
-            rollouts_per_iteration=settings.rollouts_per_iteration,
-            rng=loop_rng,
-            beta=settings.beta,
-            expert=supervisor if settings.beta > 0 else None,
-            retrain=settings.retrain,
-            initial=initial,
-            on_checkpoint=record,
-        )
+        if "rc" in settings.arms:
+            phase[0] = f"supervisor {s + 1}: RC"
+            event(f"{phase[0]} rollouts and labels")
+            learn_dagger(
+                demonstrator,
+                PolicyRoller(
+                    config, TrainingStateStream(config, stream_seed, settings.initial_demos)
+                ),
+                SupervisorLabeller(supervisor, make_noise(settings.rc_noise, rc_rng)),
+                fitter,
+                initial_demos=settings.initial_demos,
+                iterations=settings.iterations,
+                rollouts_per_iteration=settings.rollouts_per_iteration,
+                rng=loop_rng,
+                beta=settings.beta,
+                expert=supervisor if settings.beta > 0 else None,
+                retrain=settings.retrain,
+                initial=initial,
+                on_checkpoint=record,
+            )
+        if "hg" in settings.arms:
+            phase[0] = f"supervisor {s + 1}: HG"
+            event(f"{phase[0]} gated rollouts")
+            hg_states = TrainingStateStream(config, stream_seed, settings.initial_demos)
+            hand = make_noise(settings.hc_noise, hg_rng)
+            learn_hg_dagger(
+                SyntheticIntervener(config, hg_states, supervisor, settings.intervention, hand),
+                fitter, initial, iterations=settings.iterations,
+                rollouts_per_iteration=settings.rollouts_per_iteration,
+                retrain=settings.retrain, on_checkpoint=record, interventions=interventions,
+            )  # fmt: skip
     event("done")
     return points
 

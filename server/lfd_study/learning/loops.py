@@ -51,12 +51,14 @@ class LabelledTrajectory(Generic[S, U]):
     """States in visiting order with one control per state (`None` = no label).
 
     `driver` records who chose the executed controls: the supervisor ("supervisor", an HC
-    demonstration) or the robot's policy ("robot", an RC rollout labelled afterwards).
+    demonstration), the robot's policy ("robot", an RC rollout labelled afterwards) or
+    both ("intervention", an HG-DAgger rollout: the human's take-overs carry the labels,
+    the robot's steps none; `learning.hg_dagger`).
     """
 
     states: tuple[S, ...]
     controls: tuple[U | None, ...]
-    driver: Literal["supervisor", "robot"]
+    driver: Literal["supervisor", "robot", "intervention"]
 
     def __post_init__(self) -> None:
         if len(self.states) != len(self.controls):
@@ -125,7 +127,7 @@ class Fitter(Protocol[S, U]):
 class Checkpoint(Generic[S, U]):
     """A policy trained on `n_demos` trajectories (`n_pairs` labelled pairs)."""
 
-    algorithm: Literal["hc", "rc"]
+    algorithm: Literal["hc", "rc", "hg"]
     iteration: int
     n_demos: int
     n_pairs: int
