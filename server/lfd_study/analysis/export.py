@@ -1,15 +1,22 @@
-"""Export one study for analysts: one CSV per table, a data dictionary, a SQLite copy.
+"""Export one study for analysts: one CSV (or typed Parquet) file per table, a data
+dictionary, a Frictionless ``datapackage.json`` and a SQLite copy.
 
 - Long format, one row per database row; participants appear by their pseudonymous code
-  (``participant_code`` is added wherever a row belongs to a participant). Link-token and
-  session-key hashes, browser client info and experimenter accounts are never exported.
-- Text cells beginning with ``= + - @``, a tab or a carriage return are prefixed with
+  (``participant_code`` on every row that belongs to a participant, and only there: the
+  participants table does not repeat it as ``code``). Which stored columns are exported is
+  the data dictionary's decision (``data_dictionary.yaml``): link-token and session-key
+  hashes, browser client info, weights blobs and experimenter accounts never are, and a
+  column the dictionary does not know is withheld until someone documents it.
+- ``steps.state`` stays the exact SceneState JSON (replays need it) and is also flattened
+  into typed columns (joints, gripper, object poses) so no analyst has to parse JSON.
+- CSV: text cells beginning with ``= + - @``, a tab or a carriage return are prefixed with
   ``'`` so a spreadsheet shows them instead of evaluating them; numbers are written as
-  numbers, untouched (a negative control stays ``-0.5``).
+  numbers (integers without ``.0``, a negative control stays ``-0.5``), booleans as 1/0,
+  timestamps ISO 8601 with ``+00:00``. The dictionary names each column's pandas dtype.
 - Every file is written to a temporary name, fsynced and renamed: a crash never leaves a
   half-written export that looks complete.
-- The SQLite copy is made with SQLite's backup API from a SQLite store (then scrubbed down
-  to this study), or built from the same rows when the store is PostgreSQL.
+- Everything is read from one snapshot (``export_snapshot``), never under the store's
+  write lock: an export does not stall a running study.
 """
 
 from __future__ import annotations
@@ -18,19 +25,28 @@ import csv
 import datetime as dt
 import enum
 import json
-import sqlite3
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from sqlalchemy import Select, create_engine, select
+from sqlalchemy import Select, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.analysis.atomic import atomic_open, atomic_path
+import lfd_study
+from lfd_study.analysis.atomic import atomic_open
+from lfd_study.analysis.data_dictionary import (
+    DICTIONARY_HEADER,
+    ColumnDoc,
+    dictionary_rows,
+    document,
+    exported_columns,
+    frictionless_field,
+    table_description,
+)
+from lfd_study.analysis.export_snapshot import store_snapshot, write_sqlite_copy
 from lfd_study.db.models import (
     AuditEvent,
-    Base,
     ConsentRecord,
     Evaluation,
     Job,
@@ -44,8 +60,11 @@ from lfd_study.db.models import (
     Step,
     Study,
     Trajectory,
+    utcnow,
 )
-from lfd_study.study.errors import NotFound
+from lfd_study.study.errors import InvalidInput, NotFound
+from lfd_study.study.kernel.plans import study_protocol
+from lfd_study.study.sim_setup import world_config
 
 FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
 
@@ -74,11 +93,12 @@ def guard_cell(value: Any) -> Any:
 
 @dataclass(frozen=True)
 class TableExport:
+    """One exported table: its model and the query selecting one study's rows (with the
+    owner's participant code as a second column where a row belongs to a participant)."""
+
     name: str
     model: Any
-    columns: Sequence[str]
     query: Callable[[int], Select[Any]]
-    description: str
 
 
 def _participant_ids(study_id: int) -> Any:
@@ -151,137 +171,85 @@ def _audit(study_id: int) -> Select[Any]:
 
 
 TABLES: list[TableExport] = [
-    TableExport(
-        "studies",
-        Study,
-        _cols(Study),
-        _studies,
-        "The study and the protocol as run (frozen snapshot, SHA-256, source text).",
-    ),
-    TableExport(
-        "participants",
-        Participant,
-        _cols(Participant, ["token_sha256"]),
-        _participants,
-        "Participants by pseudonymous code; progress and status.",
-    ),
-    TableExport(
-        "order_assignments",
-        OrderAssignment,
-        _cols(OrderAssignment),
-        _by_participant(OrderAssignment),
-        "Counterbalanced block orders; append-only, the highest seq is current.",
-    ),
-    TableExport(
-        "phase_progress",
-        PhaseProgress,
-        _cols(PhaseProgress),
-        _by_participant(PhaseProgress),
-        "When each participant entered and left each phase.",
-    ),
-    TableExport(
-        "consent_records",
-        ConsentRecord,
-        _cols(ConsentRecord),
-        _by_participant(ConsentRecord),
-        "Consent given: version and hash of the text.",
-    ),
-    TableExport(
-        "participant_sessions",
-        ParticipantSession,
-        _cols(ParticipantSession, ["session_key_sha256", "client_info"]),
-        _by_participant(ParticipantSession),
-        "Browser sessions (no client details).",
-    ),
-    TableExport(
-        "trajectories",
-        Trajectory,
-        _cols(Trajectory),
-        _by_participant(Trajectory),
-        "Every trajectory: kind, slot/attempt, kept or discarded and why, success.",
-    ),
-    TableExport(
-        "steps",
-        Step,
-        _cols(Step),
-        _by_trajectory(Step),
-        "Every step: scene state before the control, control executed, raw input, "
-        "who drove it, server timestamps.",
-    ),
-    TableExport(
-        "labels",
-        Label,
-        _cols(Label),
-        _by_trajectory(Label),
-        "Retroactive labels; every revision (edits append; the highest is current).",
-    ),
-    TableExport(
-        "questionnaire_answers",
-        QuestionnaireAnswer,
-        _cols(QuestionnaireAnswer),
-        _by_participant(QuestionnaireAnswer),
-        "Questionnaire answers, one row per item.",
-    ),
-    TableExport(
-        "policies",
-        Policy,
-        _cols(Policy, ["weights_blob"]),
-        _by_participant(Policy),
-        "Trained policies: condition, iteration, demos, dataset, weights file, metrics.",
-    ),
-    TableExport(
-        "evaluations",
-        Evaluation,
-        _cols(Evaluation),
-        _evaluations,
-        "Each policy on each held-out initial state: success and steps.",
-    ),
-    TableExport("jobs", Job, _cols(Job), _jobs, "Training and evaluation jobs."),
-    TableExport(
-        "audit_events",
-        AuditEvent,
-        _cols(AuditEvent),
-        _audit,
-        "The append-only audit log of this study.",
-    ),
+    TableExport("studies", Study, _studies),
+    TableExport("participants", Participant, _participants),
+    TableExport("order_assignments", OrderAssignment, _by_participant(OrderAssignment)),
+    TableExport("phase_progress", PhaseProgress, _by_participant(PhaseProgress)),
+    TableExport("consent_records", ConsentRecord, _by_participant(ConsentRecord)),
+    TableExport("participant_sessions", ParticipantSession, _by_participant(ParticipantSession)),
+    TableExport("trajectories", Trajectory, _by_participant(Trajectory)),
+    TableExport("steps", Step, _by_trajectory(Step)),
+    TableExport("labels", Label, _by_trajectory(Label)),
+    TableExport("questionnaire_answers", QuestionnaireAnswer, _by_participant(QuestionnaireAnswer)),
+    TableExport("policies", Policy, _by_participant(Policy)),
+    TableExport("evaluations", Evaluation, _evaluations),
+    TableExport("jobs", Job, _jobs),
+    TableExport("audit_events", AuditEvent, _audit),
 ]
-
-COLUMN_NOTES = {
-    "participant_code": "pseudonymous participant code (added by the export)",
-    "control_rotation": "executed control, normalised [-1, 1] (×1.5° per step by default)",
-    "control_extension": "executed control, normalised [-1, 1] (×1 cm per step by default)",
-    "rotation": "label: normalised rotation correction in [-1, 1]",
-    "extension": "label: normalised extension correction in [-1, 1]",
-    "revision": "label revision; 1 is the first label, each edit adds one (edit count = max-1)",
-    "state": "scene state before the control (SceneState JSON, cm and rad)",
-    "driver": "who chose the executed control: human or robot",
-    "kept": "1 when the trajectory fills its slot (counts as data); 0 when discarded",
-    "discard_reason": "why a trajectory is not kept: redone, interrupted, abandoned, withdrawn",
-    "conditions": "learning conditions whose datasets this trajectory feeds (hc, rc)",
-    "slot": "which demonstration of the phase (0-based); attempt counts retries of a slot",
-    "n_demos": "number of demonstrations the policy was trained on",
-    "iteration": "index of the policy among its condition's training points (RC: θ_k)",
-    "success": "1 when some object ended ≥ 10 cm from all others",
-    "payload_sha256": "hash of the stored payload, used to answer resends idempotently",
-    "phase_index": "position in the participant's flattened phase sequence",
-}
+MODELS = {t.name: t.model for t in TABLES}
+WITHOUT_CODE = ("studies", "audit_events")
+RESULTS_COLUMNS = (
+    "participant_code", "policy_id", "condition", "n_demos", "successes", "n_states",
+    "success_rate",
+)  # fmt: skip
 
 
-def _rows(session: Session, table: TableExport, study_id: int) -> Iterator[dict[str, Any]]:
+def state_columns(n_objects: int) -> list[str]:
+    """The typed columns `steps.state` is flattened into (the dictionary documents each)."""
+    objects = [f"object_{i}_{q}" for i in range(n_objects) for q in ("x", "y", "angle")]
+    return ["state_step", "robot_rotation", "robot_extension", "gripper_x", "gripper_y", *objects]
+
+
+def flat_state(state_json: str) -> dict[str, Any]:
+    """`state_columns`' values of one stored state."""
+    data = json.loads(state_json)
+    robot = data["robot"]
+    flat: dict[str, Any] = {
+        "state_step": int(data["step"]),
+        "robot_rotation": float(robot["rotation"]),
+        "robot_extension": float(robot["extension"]),
+        "gripper_x": float(robot["gripper_position"][0]),
+        "gripper_y": float(robot["gripper_position"][1]),
+    }
+    for i, obj in enumerate(data["objects"]):
+        flat[f"object_{i}_x"] = float(obj["position"][0])
+        flat[f"object_{i}_y"] = float(obj["position"][1])
+        flat[f"object_{i}_angle"] = float(obj["angle"])
+    return flat
+
+
+def table_columns(table: TableExport, n_objects: int) -> list[str]:
+    """The header of one flat table: the owner's code, the documented stored columns, and
+    for steps the flattened state right after `state`."""
+    columns = exported_columns(table.name, table.model)
+    if table.name == "steps":
+        at = columns.index("state") + 1
+        columns = [*columns[:at], *state_columns(n_objects), *columns[at:]]
+    extra = [] if table.name in WITHOUT_CODE else ["participant_code"]
+    return [*extra, *columns]
+
+
+def table_rows(session: Session, table: TableExport, study_id: int) -> Iterator[dict[str, Any]]:
+    """One study's rows of `table`, streamed, as typed Python values keyed by column."""
+    columns = [c.name for c in table.model.__table__.columns]
     result = session.execute(table.query(study_id).execution_options(yield_per=2000))
     for row in result:
         obj = row[0]
-        record = {c: getattr(obj, c) for c in table.columns}
+        record = {c: getattr(obj, c) for c in columns}
         if len(row) > 1:
             record["participant_code"] = row[1]
         elif isinstance(obj, Participant):
             record["participant_code"] = obj.code
+        if table.name == "steps":
+            record.update(flat_state(record["state"]))
         yield record
 
 
-def _header(table: TableExport) -> list[str]:
-    extra = [] if table.name in ("studies", "audit_events") else ["participant_code"]
-    return [*extra, *table.columns]
+def model_rows(session: Session, name: str, study_id: int) -> Iterator[Any]:
+    """One study's model instances of table `name` (for rebuilding the SQLite copy)."""
+    table = next(t for t in TABLES if t.name == name)
+    for row in session.execute(table.query(study_id).execution_options(yield_per=2000)):
+        yield row[0]
 
 
 def results_rows(session: Session, study_id: int) -> list[dict[str, Any]]:
@@ -311,173 +279,144 @@ def results_rows(session: Session, study_id: int) -> list[dict[str, Any]]:
     ]
 
 
-def export_study(factory: sessionmaker[Session], study_id: int, out_dir: Path) -> list[Path]:
-    """Write the export of `study_id` into `out_dir`; returns the files written."""
+ExportFormat = Literal["csv", "parquet"]
+
+
+def _n_objects(study: Study) -> int:
+    return world_config(study_protocol(study).settings).n_objects
+
+
+def export_study(
+    factory: sessionmaker[Session],
+    study_id: int,
+    out_dir: Path,
+    *,
+    fmt: ExportFormat = "csv",
+    sqlite_copy: bool = True,
+) -> list[Path]:
+    """Write the export of `study_id` into `out_dir` from one snapshot; the files written.
+
+    `fmt`: one CSV per table (the default) or one typed Parquet file per table. Both come
+    with ``data_dictionary.csv``, ``datapackage.json`` and (`sqlite_copy`) ``study.sqlite3``.
+    """
+    if fmt not in ("csv", "parquet"):
+        raise InvalidInput(f"unknown export format {fmt!r} (csv or parquet)")
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    with factory() as session:
-        if session.get(Study, study_id) is None:
+    resources: list[tuple[str, Path, list[ColumnDoc]]] = []
+    with store_snapshot(factory, out_dir) as snapshot:
+        session = snapshot.session
+        study = session.get(Study, study_id)
+        if study is None:
             raise NotFound(f"study {study_id} does not exist")
-        dictionary: list[dict[str, Any]] = []
+        n_objects = _n_objects(study)
+        dictionary: list[ColumnDoc] = []
         for table in TABLES:
-            header = _header(table)
-            path = out_dir / f"{table.name}.csv"
-
-            def write(fh: Any, table: TableExport = table, header: list[str] = header) -> None:
-                writer = csv.DictWriter(fh, fieldnames=header)
-                writer.writeheader()
-                for record in _rows(session, table, study_id):
-                    writer.writerow({k: guard_cell(record.get(k)) for k in header})
-
-            with atomic_open(path) as fh:
-                write(fh)
-            written.append(path)
-            columns = {c.name: c for c in table.model.__table__.columns}
-            for name in header:
-                col = columns.get(name)
-                dictionary.append(
-                    {
-                        "table": table.name,
-                        "column": name,
-                        "type": str(col.type) if col is not None else "TEXT",
-                        "description": COLUMN_NOTES.get(
-                            name, table.description if name == "id" else ""
-                        ),
-                    }
-                )
-        results = results_rows(session, study_id)
-        res_header = [
-            "participant_code",
-            "policy_id",
-            "condition",
-            "n_demos",
-            "successes",
-            "n_states",
-            "success_rate",
-        ]
-
-        def write_results(fh: Any) -> None:
-            writer = csv.DictWriter(fh, fieldnames=res_header)
-            writer.writeheader()
-            for r in results:
-                writer.writerow({k: guard_cell(r[k]) for k in res_header})
-
-        path = out_dir / "results.csv"
-        with atomic_open(path) as fh:
-            write_results(fh)
+            header = table_columns(table, n_objects)
+            docs = document(table.name, header, table.model)
+            path = out_dir / f"{table.name}.{fmt}"
+            _write_table(fmt, path, docs, table_rows(session, table, study_id))
+            dictionary += docs
+            resources.append((table.name, path, docs))
+        docs = document("results", RESULTS_COLUMNS)
+        path = out_dir / f"results.{fmt}"
+        _write_table(fmt, path, docs, iter(results_rows(session, study_id)))
+        dictionary += docs
+        resources.append(("results", path, docs))
+        written += [p for _, p, _ in resources]
+        path = out_dir / "data_dictionary.csv"
+        write_csv(path, DICTIONARY_HEADER, dictionary_rows(dictionary))
         written.append(path)
-        for name in res_header:
-            dictionary.append(
-                {
-                    "table": "results",
-                    "column": name,
-                    "type": "derived",
-                    "description": "success on the held-out states per policy "
-                    "(derived from evaluations)"
-                    if name == "success_rate"
-                    else COLUMN_NOTES.get(name, ""),
-                }
+        if sqlite_copy:
+            path = out_dir / SQLITE_NAME
+            write_sqlite_copy(
+                snapshot, MODELS, study_id, path, lambda name: model_rows(session, name, study_id)
             )
-        bind_url = session.get_bind().engine.url
-    tables_doc = {t.name: t.description for t in TABLES}
-
-    def write_dictionary(fh: Any) -> None:
-        writer = csv.DictWriter(fh, fieldnames=["table", "column", "type", "description"])
-        writer.writeheader()
-        for entry in dictionary:
-            if entry["column"] == "id" and not entry["description"]:
-                entry["description"] = tables_doc.get(entry["table"], "")
-            writer.writerow({k: guard_cell(v) for k, v in entry.items()})
-
-    path = out_dir / "data_dictionary.csv"
-    with atomic_open(path) as fh:
-        write_dictionary(fh)
-    written.append(path)
-    copy = out_dir / "study.sqlite3"
-    if bind_url.get_backend_name() == "sqlite" and bind_url.database:
-        _sqlite_backup_copy(Path(bind_url.database), study_id, copy)
-    else:
-        _sqlite_rebuilt_copy(factory, study_id, copy)
-    written.append(copy)
+            written.append(path)
+        written.append(write_datapackage(out_dir, study, resources, written))
     return written
 
 
-KNOWN = {t.name for t in TABLES} | {"alembic_version"}
+def _write_table(
+    fmt: ExportFormat, path: Path, docs: Sequence[ColumnDoc], rows: Iterator[dict[str, Any]]
+) -> None:
+    if fmt == "parquet":
+        from lfd_study.analysis.export_parquet import write_parquet
+
+        write_parquet(path, docs, rows)
+    else:
+        write_csv(path, [d.column for d in docs], rows)
 
 
-def _scrub(conn: sqlite3.Connection, study_id: int) -> None:
-    """Reduce a full copy to one study and remove secrets (hashes, client info, accounts)."""
-    s = int(study_id)
-    conn.execute("PRAGMA foreign_keys = OFF")
-    for (name,) in conn.execute("SELECT name FROM sqlite_master WHERE type = 'trigger'").fetchall():
-        conn.execute(f'DROP TRIGGER "{name}"')
-    for (name,) in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'").fetchall():
-        if name not in KNOWN and not name.startswith("sqlite_"):
-            conn.execute(f'DROP TABLE "{name}"')
-    people = f"(SELECT id FROM participants WHERE study_id = {s})"
-    statements = [
-        f"DELETE FROM studies WHERE id != {s}",
-        f"DELETE FROM participants WHERE study_id != {s}",
-        *[
-            f"DELETE FROM {t} WHERE participant_id NOT IN {people}"
-            for t in (
-                "order_assignments",
-                "phase_progress",
-                "consent_records",
-                "participant_sessions",
-                "trajectories",
-                "questionnaire_answers",
-                "policies",
-            )
-        ],
-        "DELETE FROM steps WHERE trajectory_id NOT IN (SELECT id FROM trajectories)",
-        "DELETE FROM labels WHERE trajectory_id NOT IN (SELECT id FROM trajectories)",
-        "DELETE FROM evaluations WHERE policy_id NOT IN (SELECT id FROM policies)",
-        f"DELETE FROM jobs WHERE participant_id IS NULL OR participant_id NOT IN {people}",
-        f"DELETE FROM audit_events WHERE study_id IS NULL OR study_id != {s}",
-        "UPDATE participants SET token_sha256 = 'redacted-' || id",
-        "UPDATE participant_sessions SET session_key_sha256 = 'redacted-' || id, "
-        "client_info = '{}'",
-    ]
-    for statement in statements:
-        conn.execute(statement)
-    conn.commit()
-    conn.execute("VACUUM")
+def write_csv(path: Path, header: Sequence[str], rows: Iterable[dict[str, Any]]) -> None:
+    """One CSV, streamed row by row, every cell through :func:`guard_cell`, atomically."""
+    with atomic_open(path) as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        for record in rows:
+            writer.writerow([guard_cell(record.get(k)) for k in header])
 
 
-def _sqlite_backup_copy(source: Path, study_id: int, dest: Path) -> None:
-    with atomic_path(dest) as tmp:
-        src = sqlite3.connect(source)
-        dst = sqlite3.connect(tmp)
-        try:
-            src.backup(dst)
-            dst.execute("PRAGMA journal_mode = DELETE")
-            _scrub(dst, study_id)
-        finally:
-            dst.close()
-            src.close()
+def write_datapackage(
+    out_dir: Path,
+    study: Study,
+    resources: Sequence[tuple[str, Path, Sequence[ColumnDoc]]],
+    written: Sequence[Path],
+) -> Path:
+    """``datapackage.json`` (Frictionless Data Package): the bundle describes itself."""
+    entries: list[dict[str, Any]] = []
+    for name, path, docs in resources:
+        fields = [frictionless_field(d) for d in docs]
+        entry: dict[str, Any] = {
+            "name": name.replace("_", "-"),
+            "path": path.name,
+            "description": table_description(name),
+            "schema": {"fields": fields, "missingValues": [""]},
+        }
+        if path.suffix == ".csv":
+            entry.update(
+                profile="tabular-data-resource", format="csv", mediatype="text/csv",
+                encoding="utf-8",
+            )  # fmt: skip
+        else:
+            entry.update(format="parquet", mediatype="application/vnd.apache.parquet")
+        if any(d.column == "id" for d in docs):
+            entry["schema"]["primaryKey"] = ["id"]
+        entries.append(entry)
+    extra = {p.name for p in written} - {p.name for _, p, _ in resources}
+    for filename in sorted(extra):
+        entries.append(
+            {
+                "name": filename.split(".")[0].replace("_", "-"),
+                "path": filename,
+                "description": OTHER_FILES.get(filename, ""),
+            }
+        )
+    package = {
+        "profile": "data-package",
+        "name": f"lfd-study-{study.id}",
+        "title": f"lfd-study export of study {study.id}: {study.name}",
+        "description": (
+            "A human-supervisor study of robot Learning from Demonstration (HC vs RC "
+            f"sampling), protocol {study.protocol_name} version {study.protocol_version} "
+            f"(sha256 {study.protocol_sha256}), initial states {study.state_set_version}. "
+            "Participants are pseudonymous codes; no names, e-mails or link tokens."
+        ),
+        "created": utcnow().isoformat(),
+        "version": lfd_study.__version__,
+        "resources": entries,
+    }
+    path = out_dir / "datapackage.json"
+    with atomic_open(path) as fh:
+        json.dump(package, fh, indent=2, ensure_ascii=False)
+        fh.write("\n")
+    return path
 
 
-def _sqlite_rebuilt_copy(factory: sessionmaker[Session], study_id: int, dest: Path) -> None:
-    with atomic_path(dest) as tmp:
-        target = create_engine(f"sqlite:///{tmp}")
-        tables = [t.model.__table__ for t in TABLES]
-        Base.metadata.create_all(target, tables=tables)
-        with factory() as session, target.begin() as conn:
-            for table in TABLES:
-                columns = [c.name for c in table.model.__table__.columns]
-                batch: list[dict[str, Any]] = []
-                for row in session.execute(table.query(study_id).execution_options(yield_per=2000)):
-                    obj = row[0]
-                    batch.append({c: getattr(obj, c) for c in columns})
-                    if len(batch) >= 2000:
-                        conn.execute(table.model.__table__.insert(), batch)
-                        batch = []
-                if batch:
-                    conn.execute(table.model.__table__.insert(), batch)
-            conn.exec_driver_sql("UPDATE participants SET token_sha256 = 'redacted-' || id")
-            conn.exec_driver_sql(
-                "UPDATE participant_sessions SET session_key_sha256 = 'redacted-' || id, "
-                "client_info = '{}'"
-            )
-        target.dispose()
+SQLITE_NAME = "study.sqlite3"
+OTHER_FILES = {
+    "data_dictionary.csv": "Every column of every table: type, pandas dtype, unit, allowed "
+    "values, derivation and description.",
+    SQLITE_NAME: "The study's rows as a SQLite database (the schema of the store, other "
+    "studies and secrets removed, timestamps with their UTC offset).",
+}

@@ -73,9 +73,10 @@ def _store_export(
 ) -> list[Path]:
     """Run the store's exporter (`lfd_study.analysis.export`) into `out`.
 
-    The exporter opens its own session. On SQLite every transaction begins IMMEDIATE, so
-    the request's transaction (opened by the session guard's reads) is ended first:
-    otherwise the exporter would wait on our own write lock until the busy timeout.
+    The exporter reads its own snapshot and takes no write lock. On SQLite every
+    transaction of the request's session begins IMMEDIATE, so the request's transaction
+    (opened by the session guard's reads) is ended first: holding the write lock through
+    the export would stall every participant's step commits behind it.
     """
     from lfd_study.analysis import export as store_export
 
@@ -93,11 +94,12 @@ def _export_in(work: Path, session: Session, factory: sessionmaker[Session], stu
 def csv_bundle(
     session: Session, admin: AdminIdentity, factory: sessionmaker[Session], study_id: int
 ) -> Download:
-    """The store's CSV export (one CSV per table + data dictionary), zipped."""
+    """The store's CSV export (one CSV per table, the data dictionary and the
+    ``datapackage.json`` describing them), zipped."""
     with _workdir() as work:
         out = _export_in(work, session, factory, study_id)
         target = work / f"study_{study_id}_csv.zip"
-        files = sorted(p for p in out.iterdir() if p.suffix == ".csv")
+        files = sorted(p for p in out.iterdir() if p.suffix in (".csv", ".json"))
         with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for path in files:
                 zf.write(path, f"study_{study_id}/{path.name}")
