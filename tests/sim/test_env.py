@@ -1,30 +1,85 @@
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+import lfd_study
 import lfd_study.sim
 from lfd_study.sim.config import WorldConfig
-from lfd_study.sim.env import SingulationEnv
+from lfd_study.sim.env import OBS_TYPES, SingulationEnv
+from lfd_study.sim.render import render_policy_view
 from lfd_study.sim.state import SceneState
+from lfd_study.sim.state_vector import state_feature_names
 
 
-def test_check_env_passes_with_every_render_mode() -> None:
+@pytest.mark.parametrize("obs_type", OBS_TYPES)
+# the state vector has no physical bound (object angles accumulate), hence ±inf
+@pytest.mark.filterwarnings("ignore:.*Box observation space m.*:UserWarning")
+def test_check_env_passes_with_every_obs_type_and_render_mode(obs_type: str) -> None:
     # Made through the registry, the env has a spec, so check_env also tries the other
     # render modes it declares.
-    env = gym.make(lfd_study.sim.ENV_ID, render_mode="rgb_array")
+    env = gym.make(lfd_study.sim.ENV_ID, render_mode="rgb_array", obs_type=obs_type)
     check_env(env.unwrapped, skip_render_check=False)
 
 
 def test_registered_id_makes_the_env() -> None:
     env = gym.make(lfd_study.sim.ENV_ID)
     obs, info = env.reset(seed=0)
-    assert obs.shape == (64, 64)
+    assert obs.shape == (64, 64, 1)
+    assert obs.dtype == np.uint8
     assert env.spec is not None
-    assert env.spec.max_episode_steps == WorldConfig().horizon
+    assert env.spec.max_episode_steps == WorldConfig().horizon == lfd_study.ENV_MAX_EPISODE_STEPS
     assert isinstance(info["state"], SceneState)
+    np.testing.assert_array_equal(obs[:, :, 0], render_policy_view(info["state"], WorldConfig()))
+
+
+def test_importing_only_the_package_registers_the_env() -> None:
+    # a fresh interpreter: nothing but gymnasium and the package root imported
+    code = (
+        "import gymnasium, lfd_study, sys\n"
+        "assert 'lfd_study.sim' not in sys.modules\n"
+        "for t in ('pixels', 'state', 'pixels_state'):\n"
+        "    env = gymnasium.make('lfd_study/Singulation-v0', obs_type=t)\n"
+        "    obs, _ = env.reset(seed=0)\n"
+        "    assert env.observation_space.contains(obs), t\n"
+        "print('ok')\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "ok"
+
+
+def test_state_observation_is_the_documented_vector(initial_state: SceneState) -> None:
+    env = SingulationEnv(obs_type="pixels_state")
+    obs, _ = env.reset(options={"state": initial_state})
+    vector = obs["state"]
+    names = state_feature_names(len(initial_state.objects))
+    assert vector.shape == (len(names),)
+    assert vector[names.index("robot_extension")] == np.float32(initial_state.robot.extension)
+    assert vector[names.index("object_1_angle")] == np.float32(initial_state.objects[1].angle)
+    with pytest.raises(ValueError, match="obs_type"):
+        SingulationEnv(obs_type="rgb")
+
+
+def test_stable_baselines3_ppo_trains_on_the_pixels() -> None:
+    # A smoke run: CnnPolicy takes the channel-last image without a wrapper.
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    env = gym.make(lfd_study.sim.ENV_ID, obs_type="pixels", max_episode_steps=8)
+    model = PPO("CnnPolicy", env, n_steps=16, batch_size=8, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=16)
+    obs, _ = env.reset(seed=1)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action.astype(np.float32))
 
 
 def test_seeded_resets_repeat(config: WorldConfig) -> None:

@@ -1,12 +1,12 @@
 """The singulation simulator: world, state, renderers, initial-state sets and a Gym env.
 
-Importing this package registers the Gymnasium id `lfd_study/Singulation-v0`.
+`import lfd_study` (and so this package) registers the Gymnasium id `lfd_study/Singulation-v0`.
 """
 
 from __future__ import annotations
 
-import gymnasium as gym
-
+# the Gym registration lives in the package root (`import lfd_study` does it)
+from lfd_study import ENV_ID
 from lfd_study.sim.config import ControlBounds, WorldConfig
 from lfd_study.sim.env import SingulationEnv
 from lfd_study.sim.initial_states import (
@@ -20,15 +20,6 @@ from lfd_study.sim.render import render_color, render_policy_view
 from lfd_study.sim.state import ObjectState, RobotState, SceneState
 from lfd_study.sim.success import is_singulated, min_clearances
 from lfd_study.sim.world import SingulationWorld
-
-ENV_ID = "lfd_study/Singulation-v0"
-
-if ENV_ID not in gym.registry:
-    gym.register(
-        id=ENV_ID,
-        entry_point="lfd_study.sim.env:SingulationEnv",
-        max_episode_steps=WorldConfig().horizon,
-    )
 
 __all__ = [
     "ENV_ID",
