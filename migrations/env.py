@@ -7,7 +7,8 @@ from logging.config import fileConfig
 from alembic import context
 from sqlalchemy import Connection
 
-import lfd_study.db.admin_models  # noqa: F401  (experimenter accounts join the metadata)
+import lfd_study.db.admin_models
+import lfd_study.db.remote_models  # noqa: F401  (remote studies' tables join the metadata)
 from lfd_study.db.engine import database_url, make_engine
 from lfd_study.db.models import Base
 

@@ -134,7 +134,7 @@ FORBIDDEN: dict[str, set[str]] = {
 
 #: Layers inside `lfd_study.study`, bottom to top.
 STUDY_LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "protocol", "counterbalance", "repository", "sim_setup"),
+    ("errors", "protocol", "protocol_remote", "counterbalance", "repository", "sim_setup"),
     ("kernel",),
     ("training",),
     ("progress",),
@@ -148,8 +148,9 @@ STUDY_LAYERS: tuple[tuple[str, ...], ...] = (
         "labelling",
         "tasks",
         "status",
+        "interactions",
     ),
-    ("worker", "robots", "simulate"),
+    ("worker", "robots", "simulate", "recruitment", "completion", "checks"),
 )
 FEATURES = set(STUDY_LAYERS[4])
 

@@ -101,6 +101,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/admin/participants/{participant_id}/interactions": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Interactions
+         * @description The participant's interaction log and the trajectories recorded while hidden.
+         */
+        get: operations["adminGetInteractions"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/admin/participants/{participant_id}/live": {
         parameters: {
             query?: never;
@@ -416,6 +436,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/admin/studies/{study_id}/payments.csv": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Export Payments
+         * @description Panel ids with completion status, for bonuses and payments (audited).
+         */
+        post: operations["adminExportPayments"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/admin/studies/{study_id}/progress": {
         parameters: {
             query?: never;
@@ -429,6 +469,30 @@ export interface paths {
          */
         get: operations["adminStudyProgress"];
         put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/admin/studies/{study_id}/recruitment": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Get Recruitment
+         * @description The study's shareable link, its QR code and the recruitment counts.
+         */
+        get: operations["adminGetRecruitment"];
+        /**
+         * Set Recruitment
+         * @description Open, close or reconfigure the link (panel parameters, the identifying one, cap).
+         */
+        put: operations["adminSetRecruitment"];
         post?: never;
         delete?: never;
         options?: never;
@@ -493,6 +557,46 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/participant/device-check": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Device Check
+         * @description Judge the browser's measurements against the protocol's thresholds (stored).
+         */
+        post: operations["reportDeviceCheck"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/participant/interactions": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Log Interactions
+         * @description A batch of the interaction log (a resent event is stored once).
+         */
+        post: operations["logInteractions"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/participant/questionnaire": {
         parameters: {
             query?: never;
@@ -504,6 +608,26 @@ export interface paths {
         put?: never;
         /** Answer Questionnaire */
         post: operations["answerQuestionnaire"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/participant/quiz": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Answer Quiz
+         * @description One attempt at the comprehension quiz; wrong answers are named, the last fail screens out.
+         */
+        post: operations["answerQuiz"];
         delete?: never;
         options?: never;
         head?: never;
@@ -650,6 +774,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/participant/withdraw": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Withdraw
+         * @description End the participation now; keep or delete what was recorded (audited).
+         */
+        post: operations["withdrawSelf"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/p/{token}": {
         parameters: {
             query?: never;
@@ -662,6 +806,26 @@ export interface paths {
          * @description Exchange a participant link's token for an HttpOnly cookie and drop it from the URL.
          */
         get: operations["openParticipantLink"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/r/{token}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Open Study Link
+         * @description Enrol through the study's shareable link (or resume, with the same panel id).
+         */
+        get: operations["openStudyLink"];
         put?: never;
         post?: never;
         delete?: never;
@@ -771,6 +935,25 @@ export interface components {
                 number
             ];
         };
+        /**
+         * CompletionOut
+         * @description The panel's code for how the participation ended, and where to go next.
+         */
+        CompletionOut: {
+            /** Code */
+            code: string | null;
+            /**
+             * Ending
+             * @enum {string}
+             */
+            ending: "completed" | "screened_out" | "withdrawn";
+            /** Redirect Delay S */
+            redirect_delay_s: number;
+            /** Redirect Problem */
+            redirect_problem: string | null;
+            /** Redirect Url */
+            redirect_url: string | null;
+        };
         /** ConsentIn */
         ConsentIn: {
             /** Agree */
@@ -866,8 +1049,43 @@ export interface components {
                 [key: string]: number;
             };
         };
+        /** DeviceCheckIn */
+        DeviceCheckIn: {
+            /** Canvas Ok */
+            canvas_ok: boolean;
+            /** Height */
+            height: number;
+            /**
+             * Input Device
+             * @enum {string}
+             */
+            input_device: "gamepad" | "keyboard" | "unknown";
+            /** Rtt Ms */
+            rtt_ms: number;
+            /** Width */
+            width: number;
+        };
+        /** DeviceCheckOut */
+        DeviceCheckOut: {
+            /** Max Rtt Ms */
+            max_rtt_ms: number;
+            /** Min Height */
+            min_height: number;
+            /** Min Width */
+            min_width: number;
+            /** Require Canvas */
+            require_canvas: boolean;
+        };
+        /** DeviceCheckResultOut */
+        DeviceCheckResultOut: {
+            /** Passed */
+            passed: boolean;
+            /** Problems */
+            problems: string[];
+        };
         /** DoneTask */
         DoneTask: {
+            completion?: components["schemas"]["CompletionOut"] | null;
             /**
              * @description discriminator enum property added by openapi-typescript
              * @enum {string}
@@ -1053,6 +1271,58 @@ export interface components {
             /** Title */
             title: string;
         };
+        /** InteractionAck */
+        InteractionAck: {
+            /** Stored */
+            stored: number;
+        };
+        /** InteractionBatchIn */
+        InteractionBatchIn: {
+            /** Client Id */
+            client_id: string;
+            /** Events */
+            events: components["schemas"]["InteractionEventIn"][];
+        };
+        /** InteractionEventIn */
+        InteractionEventIn: {
+            /**
+             * Event
+             * @enum {string}
+             */
+            event: "hidden" | "visible" | "blur" | "focus" | "fullscreen_enter" | "fullscreen_exit" | "pagehide";
+            /** Phase Index */
+            phase_index: number;
+            /** Seq */
+            seq: number;
+            /** T */
+            t: number;
+            /** Trajectory Id */
+            trajectory_id?: number | null;
+        };
+        /** InteractionEventOut */
+        InteractionEventOut: {
+            /** Client Time */
+            client_time: number;
+            /** Event */
+            event: string;
+            /** Phase Id */
+            phase_id: string;
+            /** Phase Index */
+            phase_index: number;
+            /** Received At */
+            received_at: string;
+            /** Seq */
+            seq: number;
+            /** Trajectory Id */
+            trajectory_id: number | null;
+        };
+        /** InteractionLogOut */
+        InteractionLogOut: {
+            /** Events */
+            events: components["schemas"]["InteractionEventOut"][];
+            /** Hidden Trajectory Ids */
+            hidden_trajectory_ids: number[];
+        };
         /** JobOut */
         JobOut: {
             /** Attempts */
@@ -1230,6 +1500,13 @@ export interface components {
              */
             ok: boolean;
         };
+        /** OrderCountOut */
+        OrderCountOut: {
+            /** N */
+            n: number;
+            /** Order */
+            order: string[];
+        };
         /** OrderIn */
         OrderIn: {
             /** Block Order */
@@ -1301,7 +1578,7 @@ export interface components {
             /** Phase Index */
             phase_index: number;
             /** Task */
-            task: components["schemas"]["ConsentTask"] | components["schemas"]["InstructionsTask"] | components["schemas"]["WatchRobotTask"] | components["schemas"]["TeleopTask"] | components["schemas"]["ReviewTask"] | components["schemas"]["LabelTask"] | components["schemas"]["QuestionnaireTask"] | components["schemas"]["WaitingTask"] | components["schemas"]["DoneTask"] | components["schemas"]["StoppedTask"];
+            task: components["schemas"]["ConsentTask"] | components["schemas"]["InstructionsTask"] | components["schemas"]["WatchRobotTask"] | components["schemas"]["TeleopTask"] | components["schemas"]["ReviewTask"] | components["schemas"]["LabelTask"] | components["schemas"]["QuestionnaireTask"] | components["schemas"]["QuizTask"] | components["schemas"]["WaitingTask"] | components["schemas"]["DoneTask"] | components["schemas"]["StoppedTask"];
         };
         /** PingMessage */
         PingMessage: {
@@ -1489,6 +1766,110 @@ export interface components {
             /** Title */
             title: string;
         };
+        /** QuizIn */
+        QuizIn: {
+            /** Answers */
+            answers: {
+                [key: string]: number;
+            };
+            /** Attempt */
+            attempt: number;
+            /** Phase Index */
+            phase_index: number;
+        };
+        /** QuizOut */
+        QuizOut: {
+            /** Attempts Left */
+            attempts_left: number;
+            /** Passed */
+            passed: boolean;
+            /** Screened Out */
+            screened_out: boolean;
+            state: components["schemas"]["ParticipantStateOut"];
+            /** Wrong */
+            wrong: string[];
+        };
+        /** QuizQuestionOut */
+        QuizQuestionOut: {
+            /** Id */
+            id: string;
+            /** Options */
+            options: string[];
+            /** Text */
+            text: string;
+        };
+        /**
+         * QuizTask
+         * @description The comprehension quiz; `attempt` is the number (0-based) the next answer is.
+         */
+        QuizTask: {
+            /** Attempt */
+            attempt: number;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "quiz";
+            /** Max Attempts */
+            max_attempts: number;
+            /** Phase Id */
+            phase_id: string;
+            /** Phase Index */
+            phase_index: number;
+            /** Questions */
+            questions: components["schemas"]["QuizQuestionOut"][];
+            /** Title */
+            title: string;
+            /** Wrong */
+            wrong: string[];
+        };
+        /** RecruitmentIn */
+        RecruitmentIn: {
+            /** Cap */
+            cap?: number | null;
+            /** Id Params */
+            id_params?: string[];
+            /** Is Open */
+            is_open: boolean;
+            /** Key Param */
+            key_param?: string | null;
+        };
+        /**
+         * RecruitmentOut
+         * @description The link (None until opened once) and how recruitment stands.
+         */
+        RecruitmentOut: {
+            /** By Order */
+            by_order: components["schemas"]["OrderCountOut"][];
+            /** By Status */
+            by_status: {
+                [key: string]: number;
+            };
+            /** Cap */
+            cap: number | null;
+            /** Enrolled */
+            enrolled: number;
+            /** Full */
+            full: boolean;
+            /** Id Params */
+            id_params: string[];
+            /** Is Open */
+            is_open: boolean;
+            /** Key Param */
+            key_param: string | null;
+            /** Link */
+            link: string | null;
+            /** Live */
+            live: number;
+            /** Panel Link */
+            panel_link: string | null;
+            /** Presets */
+            presets: {
+                [key: string]: string[];
+            };
+            /** Qr Svg */
+            qr_svg: string | null;
+        };
         /** ReplayFrameOut */
         ReplayFrameOut: {
             /** Arm */
@@ -1658,9 +2039,10 @@ export interface components {
         };
         /**
          * StoppedTask
-         * @description Paused or withdrawn by the experimenter.
+         * @description Paused or withdrawn (by the experimenter or themselves), or screened out by a check.
          */
         StoppedTask: {
+            completion?: components["schemas"]["CompletionOut"] | null;
             /**
              * @description discriminator enum property added by openapi-typescript
              * @enum {string}
@@ -1670,6 +2052,11 @@ export interface components {
             phase_id: string;
             /** Phase Index */
             phase_index: number;
+            /**
+             * Reason
+             * @enum {string}
+             */
+            reason: "paused" | "withdrawn" | "screened_out";
             /** Text */
             text: string;
             /** Title */
@@ -1741,6 +2128,7 @@ export interface components {
             allow_redo: boolean;
             /** Attempt */
             attempt: number;
+            device_check: components["schemas"]["DeviceCheckOut"];
             /** Done */
             done: number;
             /** Horizon */
@@ -1870,6 +2258,26 @@ export interface components {
             phase_index: number;
             /** Title */
             title: string;
+        };
+        /** WithdrawIn */
+        WithdrawIn: {
+            /** Confirm Code */
+            confirm_code: string;
+            /** Delete Data */
+            delete_data: boolean;
+            /**
+             * Reason
+             * @default
+             */
+            reason: string;
+        };
+        /** WithdrawOut */
+        WithdrawOut: {
+            /** Deleted */
+            deleted: boolean;
+            /** Deletion Pending */
+            deletion_pending: boolean;
+            state: components["schemas"]["ParticipantStateOut"];
         };
     };
     responses: never;
@@ -2256,6 +2664,73 @@ export interface operations {
             };
             /** @description Too Many Requests */
             429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    adminGetInteractions: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                participant_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["InteractionLogOut"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3564,6 +4039,71 @@ export interface operations {
             };
         };
     };
+    adminExportPayments: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                study_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
     adminStudyProgress: {
         parameters: {
             query?: never;
@@ -3631,6 +4171,144 @@ export interface operations {
             };
             /** @description Too Many Requests */
             429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    adminGetRecruitment: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                study_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RecruitmentOut"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    adminSetRecruitment: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                study_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["RecruitmentIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["RecruitmentOut"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3854,6 +4532,162 @@ export interface operations {
             };
         };
     };
+    reportDeviceCheck: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["DeviceCheckIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DeviceCheckResultOut"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Too Many Requests */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    logInteractions: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["InteractionBatchIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["InteractionAck"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Too Many Requests */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
     answerQuestionnaire: {
         parameters: {
             query?: never;
@@ -3914,6 +4748,84 @@ export interface operations {
             };
             /** @description Unprocessable Entity */
             422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    answerQuiz: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["QuizIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["QuizOut"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Too Many Requests */
+            429: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4391,6 +5303,84 @@ export interface operations {
             };
         };
     };
+    withdrawSelf: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["WithdrawIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["WithdrawOut"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Too Many Requests */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
     openParticipantLink: {
         parameters: {
             query?: never;
@@ -4417,6 +5407,51 @@ export interface operations {
                 content: {
                     "application/json": components["schemas"]["ErrorBody"];
                 };
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    openStudyLink: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                token: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            303: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description closed or full */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
             };
             /** @description Validation Error */
             422: {

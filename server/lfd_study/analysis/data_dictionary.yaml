@@ -52,7 +52,7 @@ tables:
         description: "The pseudonymous code; the CSV and Parquet tables carry it once, as participant_code (like every participant-owned table); the SQLite copy keeps the column."
       enrol_seq: {description: "Order of enrolment within the study (0-based); drives counterbalancing."}
       token_sha256: {private: "hash of the participant's secret link token"}
-      status: {description: "Where the participant stands: active, paused, completed or withdrawn (withdrawn data is excluded from the analysis)."}
+      status: {description: "Where the participant stands: active, paused, completed, withdrawn or screened_out (a failed check; withdrawn and screened-out data are excluded from the analysis)."}
       phase_index: {description: "Index of the participant's current phase in their flattened phase sequence (0-based)."}
       enrolled_at: {description: "When the participant was enrolled.", unit: "UTC timestamp"}
       completed_at: {description: "When the participant finished the last phase; empty while not finished.", unit: "UTC timestamp"}
@@ -194,6 +194,39 @@ tables:
       value: {description: "Numeric answer (scale items); empty for free-text items.", allowed: "the item's scale as the protocol states it"}
       text_value: {description: "Free-text or choice answer; empty for numeric items."}
       answered_at: {description: "When the answer was stored.", unit: "UTC timestamp"}
+
+  check_results:
+    description: >-
+      Attempts at check phases: the comprehension quiz (answers and wrong questions) and the
+      device check before the first demonstration (window, round trip, canvas, problems).
+    columns:
+      participant_code: {type: string, description: "Pseudonymous code of the participant the row belongs to.", derived: "participants.code via participant_id"}
+      id: {description: "Check result id (primary key)."}
+      participant_id: {description: "The participant (participants.id)."}
+      phase_index: {description: "The phase's position in the participant's phase sequence (the quiz, or the phase the device check ran in)."}
+      phase_id: {description: "The protocol's id of that phase."}
+      kind: {description: "Which check.", allowed: "quiz, device"}
+      attempt: {description: "Attempt number at this phase (0-based); a quiz screens out after the protocol's max_attempts failures."}
+      passed: {description: "1 when the attempt passed (every quiz answer right; every device threshold met)."}
+      details: {type: json, description: "Quiz: answers (question id → option index) and wrong (question ids). Device: width, height (CSS px), rtt_ms (median round trip), canvas_ok, input_device, problems (the messages shown)."}
+      at: {description: "When the attempt was stored.", unit: "UTC timestamp"}
+
+  interaction_events:
+    description: >-
+      The interaction log: the tab hidden or shown again, the window losing or regaining
+      focus, fullscreen entered or left, each with the phase and the trajectory on screen.
+    columns:
+      participant_code: {type: string, description: "Pseudonymous code of the participant the row belongs to.", derived: "participants.code via participant_id"}
+      id: {description: "Event id (primary key)."}
+      participant_id: {description: "The participant (participants.id)."}
+      client_id: {description: "Random id of the browser page that sent the event (a resent batch carries the same id and seq and is stored once)."}
+      seq: {description: "The event's number within its page (0-based)."}
+      event: {description: "What happened.", allowed: "hidden, visible, blur, focus, fullscreen_enter, fullscreen_exit, pagehide"}
+      phase_index: {description: "The phase the page was showing (position in the participant's phase sequence)."}
+      phase_id: {description: "The protocol's id of that phase."}
+      trajectory_id: {description: "The trajectory on screen when it happened (trajectories.id); empty outside an episode. A trajectory with a hidden event is flagged on the dashboard."}
+      client_time: {description: "The browser's clock when it happened.", unit: "ms since the Unix epoch (client clock)"}
+      received_at: {description: "When the server stored the event.", unit: "UTC timestamp"}
 
   policies:
     description: Trained policies, one per participant, condition and number of demonstrations.

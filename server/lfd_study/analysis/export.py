@@ -62,6 +62,7 @@ from lfd_study.db.models import (
     Trajectory,
     utcnow,
 )
+from lfd_study.db.remote_models import CheckResult, InteractionEvent
 from lfd_study.study.errors import InvalidInput, NotFound
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.sim_setup import world_config
@@ -181,6 +182,8 @@ TABLES: list[TableExport] = [
     TableExport("steps", Step, _by_trajectory(Step)),
     TableExport("labels", Label, _by_trajectory(Label)),
     TableExport("questionnaire_answers", QuestionnaireAnswer, _by_participant(QuestionnaireAnswer)),
+    TableExport("check_results", CheckResult, _by_participant(CheckResult)),
+    TableExport("interaction_events", InteractionEvent, _by_participant(InteractionEvent)),
     TableExport("policies", Policy, _by_participant(Policy)),
     TableExport("evaluations", Evaluation, _evaluations),
     TableExport("jobs", Job, _jobs),

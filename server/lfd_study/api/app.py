@@ -22,7 +22,7 @@ from lfd_study.api.errors import install_error_handlers
 from lfd_study.api.gc_pacing import GcPacer
 from lfd_study.api.http_headers import SecurityHeaders
 from lfd_study.api.limits import BodyLimit
-from lfd_study.api.participant import views
+from lfd_study.api.participant import remote, views
 from lfd_study.api.services import AppServices, make_rollout_runtime
 from lfd_study.api.settings import ApiSettings
 from lfd_study.api.static import mount_frontend
@@ -110,6 +110,8 @@ def create_app(settings: ApiSettings) -> FastAPI:
     install_error_handlers(app)
     app.include_router(views.link_router)
     app.include_router(views.router)
+    app.include_router(remote.link_router)
+    app.include_router(remote.router)
     app.include_router(endpoint.router)
     app.include_router(admin_router)
     mount_frontend(app, settings.frontend_dist)

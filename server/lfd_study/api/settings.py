@@ -39,6 +39,8 @@ class ApiSettings(BaseSettings):
     ws_max_message_bytes: int = Field(default=4096, ge=256, le=1_048_576)
     #: Steps are committed in batches at most this far apart (RELIABILITY.md: 100–250 ms).
     commit_interval_s: float = Field(default=0.2, gt=0, le=1.0)
+    #: Visits of a self-enrolling study link per client address and minute (in memory).
+    recruitment_visits_per_minute: int = Field(default=30, ge=1, le=10_000)
     log_level: str = "info"
     #: Learner behind RC rollouts and training: "torch" (the paper's CNN) or "feature_ridge".
     learning_backend: str = "torch"

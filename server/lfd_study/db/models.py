@@ -102,6 +102,8 @@ class ParticipantStatus(enum.StrEnum):
     PAUSED = "paused"
     COMPLETED = "completed"
     WITHDRAWN = "withdrawn"
+    #: Left by a check (a failed comprehension quiz); gets the protocol's screen-out code.
+    SCREENED_OUT = "screened_out"
 
 
 class TrajectoryKind(enum.StrEnum):

@@ -24,7 +24,7 @@ from lfd_study.db.models import (
     TrajectoryStatus,
 )
 from lfd_study.study import repository as repo
-from lfd_study.study.counterbalance import order_for
+from lfd_study.study.counterbalance import block_orders, order_for
 from lfd_study.study.errors import (
     Conflict,
     InvalidInput,
@@ -50,6 +50,13 @@ from lfd_study.study.protocol import (
     Protocol,
 )
 from lfd_study.study.sim_setup import sampled_state_set
+
+#: Statuses nobody leaves: the protocol is over for them.
+FINAL_STATUSES = (
+    ParticipantStatus.COMPLETED,
+    ParticipantStatus.WITHDRAWN,
+    ParticipantStatus.SCREENED_OUT,
+)
 
 
 @dataclass(frozen=True)
@@ -106,49 +113,70 @@ def enrol(session: Session, study_id: int, n: int = 1, *, actor: str = SYSTEM) -
     out: list[Enrolment] = []
     for i in range(n):
         token = secrets.token_urlsafe(TOKEN_BYTES)
-        enrol_seq = seq + i
-        participant = Participant(
-            study_id=study.id,
-            code=f"P{enrol_seq + 1:03d}",
-            enrol_seq=enrol_seq,
-            token_sha256=token_hash(token),
-            phase_index=0,
-        )
-        session.add(participant)
-        session.flush()
-        index, order = order_for(protocol.block_ids, enrol_seq)
-        session.add(
-            OrderAssignment(
-                participant_id=participant.id,
-                seq=0,
-                block_order=order,
-                order_index=index,
-                source="balanced",
-            )
-        )
-        first = protocol.plan(order)[0]
-        session.add(
-            PhaseProgress(
-                participant_id=participant.id,
-                phase_index=0,
-                phase_id=first.phase.id,
-                kind=first.phase.kind,
-                block_id=first.block_id,
-            )
-        )
-        audit(
-            session,
-            actor,
-            "participant.enrol",
-            study_id=study.id,
-            participant_id=participant.id,
-            code=participant.code,
-            block_order=order,
-            order_index=index,
-        )
-        out.append(Enrolment(participant.id, participant.code, token, order))
+        index, _ = order_for(protocol.block_ids, seq + i)
+        out.append(enrol_one(session, study, seq + i, index, token, actor=actor))
     session.flush()
     return out
+
+
+def enrol_one(
+    session: Session,
+    study: Study,
+    enrol_seq: int,
+    order_index: int,
+    token: str,
+    *,
+    actor: str,
+    source: str = "balanced",
+) -> Enrolment:
+    """One participant number `enrol_seq` in the balanced cycle's row `order_index`.
+
+    The one place a participant row is made: by the experimenter's batch (:func:`enrol`,
+    row from the sequence number) and by the self-enrolling link (`study.recruitment`,
+    the least-filled row).
+    """
+    protocol = study_protocol(study)
+    order = block_orders(protocol.block_ids)[order_index]
+    participant = Participant(
+        study_id=study.id,
+        code=f"P{enrol_seq + 1:03d}",
+        enrol_seq=enrol_seq,
+        token_sha256=token_hash(token),
+        phase_index=0,
+    )
+    session.add(participant)
+    session.flush()
+    session.add(
+        OrderAssignment(
+            participant_id=participant.id,
+            seq=0,
+            block_order=order,
+            order_index=order_index,
+            source=source,
+        )
+    )
+    first = protocol.plan(order)[0]
+    session.add(
+        PhaseProgress(
+            participant_id=participant.id,
+            phase_index=0,
+            phase_id=first.phase.id,
+            kind=first.phase.kind,
+            block_id=first.block_id,
+        )
+    )
+    audit(
+        session,
+        actor,
+        "participant.enrol",
+        study_id=study.id,
+        participant_id=participant.id,
+        code=participant.code,
+        block_order=order,
+        order_index=order_index,
+        source=source,
+    )
+    return Enrolment(participant.id, participant.code, token, order)
 
 
 def participant_for_token(session: Session, token: str) -> Participant:
@@ -219,21 +247,21 @@ def set_participant_status(
     reason: str,
     actor: str,
 ) -> Participant:
-    """Pause, resume or withdraw a participant (withdrawn data is kept, audited)."""
+    """Pause, resume, withdraw or screen out a participant (data is kept, audited)."""
     participant = get_participant(session, participant_id)
-    if participant.status in (ParticipantStatus.COMPLETED, ParticipantStatus.WITHDRAWN):
+    if participant.status in FINAL_STATUSES:
         raise Conflict(f"participant {participant.code} is {participant.status.value}")
     if status == ParticipantStatus.COMPLETED:
         raise InvalidInput("completion is reached by finishing the protocol")
     previous = participant.status
     participant.status = status
-    if status == ParticipantStatus.WITHDRAWN:
+    if status in (ParticipantStatus.WITHDRAWN, ParticipantStatus.SCREENED_OUT):
         for traj in repo.phase_trajectories(session, participant.id, participant.phase_index):
             if traj.status == TrajectoryStatus.RECORDING:
-                mark_incomplete(traj, "withdrawn")
+                mark_incomplete(traj, status.value)
         active = repo.active_session(session, participant.id)
         if active is not None:
-            end_session(active, "withdrawn")
+            end_session(active, status.value)
     audit(
         session,
         actor,

@@ -30,6 +30,12 @@ from pydantic import (
 )
 
 from lfd_study.sim.initial_states import HELD_OUT_SET
+from lfd_study.study.protocol_remote import (
+    CompletionSpec,
+    DeviceCheckSpec,
+    ExclusionRules,
+    QuizPhase,
+)
 
 Condition = Literal["hc", "rc"]
 CONDITIONS: tuple[Condition, ...] = ("hc", "rc")
@@ -65,6 +71,7 @@ class Settings(_Model):
     #: The simulator's held-out set, the only evaluation set there is (named by the sim).
     evaluation_set: str = HELD_OUT_SET
     labelling: LabellingRule = LabellingRule()
+    device_check: DeviceCheckSpec = DeviceCheckSpec()
     seed: int = Field(2017, ge=0, lt=2**31)
 
     @field_validator("evaluation_set")
@@ -125,11 +132,16 @@ class LikertItem(_Model):
     min: int = 1
     max: int = 7
     anchors: tuple[str, str] | None = None
+    #: An attention check ("select 2 here"): the one right answer.
+    attention_expected: int | None = None
 
     @model_validator(mode="after")
     def _range(self) -> LikertItem:
         if self.max <= self.min:
             raise ValueError("max must be greater than min")
+        expected = self.attention_expected
+        if expected is not None and not self.min <= expected <= self.max:
+            raise ValueError(f"attention_expected {expected} outside {self.min}..{self.max}")
         return self
 
 
@@ -254,7 +266,8 @@ LeafPhase = Annotated[
     | QuestionnairePhase
     | ConsistencyTeleopPhase
     | ConsistencyRelabelPhase
-    | TrainEvaluatePhase,
+    | TrainEvaluatePhase
+    | QuizPhase,
     Field(discriminator="kind"),
 ]
 
@@ -283,6 +296,7 @@ Leaf = (
     | ConsistencyTeleopPhase
     | ConsistencyRelabelPhase
     | TrainEvaluatePhase
+    | QuizPhase
 )
 
 
@@ -302,6 +316,9 @@ class Protocol(_Model):
     title: str = Field(min_length=1)
     description: str = ""
     settings: Settings = Settings()
+    #: Online studies (protocol_remote): panel codes and redirect, exclusion rules.
+    completion: CompletionSpec | None = None
+    exclusions: ExclusionRules = ExclusionRules()
     phases: tuple[AnyPhase, ...] = Field(min_length=1)
 
     # --- structure -------------------------------------------------------------------

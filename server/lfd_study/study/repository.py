@@ -25,6 +25,7 @@ from lfd_study.db.models import (
     TrajectoryKind,
     TrajectoryStatus,
 )
+from lfd_study.db.remote_models import CheckResult, InteractionEvent
 
 DEMO_KINDS = (TrajectoryKind.HC_DEMO, TrajectoryKind.RC_ROLLOUT)
 
@@ -236,3 +237,69 @@ def open_jobs(session: Session, participant_id: int, kind: JobKind | None = None
     if kind is not None:
         query = query.where(Job.kind == kind)
     return session.scalars(query.order_by(Job.id)).all()
+
+
+# ----------------------------------------------------------------------------- deletion
+
+
+def delete_participant_data(session: Session, participant_id: int) -> dict[str, int]:
+    """Delete everything recorded *from* a participant, in foreign-key order.
+
+    Kept: the participant row (pseudonymous code, status) and its order assignments, so the
+    counterbalancing on record still adds up, and the append-only audit log.
+    """
+    from sqlalchemy import delete
+
+    from lfd_study.db.models import ConsentRecord
+
+    trajectories = select(Trajectory.id).where(Trajectory.participant_id == participant_id)
+    policies = select(Policy.id).where(Policy.participant_id == participant_id)
+    counts: dict[str, int] = {}
+    statements = [
+        ("labels", delete(Label).where(Label.trajectory_id.in_(trajectories))),
+        ("steps", delete(Step).where(Step.trajectory_id.in_(trajectories))),
+        ("evaluations", delete(Evaluation).where(Evaluation.policy_id.in_(policies))),
+        ("trajectories", delete(Trajectory).where(Trajectory.participant_id == participant_id)),
+        ("policies", delete(Policy).where(Policy.participant_id == participant_id)),
+        ("jobs", delete(Job).where(Job.participant_id == participant_id)),
+        (
+            "questionnaire_answers",
+            delete(QuestionnaireAnswer).where(QuestionnaireAnswer.participant_id == participant_id),
+        ),
+        (
+            "consent_records",
+            delete(ConsentRecord).where(ConsentRecord.participant_id == participant_id),
+        ),
+        (
+            "check_results",
+            delete(CheckResult).where(CheckResult.participant_id == participant_id),
+        ),
+        (
+            "interaction_events",
+            delete(InteractionEvent).where(InteractionEvent.participant_id == participant_id),
+        ),
+        (
+            "phase_progress",
+            delete(PhaseProgress).where(PhaseProgress.participant_id == participant_id),
+        ),
+        (
+            "participant_sessions",
+            delete(ParticipantSession).where(ParticipantSession.participant_id == participant_id),
+        ),
+    ]
+    for name, statement in statements:
+        result = session.execute(statement.execution_options(synchronize_session=False))
+        counts[name] = int(getattr(result, "rowcount", 0) or 0)
+    session.expire_all()
+    return counts
+
+
+def check_attempts(
+    session: Session, participant_id: int, phase_index: int
+) -> Sequence[CheckResult]:
+    """The participant's attempts at the check phase `phase_index` (quiz), in order."""
+    return session.scalars(
+        select(CheckResult)
+        .where(CheckResult.participant_id == participant_id, CheckResult.phase_index == phase_index)
+        .order_by(CheckResult.attempt)
+    ).all()

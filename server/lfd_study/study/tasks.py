@@ -39,6 +39,7 @@ from lfd_study.study.protocol import (
     TrainEvaluatePhase,
     WatchRobotPhase,
 )
+from lfd_study.study.protocol_remote import DeviceCheckSpec, QuizPhase
 from lfd_study.study.training.requests import request_training
 
 
@@ -94,6 +95,8 @@ class TeleopTask(TaskBase):
     horizon: int
     #: The device check is shown until the participant has finished one teleoperation.
     needs_device_check: bool
+    #: The thresholds the device check holds the browser to (protocol settings).
+    device_check: DeviceCheckSpec
     trajectory: TrajectoryInfo | None
 
     @property
@@ -134,6 +137,26 @@ class QuestionnaireTask(TaskBase):
 
 
 @dataclass(frozen=True)
+class QuizQuestionView:
+    """A quiz question as shown: the options, never which one is right."""
+
+    id: str
+    text: str
+    options: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class QuizTask(TaskBase):
+    """The comprehension quiz; `wrong` names the questions the last attempt got wrong."""
+
+    kind: ClassVar[Literal["quiz"]] = "quiz"
+    questions: tuple[QuizQuestionView, ...]
+    attempt: int
+    max_attempts: int
+    wrong: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class JobProgress:
     """A training or evaluation job as a waiting participant sees it."""
 
@@ -161,10 +184,10 @@ class DoneTask(TaskBase):
 
 @dataclass(frozen=True)
 class StoppedTask(TaskBase):
-    """Paused or withdrawn by the experimenter."""
+    """Paused or withdrawn (by the experimenter or themselves), or screened out by a check."""
 
     kind: ClassVar[Literal["stopped"]] = "stopped"
-    reason: Literal["paused", "withdrawn"]
+    reason: Literal["paused", "withdrawn", "screened_out"]
 
 
 Task = (
@@ -175,6 +198,7 @@ Task = (
     | ReviewTask
     | LabelTask
     | QuestionnaireTask
+    | QuizTask
     | WaitingTask
     | DoneTask
     | StoppedTask
@@ -188,6 +212,7 @@ TASK_TYPES: tuple[type[TaskBase], ...] = (
     ReviewTask,
     LabelTask,
     QuestionnaireTask,
+    QuizTask,
     WaitingTask,
     DoneTask,
     StoppedTask,
@@ -274,6 +299,8 @@ def get_current_task(session: Session, participant_id: int) -> Task:
     planned = ctx.current
     if participant.status == ParticipantStatus.WITHDRAWN:
         return StoppedTask(**_where(ctx, None), reason="withdrawn")
+    if participant.status == ParticipantStatus.SCREENED_OUT:
+        return StoppedTask(**_where(ctx, None), reason="screened_out")
     if participant.status == ParticipantStatus.PAUSED:
         return StoppedTask(**_where(ctx, planned), reason="paused")
     if planned is None:
@@ -288,6 +315,16 @@ def get_current_task(session: Session, participant_id: int) -> Task:
     if isinstance(phase, QuestionnairePhase):
         items = tuple(phase.scale_items())
         return QuestionnaireTask(**where, questionnaire=phase.questionnaire, items=items)
+    if isinstance(phase, QuizPhase):
+        attempts = repo.check_attempts(session, participant.id, planned.index)
+        last = attempts[-1] if attempts else None
+        return QuizTask(
+            **where,
+            questions=tuple(QuizQuestionView(q.id, q.text, q.options) for q in phase.questions),
+            attempt=len(attempts),
+            max_attempts=phase.max_attempts,
+            wrong=tuple(last.details.get("wrong", ())) if last is not None else (),
+        )
     if isinstance(phase, TrainEvaluatePhase):
         if final_evaluations_done(session, ctx, phase):
             advance(session, ctx)
@@ -326,6 +363,7 @@ def get_current_task(session: Session, participant_id: int) -> Task:
             rate_hz=settings.control_hz,
             horizon=settings.horizon,
             needs_device_check=not _has_teleoperated(session, participant.id),
+            device_check=settings.device_check,
             trajectory=trajectory_info(session, recording) if recording is not None else None,
         )
     if isinstance(phase, WatchRobotPhase):

@@ -347,7 +347,7 @@ def delete_withdrawn_data(
         raise InvalidInput(f"type the participant's code ({p.code}) to confirm the deletion")
     if any(j.status == JobStatus.RUNNING for j in study_repo.participant_jobs(session, p.id)):
         raise Conflict(f"a job of {p.code} is running; delete once it has finished")
-    counts = repo.delete_participant_data(session, p.id)
+    counts = study_repo.delete_participant_data(session, p.id)
     audit(
         session,
         admin.actor,

@@ -15,7 +15,7 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
 
 from lfd_study.api.admin import analysis as analysis_service
-from lfd_study.api.admin import auth, exports, protocols, service
+from lfd_study.api.admin import auth, exports, protocols, recruitment, service
 from lfd_study.api.admin.auth import AdminSessionDep, CurrentAdmin
 from lfd_study.api.admin.schemas import (
     AnalysisOut,
@@ -374,4 +374,5 @@ def dashboard_page(settings: SettingsDep) -> FileResponse | HTMLResponse:
 admin_router = APIRouter()
 admin_router.include_router(login_router)
 admin_router.include_router(api_router)
+admin_router.include_router(recruitment.router)
 admin_router.include_router(page_router)

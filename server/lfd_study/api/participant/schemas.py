@@ -86,6 +86,13 @@ class WatchRobotTask(_Task):
     n: int
 
 
+class DeviceCheckOut(BaseModel):
+    min_width: int
+    min_height: int
+    max_rtt_ms: float
+    require_canvas: bool
+
+
 class TeleopTask(_Task):
     """Teleoperate one episode over the WebSocket (practice, HC demo or consistency demo)."""
 
@@ -103,6 +110,8 @@ class TeleopTask(_Task):
     #: An unfinished episode to resume at this step (a reload, a dropped connection).
     resume_t: int | None
     done: int
+    #: What the device check holds the browser to (the protocol's thresholds).
+    device_check: DeviceCheckOut
 
 
 class ReviewTask(_Task):
@@ -145,6 +154,23 @@ class QuestionnaireTask(_Task):
     items: list[QuestionItemOut]
 
 
+class QuizQuestionOut(BaseModel):
+    id: str
+    text: str
+    options: list[str]
+
+
+class QuizTask(_Task):
+    """The comprehension quiz; `attempt` is the number (0-based) the next answer is."""
+
+    kind: Literal["quiz"] = "quiz"
+    questions: list[QuizQuestionOut]
+    attempt: int
+    max_attempts: int
+    #: Questions the last attempt got wrong (empty before the first).
+    wrong: list[str]
+
+
 class JobProgressOut(BaseModel):
     status: str
     fraction: float
@@ -160,16 +186,29 @@ class WaitingTask(_Task):
     jobs: list[JobProgressOut]
 
 
+class CompletionOut(BaseModel):
+    """The panel's code for how the participation ended, and where to go next."""
+
+    ending: Literal["completed", "screened_out", "withdrawn"]
+    code: str | None
+    redirect_url: str | None
+    redirect_delay_s: float
+    redirect_problem: str | None
+
+
 class DoneTask(_Task):
     kind: Literal["done"] = "done"
     text: str
+    completion: CompletionOut | None = None
 
 
 class StoppedTask(_Task):
-    """Paused or withdrawn by the experimenter."""
+    """Paused or withdrawn (by the experimenter or themselves), or screened out by a check."""
 
     kind: Literal["stopped"] = "stopped"
+    reason: Literal["paused", "withdrawn", "screened_out"]
     text: str
+    completion: CompletionOut | None = None
 
 
 Task = Annotated[
@@ -180,6 +219,7 @@ Task = Annotated[
     | ReviewTask
     | LabelTask
     | QuestionnaireTask
+    | QuizTask
     | WaitingTask
     | DoneTask
     | StoppedTask,

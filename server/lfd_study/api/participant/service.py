@@ -14,9 +14,11 @@ from sqlalchemy.orm import Session
 
 from lfd_study.api.participant.schemas import (
     AdvanceIn,
+    CompletionOut,
     ConsentIn,
     ConsentTask,
     ControlBoundsOut,
+    DeviceCheckOut,
     DoneTask,
     InstructionsTask,
     JobProgressOut,
@@ -30,6 +32,8 @@ from lfd_study.api.participant.schemas import (
     QuestionItemOut,
     QuestionnaireIn,
     QuestionnaireTask,
+    QuizQuestionOut,
+    QuizTask,
     ReviewTask,
     StoppedTask,
     Task,
@@ -49,6 +53,7 @@ from lfd_study.sim.rollout import replay
 from lfd_study.sim.state import SceneState
 from lfd_study.study import labelling, tasks
 from lfd_study.study import repository as repo
+from lfd_study.study.completion import Completion, completion_of
 from lfd_study.study.consent import give_consent
 from lfd_study.study.errors import Conflict, WrongPhase
 from lfd_study.study.kernel.plans import study_protocol
@@ -73,11 +78,13 @@ TITLES = {
     "consistency_teleop": "Demonstrations",
     "consistency_relabel": "Relabel your demonstrations",
     "train_evaluate": "Training the robot",
+    "quiz": "Check your understanding",
 }
 WAITING_REASON = "The robot is learning from your demonstrations."
 STOPPED_TEXT = {
     "paused": "Your session is paused by the experimenter. Please wait or ask them.",
     "withdrawn": "Your participation has ended. Thank you.",
+    "screened_out": "Thank you for your time. This study is not a fit this time, so it ends here.",
 }
 DONE_TEXT = "You have completed the study. Thank you for your time!"
 
@@ -87,11 +94,26 @@ DONE_TEXT = "You have completed the study. Thank you for your time!"
 
 def state(services: AppServices, session: Session, participant: Participant) -> ParticipantStateOut:
     view = tasks.participant_state(session, participant.id)
+    task = task_out(view.task)
+    if isinstance(task, DoneTask | StoppedTask):
+        ending = completion_of(session, participant.id)
+        if ending is not None:
+            task = task.model_copy(update={"completion": completion_out(ending)})
     return ParticipantStateOut(
         code=view.code,
         phase_index=view.phase_index,
         n_phases=view.n_phases,
-        task=task_out(view.task),
+        task=task,
+    )
+
+
+def completion_out(c: Completion) -> CompletionOut:
+    return CompletionOut(
+        ending=c.ending,
+        code=c.code,
+        redirect_url=c.redirect_url,
+        redirect_delay_s=c.redirect_delay_s,
+        redirect_problem=c.redirect_problem,
     )
 
 
@@ -137,6 +159,7 @@ def task_out(task: tasks.Task) -> Task:
                 horizon=task.horizon,
                 needs_device_check=task.needs_device_check,
                 resume_t=task.resume_t,
+                device_check=DeviceCheckOut(**task.device_check.model_dump()),
             )
         case tasks.ReviewTask():
             return ReviewTask(
@@ -179,8 +202,19 @@ def task_out(task: tasks.Task) -> Task:
             return WaitingTask(
                 **_where(task), reason=WAITING_REASON, jobs=[_job_out(j) for j in task.jobs]
             )
+        case tasks.QuizTask():
+            return QuizTask(
+                **_where(task),
+                questions=[
+                    QuizQuestionOut(id=q.id, text=q.text, options=list(q.options))
+                    for q in task.questions
+                ],
+                attempt=task.attempt,
+                max_attempts=task.max_attempts,
+                wrong=list(task.wrong),
+            )
         case tasks.StoppedTask():
-            return StoppedTask(**_where(task), text=STOPPED_TEXT[task.reason])
+            return StoppedTask(**_where(task), reason=task.reason, text=STOPPED_TEXT[task.reason])
         case tasks.DoneTask():
             return DoneTask(phase_index=-1, phase_id="", title="Thank you", text=DONE_TEXT)
 
