@@ -11,7 +11,6 @@ from pathlib import Path
 import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
-from study.helpers import protocol_path
 
 from lfd_study.analysis.export import export_study
 from lfd_study.db.engine import unit_of_work
@@ -23,6 +22,7 @@ from lfd_study.study.enrolment import create_study
 from lfd_study.study.errors import Conflict, InvalidInput, NotFound
 from lfd_study.study.protocol import load_protocol
 from lfd_study.study.tasks import StoppedTask, get_current_task
+from study.helpers import protocol_path
 
 PROLIFIC = recruitment.PANEL_PRESETS["prolific"]
 
@@ -32,7 +32,12 @@ def _study(factory: sessionmaker[Session], cap: int | None = None) -> tuple[int,
     with unit_of_work(factory) as s:
         study = create_study(s, protocol, source)
         link = recruitment.configure_link(
-            s, study.id, is_open=True, cap=cap, id_params=PROLIFIC[0], key_param=PROLIFIC[1],
+            s,
+            study.id,
+            is_open=True,
+            cap=cap,
+            id_params=PROLIFIC[0],
+            key_param=PROLIFIC[1],
             actor="test",
         )
         return study.id, link.token
@@ -89,17 +94,21 @@ def test_cap_and_closing_stop_new_participants_but_not_known_ones(
     assert _visit(factory, token, "aaa").participant_id == a.participant_id
     with unit_of_work(factory) as s:
         recruitment.configure_link(
-            s, study_id, is_open=False, cap=None, id_params=PROLIFIC[0],
-            key_param=PROLIFIC[1], actor="test",
+            s,
+            study_id,
+            is_open=False,
+            cap=None,
+            id_params=PROLIFIC[0],
+            key_param=PROLIFIC[1],
+            actor="test",
         )
     with pytest.raises(Conflict, match="not taking participants"):
         _visit(factory, token, "ddd")
     assert _visit(factory, token, "aaa").resumed
     with pytest.raises(NotFound):
         _visit(factory, token[:-1] + ("x" if token[-1] != "x" else "y"), "aaa")
-    with pytest.raises(InvalidInput, match="PROLIFIC_PID"):
-        with unit_of_work(factory) as s:
-            recruitment.visit(s, token, {"STUDY_ID": "x"})
+    with pytest.raises(InvalidInput, match="PROLIFIC_PID"), unit_of_work(factory) as s:
+        recruitment.visit(s, token, {"STUDY_ID": "x"})
     with pytest.raises(InvalidInput, match="not a valid id"):
         _visit(factory, token, "a b<script>")
 
@@ -120,14 +129,17 @@ def test_failed_quiz_screens_out_with_its_code_and_a_resend_is_not_a_second_fail
         first = checks.answer_quiz(s, pid, 1, 0, {"goal": 0})
         again = checks.answer_quiz(s, pid, 1, 0, {"goal": 0})
     assert (first.passed, first.wrong, first.attempts_left) == (False, ("goal",), 1)
-    assert again.duplicate and not again.screened_out
+    assert again.duplicate
+    assert not again.screened_out
     with unit_of_work(factory) as s:
         last = checks.answer_quiz(s, pid, 1, 1, {"goal": 0})
         task = get_current_task(s, pid)
         ending = completion.completion_of(s, pid)
     assert last.screened_out
-    assert isinstance(task, StoppedTask) and task.reason == "screened_out"
-    assert ending is not None and ending.code == "SCREEN9"
+    assert isinstance(task, StoppedTask)
+    assert task.reason == "screened_out"
+    assert ending is not None
+    assert ending.code == "SCREEN9"
     # The panel id is URL-encoded into the redirect.
     assert ending.redirect_url == "https://panel.example/complete?cc=SCREEN9&pid=quiz%401"
     other = _through_consent(factory, token, "quiz2")
@@ -145,9 +157,11 @@ def test_self_withdrawal_deletes_on_request_and_gets_the_withdrawal_code(
         out = completion.withdraw_self(s, pid, delete_data=True, reason="")
         ending = completion.completion_of(s, pid)
         status = s.get_one(Participant, pid).status
-    assert out.deleted is not None and out.deleted["consent_records"] == 1
+    assert out.deleted is not None
+    assert out.deleted["consent_records"] == 1
     assert status == ParticipantStatus.WITHDRAWN
-    assert ending is not None and ending.code == "WITHDRAW7"
+    assert ending is not None
+    assert ending.code == "WITHDRAW7"
     with unit_of_work(factory) as s, pytest.raises(Conflict):
         completion.withdraw_self(s, pid, delete_data=False, reason="")
 

@@ -9,10 +9,10 @@
 - The participant's cookie token is an HMAC of their enrolment number under the link's
   secret, so a revisit can be handed the same token without the store keeping it; only
   its SHA-256 is stored, as for experimenter-made links.
-- A new participant gets the block order that fewest counted participants have (ties: the
-  balanced cycle's order), so screen-outs and withdrawals early in a study do not unbalance
-  it. Counted are participants neither screened out nor withdrawn; the cap counts them too,
-  and a full or closed link enrols nobody (a known id still resumes).
+- A new participant gets the block order that fewest counted participants have
+  (`counterbalance.next_balanced_order`), so screen-outs and withdrawals early in a study
+  do not unbalance it. Counted are participants neither screened out nor withdrawn; the
+  cap counts them too, and a full or closed link enrols nobody (a known id still resumes).
 - Panel ids never leave this module except through :func:`payment_rows`, the
   experimenter's explicit payment download.
 """
@@ -33,7 +33,7 @@ from sqlalchemy.orm import Session
 from lfd_study.db.models import OrderAssignment, Participant, ParticipantStatus, Study, utcnow
 from lfd_study.db.remote_models import ExternalId, RecruitmentLink
 from lfd_study.study import repository as repo
-from lfd_study.study.counterbalance import block_orders
+from lfd_study.study.counterbalance import next_balanced_order
 from lfd_study.study.enrolment import enrol_one
 from lfd_study.study.errors import Conflict, InvalidInput, NotFound
 from lfd_study.study.kernel.audit import audit
@@ -184,9 +184,8 @@ def _panel_values(link: RecruitmentLink, params: Mapping[str, str]) -> dict[str,
     return values
 
 
-def _least_filled_order(session: Session, study: Study, enrol_seq: int) -> int:
-    n_orders = len(block_orders(study_protocol(study).block_ids))
-    counts = [0] * n_orders
+def _least_filled_order(session: Session, study: Study) -> int:
+    """The balanced design's least-used row among the participants who count."""
     current = (
         select(OrderAssignment.participant_id, func.max(OrderAssignment.seq).label("seq"))
         .join(Participant, Participant.id == OrderAssignment.participant_id)
@@ -194,23 +193,15 @@ def _least_filled_order(session: Session, study: Study, enrol_seq: int) -> int:
         .group_by(OrderAssignment.participant_id)
         .subquery()
     )
-    rows = session.execute(
+    used = session.execute(
         select(OrderAssignment.order_index).join(
             current,
             (OrderAssignment.participant_id == current.c.participant_id)
             & (OrderAssignment.seq == current.c.seq),
         )
     ).scalars()
-    for index in rows:
-        if index is not None and 0 <= index < n_orders:
-            counts[index] += 1
-    fewest = min(counts)
-    # Among the least-filled orders, continue the balanced cycle from this enrolment.
-    return next(
-        (enrol_seq + k) % n_orders
-        for k in range(n_orders)
-        if counts[(enrol_seq + k) % n_orders] == fewest
-    )
+    index, _ = next_balanced_order(study_protocol(study).block_ids, used)
+    return index
 
 
 def visit(
@@ -250,7 +241,7 @@ def visit(
         raise Conflict("this study has all the participants it needs; thank you", 410)
     enrol_seq = repo.next_enrol_seq(session, study.id)
     participant_token = _participant_token(link, enrol_seq)
-    order_index = _least_filled_order(session, study, enrol_seq)
+    order_index = _least_filled_order(session, study)
     try:
         with session.begin_nested():
             enrolled = enrol_one(
