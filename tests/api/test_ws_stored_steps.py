@@ -19,6 +19,7 @@ from sqlalchemy import func, select
 from api.bots import command, drive, open_socket, start, to_teleop
 from api.live import PILOT, LiveServer
 from lfd_study.api.ws.connection import StepRecord
+from lfd_study.api.ws.group_commit import commit_group
 from lfd_study.api.ws.step_store import StudyTeleopStore, participant_id_for_token
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Step, Trajectory
@@ -110,7 +111,7 @@ def test_the_store_refuses_another_participants_trajectory(server: LiveServer) -
     intruder = participant_id_for_token(server.factory, server.tokens[1])
     assert owner != intruder
     before = _stored(server, ep.trajectory_id)[1]
-    store = StudyTeleopStore(server.factory)
+    store = StudyTeleopStore(server.factory, committer=None)  # type: ignore[arg-type]  # finish only
     record = StepRecord(
         t=len(before),
         state=SceneState.from_json(before[-1].state),
@@ -118,8 +119,10 @@ def test_the_store_refuses_another_participants_trajectory(server: LiveServer) -
         raw_input={},
         server_time=dt.datetime.now(dt.UTC),
     )
-    with pytest.raises(NotFound):
-        store.record(intruder, ep.trajectory_id, [record])
+    # The group commit's transaction, as the socket's batches take it.
+    outcomes, stored = commit_group(server.factory, [(intruder, ep.trajectory_id, [record])])
+    assert isinstance(outcomes[0], NotFound)
+    assert stored == 0
     with pytest.raises(NotFound):
         store.finish(intruder, ep.trajectory_id, success=True)
     after = _stored(server, ep.trajectory_id)[1]

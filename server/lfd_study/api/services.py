@@ -1,13 +1,15 @@
 """What the app holds for its lifetime, as one typed object on ``app.state.services``.
 
-Made in the app's lifespan from its settings (no import-time globals): the database, the
-one database thread's `run_sync`, the hub of live teleop sockets and their store, and the
-runtime that runs robot rollouts. Routes reach it through ``deps.ServicesDep``; the
+Made in the app's lifespan from its settings (no import-time globals): the database, its
+lanes (`db.lanes`: the interactive `run_sync`, the bulk lane of the group commit), the hub
+of live teleop sockets and their store, the metrics, and the runtime that runs robot
+rollouts. Routes reach it through ``deps.ServicesDep``; the
 WebSocket endpoint and the dashboard through :func:`services_of`.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any
@@ -16,8 +18,11 @@ from fastapi import FastAPI
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
+from lfd_study.api.metrics import Metrics
 from lfd_study.api.ws.connection import Hub
+from lfd_study.api.ws.group_commit import GroupCommitter
 from lfd_study.api.ws.step_store import StudyTeleopStore, participant_id_for_token
+from lfd_study.db.lanes import DatabaseLanes
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.rollouts import RobotRolloutRuntime
 from lfd_study.study.training.registry import load_backend
@@ -29,10 +34,14 @@ RunSync = Callable[..., Awaitable[Any]]
 class AppServices:
     db_engine: Engine
     session_factory: sessionmaker[Session]
-    #: Runs a blocking call on the database thread (the sockets' step batches and episodes).
+    #: Runs a short blocking unit of work on the database's interactive lane (an episode's
+    #: start and finish, a token lookup), ahead of any queued group commit.
     run_sync: RunSync
+    lanes: DatabaseLanes
     hub: Hub
+    committer: GroupCommitter
     teleop_store: StudyTeleopStore
+    metrics: Metrics
     #: Robot rollouts: the supervisor for watch/practice, θ_k for RC rollouts.
     runtime: RobotRolloutRuntime
 
@@ -42,8 +51,8 @@ class AppServices:
 
 
 def make_rollout_runtime(backend_spec: str) -> RobotRolloutRuntime:
-    """The study's own runtime over the named learning backend."""
-    return SimRuntime(load_backend(backend_spec))
+    """The study's own runtime over the named learning backend, loaded when first needed."""
+    return SimRuntime(functools.partial(load_backend, backend_spec))
 
 
 def services_of(app: FastAPI) -> AppServices:

@@ -41,6 +41,15 @@ class ApiSettings(BaseSettings):
     commit_interval_s: float = Field(default=0.2, gt=0, le=1.0)
     #: Visits of a self-enrolling study link per client address and minute (in memory).
     recruitment_visits_per_minute: int = Field(default=30, ge=1, le=10_000)
+    #: An abandoned episode (its socket gone, nobody back) keeps its live world this long,
+    #: so a reload or reconnect resumes it exactly; then the world is dropped (its steps are
+    #: stored: a later return rebuilds it from the last stored state).
+    live_episode_ttl_s: float = Field(default=600.0, gt=0)
+    #: Bearer token for `/metrics`. Unset: only loopback clients that came through no proxy
+    #: may scrape it (see docs/operations.md).
+    metrics_token: str | None = Field(default=None, min_length=16)
+    #: "text" (human-readable lines) or "json" (one object a line, with request/session ids).
+    log_format: str = Field(default="text", pattern="^(text|json)$")
     log_level: str = "info"
     #: Learner behind RC rollouts and training: "torch" (the paper's CNN) or "feature_ridge".
     learning_backend: str = "torch"

@@ -14,6 +14,7 @@ Each is a `sim.rollout.Policy` run by the one rollout loop; the engine stores st
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +33,13 @@ PRACTICE_NOISE_STD = 0.6
 class SimRuntime:
     """Runs the rollouts a :class:`RobotRolloutPlan` describes with the simulator."""
 
-    def __init__(self, backend: LearningBackend, cache_size: int = 8) -> None:
-        self.backend = backend
+    def __init__(
+        self, backend: LearningBackend | Callable[[], LearningBackend], cache_size: int = 8
+    ) -> None:
+        """`backend`, or a function that makes it when the first learned policy is needed:
+        the web server passes one, so that torch is imported only by the first RC rollout
+        (the supervisor's rollouts need no learner; torch costs ~250 MB of RSS)."""
+        self._backend = backend
         self._policies: OrderedDict[tuple[str, str], Policy] = OrderedDict()
         self._cache_size = cache_size
 
@@ -42,7 +48,9 @@ class SimRuntime:
         if key in self._policies:
             self._policies.move_to_end(key)
             return self._policies[key]
-        policy = self.backend.policy(Path(path), preset=preset, settings=settings)
+        if callable(self._backend):
+            self._backend = self._backend()
+        policy = self._backend.policy(Path(path), preset=preset, settings=settings)
         self._policies[key] = policy
         while len(self._policies) > self._cache_size:
             self._policies.popitem(last=False)

@@ -2,9 +2,10 @@
 
 The server owns the simulation: the browser sends the command it holds for step `t`, the
 server steps the world once (never faster than the protocol's control rate), answers with
-the binary frame for `t + 1`, and commits steps in small batches from a separate task,
-acknowledging the highest committed `t` only after its transaction is durable. Nothing
-waits for the disk on the per-step path.
+the binary frame for `t + 1`, and hands its pending steps from a separate task to the
+store, which commits every socket's batch together once per tick (`group_commit`); the
+socket acknowledges the highest committed `t` only after that transaction is durable.
+Nothing waits for the disk on the per-step path.
 
 Resuming: the live world of an unfinished trajectory stays in the hub while its socket is
 gone; a new connection (a reload, a reconnect) first waits until the old one has flushed
@@ -92,11 +93,38 @@ class TeleopStore(Protocol):
 
     def begin(self, participant_id: int, input_info: InputInfo) -> EpisodeStart: ...
 
-    def record(self, participant_id: int, trajectory_id: int, steps: Sequence[StepRecord]) -> int:
-        """Commit `steps`; return the highest committed t of the trajectory."""
+    async def record(
+        self,
+        participant_id: int,
+        trajectory_id: int,
+        steps: Sequence[StepRecord],
+        *,
+        urgent: bool,
+    ) -> int:
+        """Commit `steps` (with the next tick's group, or at once if `urgent`); return the
+        highest committed t of the trajectory."""
         ...
 
     def finish(self, participant_id: int, trajectory_id: int, success: bool) -> EpisodeEnd: ...
+
+
+class TeleopObserver(Protocol):
+    """What the socket reports about its latency (`api.metrics.Metrics`); seconds."""
+
+    def observe_step(self, step_s: float, turnaround_s: float) -> None: ...
+    def observe_start(self, seconds: float) -> None: ...
+    def observe_end(self, seconds: float) -> None: ...
+
+
+class _Unobserved:
+    def observe_step(self, step_s: float, turnaround_s: float) -> None:
+        pass
+
+    def observe_start(self, seconds: float) -> None:
+        pass
+
+    def observe_end(self, seconds: float) -> None:
+        pass
 
 
 class Socket(Protocol):
@@ -126,6 +154,7 @@ class Hub:
 
     connections: dict[int, TeleopConnection] = field(default_factory=dict)
     episodes: dict[int, LiveEpisode] = field(default_factory=dict)
+    observer: TeleopObserver = field(default_factory=_Unobserved)
     _lock: asyncio.Lock = field(default_factory=asyncio.Lock)
 
     async def claim(self, participant_id: int, conn: TeleopConnection) -> None:
@@ -160,14 +189,12 @@ class TeleopConnection:
         store: TeleopStore,
         hub: Hub,
         *,
-        commit_interval_s: float = 0.2,
         run_sync: Callable[..., Awaitable[Any]] | None = None,
     ) -> None:
         self.socket = socket
         self.participant_id = participant_id
         self.store = store
         self.hub = hub
-        self.commit_interval_s = commit_interval_s
         self._run_sync = run_sync or asyncio.to_thread
         self.episode_serial = 0
         self.live: LiveEpisode | None = None
@@ -223,6 +250,7 @@ class TeleopConnection:
         await self.socket.send_text(encode_server_message(message))
 
     async def _start(self, msg: StartMessage) -> None:
+        began = time.perf_counter()
         # Flush this socket's own unfinished steps first so the store's view is complete.
         await self.flush()
         self._input = InputInfo(
@@ -261,6 +289,7 @@ class TeleopConnection:
             u=(0.0, 0.0),
         )
         await self.socket.send_bytes(encode_frame(frame))
+        self.hub.observer.observe_start(time.perf_counter() - began)
         if live.done:
             await self._end()
 
@@ -284,6 +313,7 @@ class TeleopConnection:
         return live
 
     async def _command(self, msg: CommandMessage, received: float) -> None:
+        arrived = received
         live = self.live
         if live is None or msg.episode != self.episode_serial:
             raise ProtocolError(
@@ -346,12 +376,16 @@ class TeleopConnection:
             u=control,
         )
         await self.socket.send_bytes(encode_frame(frame))
+        self.hub.observer.observe_step(
+            frame.server_us / 1e6, time.perf_counter() - arrived - max(wait, 0.0)
+        )
         if live.done:
             await self._end()
         else:
             self._wake.set()
 
     async def _end(self) -> None:
+        began = time.perf_counter()
         live = self.live
         assert live is not None
         await self.flush()
@@ -370,19 +404,23 @@ class TeleopConnection:
                 can_redo=end.can_redo,
             )
         )
+        self.hub.observer.observe_end(time.perf_counter() - began)
 
     # -- durability ---------------------------------------------------------------------
 
-    async def flush(self) -> None:
-        """Commit pending steps (in order) and acknowledge the highest committed t."""
+    async def flush(self, *, urgent: bool = True) -> None:
+        """Commit pending steps (in order) and acknowledge the highest committed t.
+
+        Urgent unless it is the background tick: someone (an episode's end, a close, a new
+        start) waits on it."""
         async with self._flush_lock:
             if not self._pending or self.live is None:
                 return
             batch, self._pending = self._pending, []
             trajectory_id = self.live.trajectory_id
             try:
-                high = await self._run_sync(
-                    self.store.record, self.participant_id, trajectory_id, batch
+                high = await self.store.record(
+                    self.participant_id, trajectory_id, batch, urgent=urgent
                 )
             except BaseException:
                 # Not durable: keep the steps for the next try, ahead of newer ones.
@@ -397,9 +435,8 @@ class TeleopConnection:
         while True:
             await self._wake.wait()
             self._wake.clear()
-            await asyncio.sleep(self.commit_interval_s)
             try:
-                await self.flush()
+                await self.flush(urgent=False)  # the store's tick sets the pace
             except AppError as exc:
                 await self.shutdown(ProtocolError(CloseCode.STUDY_ERROR, exc.code, exc.message))
                 return

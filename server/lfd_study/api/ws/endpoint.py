@@ -79,7 +79,6 @@ async def teleop_socket(websocket: WebSocket) -> None:
         participant_id,
         store,
         hub,
-        commit_interval_s=settings.commit_interval_s,
         run_sync=services.run_sync,
     )
     await conn.open()

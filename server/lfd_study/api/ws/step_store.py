@@ -1,4 +1,9 @@
-"""Where the teleoperation socket keeps its steps: the study, one short unit of work a call."""
+"""Where the teleoperation socket keeps its steps: the study.
+
+An episode's start and finish are each one short unit of work (run on the database's
+interactive lane); steps go to the process's :class:`GroupCommitter`, which stores every
+socket's batch in one transaction per tick.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +12,13 @@ from collections.abc import Sequence
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.ws.connection import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
+from lfd_study.api.ws.group_commit import GroupCommitter
 from lfd_study.db.engine import unit_of_work
 from lfd_study.sim.state import SceneState
 from lfd_study.study import repository as repo
 from lfd_study.study.enrolment import participant_for_token
 from lfd_study.study.errors import WrongPhase
 from lfd_study.study.kernel.plans import study_protocol
-from lfd_study.study.kernel.steps import StepIn, record_steps
 from lfd_study.study.kernel.trajectories import owned_trajectory
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.tasks import TeleopTask, get_current_task
@@ -27,10 +32,11 @@ def participant_id_for_token(session_factory: sessionmaker[Session], token: str)
 
 
 class StudyTeleopStore:
-    """`TeleopStore` over the study: each call is one short unit of work."""
+    """`TeleopStore` over the study: episodes one unit of work each, steps group-committed."""
 
-    def __init__(self, session_factory: sessionmaker[Session]) -> None:
+    def __init__(self, session_factory: sessionmaker[Session], committer: GroupCommitter) -> None:
         self.session_factory = session_factory
+        self.committer = committer
 
     def begin(self, participant_id: int, input_info: InputInfo) -> EpisodeStart:
         with unit_of_work(self.session_factory) as s:
@@ -63,24 +69,15 @@ class StudyTeleopStore:
                 last_step=last,
             )
 
-    def record(self, participant_id: int, trajectory_id: int, steps: Sequence[StepRecord]) -> int:
-        with unit_of_work(self.session_factory) as s:
-            owned_trajectory(s, participant_id, trajectory_id)
-            ack = record_steps(
-                s,
-                trajectory_id,
-                [
-                    StepIn(
-                        t=r.t,
-                        state=r.state.to_json(),
-                        control=r.control,
-                        raw_input=r.raw_input,
-                        server_time=r.server_time,
-                    )
-                    for r in steps
-                ],
-            )
-            return ack.highest_t
+    async def record(
+        self,
+        participant_id: int,
+        trajectory_id: int,
+        steps: Sequence[StepRecord],
+        *,
+        urgent: bool,
+    ) -> int:
+        return await self.committer.record(participant_id, trajectory_id, steps, urgent=urgent)
 
     def finish(self, participant_id: int, trajectory_id: int, success: bool) -> EpisodeEnd:
         with unit_of_work(self.session_factory) as s:

@@ -1,0 +1,179 @@
+"""Group commit: one transaction per tick for every live session's pending steps.
+
+Each socket used to commit its own batch every 0.2 s, and at SQLite's ``synchronous=FULL``
+every commit costs an fsync: forty sessions meant 200 transactions a second, which filled
+the database thread by ~25 sessions (issue 14). Here the sockets hand their batches to one
+:class:`GroupCommitter`, which stores all of them in one transaction per tick; each batch
+sits in its own SAVEPOINT so that one session's refused batch (a conflict, a withdrawn
+participant) rolls back alone and the others still commit.
+
+The durability promise is unchanged: a socket's :meth:`GroupCommitter.record` returns
+(and the socket acknowledges) only after the transaction holding its steps has committed.
+A batch marked ``urgent`` (an episode's last steps, a closing socket) is committed at once
+instead of at the next tick, so the episode's `end` is not a tick late.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from lfd_study.api.ws.connection import StepRecord
+from lfd_study.db.engine import unit_of_work
+from lfd_study.study.errors import AppError
+from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.kernel.trajectories import owned_trajectory
+
+log = logging.getLogger(__name__)
+
+RunBulk = Callable[..., Awaitable[Any]]
+#: Called after every group commit with (seconds the transaction took, steps stored, batches).
+CommitObserver = Callable[[float, int, int], None]
+
+
+@dataclass
+class _Batch:
+    participant_id: int
+    trajectory_id: int
+    steps: Sequence[StepRecord]
+    future: asyncio.Future[int]
+
+
+def _step_in(r: StepRecord) -> StepIn:
+    return StepIn(
+        t=r.t,
+        state=r.state.to_json(),
+        control=r.control,
+        raw_input=r.raw_input,
+        server_time=r.server_time,
+    )
+
+
+def commit_group(
+    factory: sessionmaker[Session], batches: Sequence[tuple[int, int, Sequence[StepRecord]]]
+) -> tuple[list[int | AppError], int]:
+    """Store every batch in one transaction; per batch its highest stored t or its error.
+
+    Returns the outcomes and the number of steps stored. A batch the study refuses rolls
+    back to its savepoint; any other error aborts the whole transaction (nothing of it is
+    acknowledged, and the sockets retry).
+    """
+    prepared = [(pid, tid, [_step_in(r) for r in steps]) for pid, tid, steps in batches]
+    outcomes: list[int | AppError] = []
+    stored = 0
+    with unit_of_work(factory) as s:
+        for participant_id, trajectory_id, steps in prepared:
+            try:
+                with s.begin_nested():
+                    owned_trajectory(s, participant_id, trajectory_id)
+                    ack = record_steps(s, trajectory_id, steps)
+            except AppError as exc:
+                outcomes.append(exc)
+                continue
+            outcomes.append(ack.highest_t)
+            stored += ack.inserted
+    return outcomes, stored
+
+
+class GroupCommitter:
+    """Collects the sockets' batches and commits them together, one tick apart."""
+
+    def __init__(
+        self,
+        factory: sessionmaker[Session],
+        run_bulk: RunBulk,
+        interval_s: float,
+        observe: CommitObserver | None = None,
+    ) -> None:
+        self._factory = factory
+        self._run_bulk = run_bulk
+        self.interval_s = interval_s
+        self._observe = observe
+        self._pending: list[_Batch] = []
+        self._wake = asyncio.Event()
+        self._urgent = asyncio.Event()
+        self._task: asyncio.Task[None] | None = None
+        self._last_commit = 0.0
+        self._stopping = False
+
+    async def record(
+        self,
+        participant_id: int,
+        trajectory_id: int,
+        steps: Sequence[StepRecord],
+        *,
+        urgent: bool = False,
+    ) -> int:
+        """Commit `steps` with the next group; the trajectory's highest committed t."""
+        future: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        self._pending.append(_Batch(participant_id, trajectory_id, steps, future))
+        self._wake.set()
+        if urgent:
+            self._urgent.set()
+        return await future
+
+    def start(self) -> None:
+        """Run the ticks; the first commit is one tick from now (batches group from the start)."""
+        self._last_commit = asyncio.get_running_loop().time()
+        self._task = asyncio.create_task(self._run(), name="lfd-group-commit")
+
+    async def stop(self) -> None:
+        """Commit what is pending, then stop (called after the sockets flushed on close)."""
+        if self._task is None:
+            return
+        self._stopping = True
+        self._wake.set()
+        self._urgent.set()
+        await self._task
+        self._task = None
+
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            delay = self._last_commit + self.interval_s - loop.time()
+            if delay > 0 and not self._urgent.is_set():
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._urgent.wait(), delay)
+            self._last_commit = loop.time()
+            await self._commit_pending()
+            if self._stopping and not self._pending:
+                return
+
+    async def _commit_pending(self) -> None:
+        self._urgent.clear()
+        batches, self._pending = self._pending, []
+        batches = [b for b in batches if not b.future.done()]
+        if not batches:
+            return
+        started = time.perf_counter()
+        try:
+            outcomes, stored = await self._run_bulk(
+                commit_group,
+                self._factory,
+                [(b.participant_id, b.trajectory_id, b.steps) for b in batches],
+            )
+        except Exception as exc:
+            # Nothing of the group is durable: every socket keeps its steps and retries.
+            log.warning("group commit of %d batches failed: %s", len(batches), exc)
+            for b in batches:
+                if not b.future.done():
+                    b.future.set_exception(exc)
+            return
+        if self._observe is not None:
+            self._observe(time.perf_counter() - started, stored, len(batches))
+        for b, outcome in zip(batches, outcomes, strict=True):
+            if b.future.done():  # the socket gave up waiting; its steps are stored anyway
+                continue
+            if isinstance(outcome, AppError):
+                b.future.set_exception(outcome)
+            else:
+                b.future.set_result(outcome)

@@ -1,0 +1,119 @@
+"""Where the web process runs its blocking database calls: two lanes, sized to the backend.
+
+The live sockets need two kinds of database work. *Bulk*: the group commit of every
+session's pending steps, one transaction per tick (`api.ws.group_commit`). *Interactive*:
+an episode's start and finish, a link token's lookup, each a short unit of work that a
+participant is waiting on. Interactive work must never queue behind bulk work, or a
+participant pressing "start" waits for every other session's flush (issue 14 measured
+p50 520 ms from `start` to the first frame at 40 sessions with one shared queue).
+
+- **SQLite** has one writer per file: two threads would only take turns on its lock, and
+  SQLite's busy handler sleeps in steps of up to 100 ms while it waits. So one thread does
+  all the work, and it takes the oldest interactive job before any bulk job: an
+  interactive call waits for at most the one bulk job already running.
+- **PostgreSQL** locks rows: interactive work runs on a small pool of threads beside the
+  one bulk thread (within SQLAlchemy's default connection pool of five).
+
+The threads run at a lower CPU priority than the event loop (the per-step path), best
+effort: see :func:`_yield_to_the_event_loop`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import functools
+import itertools
+import os
+import queue
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+#: How much nicer than the event loop the database threads run (Linux: a per-thread nice).
+DB_THREAD_NICENESS = 5
+#: Interactive threads beside the bulk thread on a backend with row locks.
+POSTGRES_INTERACTIVE_THREADS = 4
+
+_INTERACTIVE, _BULK = 0, 1
+
+
+def _yield_to_the_event_loop() -> None:
+    """Lower this thread's CPU priority below the event loop's.
+
+    On a machine with as few cores as this project's, the database thread, the event loop
+    and the participants' browsers (or a benchmark's clients) are often runnable at once,
+    and the scheduler then preempts one of them for a time slice of several milliseconds.
+    The event loop's work is the per-step path; a batch commit may as well finish a few
+    milliseconds later. Where per-thread priorities do not exist, nothing changes.
+    """
+    with contextlib.suppress(AttributeError, OSError):
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), DB_THREAD_NICENESS)
+
+
+class _PriorityThread:
+    """One thread that runs the lowest-priority-number job first, FIFO within a priority."""
+
+    def __init__(self, name: str) -> None:
+        self._jobs: queue.PriorityQueue[tuple[int, int, Callable[[], Any] | None, Future[Any]]]
+        self._jobs = queue.PriorityQueue()
+        self._order = itertools.count()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, priority: int, fn: Callable[[], T]) -> Future[T]:
+        future: Future[T] = Future()
+        self._jobs.put((priority, next(self._order), fn, future))
+        return future
+
+    def _run(self) -> None:
+        _yield_to_the_event_loop()
+        while True:
+            _, _, fn, future = self._jobs.get()
+            if fn is None:
+                return
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(fn())
+            except BaseException as exc:  # handed to the awaiting coroutine
+                future.set_exception(exc)
+
+    def shutdown(self) -> None:
+        """Finish every job already queued, then stop."""
+        self._jobs.put((_BULK + 1, next(self._order), None, Future()))
+        self._thread.join()
+
+
+class DatabaseLanes:
+    """The interactive and bulk lanes of one web process (see the module docstring)."""
+
+    def __init__(self, *, single_writer: bool) -> None:
+        self.single_writer = single_writer
+        self._writer = _PriorityThread("lfd-db")
+        self._pool: ThreadPoolExecutor | None = None
+        if not single_writer:
+            self._pool = ThreadPoolExecutor(
+                max_workers=POSTGRES_INTERACTIVE_THREADS,
+                thread_name_prefix="lfd-db-interactive",
+                initializer=_yield_to_the_event_loop,
+            )
+
+    async def interactive(self, fn: Callable[..., T], *args: Any) -> T:
+        """Run a short unit of work someone is waiting on, ahead of queued bulk work."""
+        call = functools.partial(fn, *args)
+        if self._pool is not None:
+            return await asyncio.wrap_future(self._pool.submit(call))
+        return await asyncio.wrap_future(self._writer.submit(_INTERACTIVE, call))
+
+    async def bulk(self, fn: Callable[..., T], *args: Any) -> T:
+        """Run a batch job (a group commit); interactive work goes first."""
+        return await asyncio.wrap_future(self._writer.submit(_BULK, functools.partial(fn, *args)))
+
+    def shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+        self._writer.shutdown()
