@@ -3,6 +3,9 @@ who may scrape it, the web process without torch, and abandoned episodes evicted
 
 from __future__ import annotations
 
+import contextvars
+import json
+import logging
 import subprocess
 import sys
 import textwrap
@@ -15,6 +18,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from api.bots import command, open_socket, receive_until, start, to_teleop
 from api.live import LiveServer
 from lfd_study.api.live_episodes import sweep
+from lfd_study.api.logging_setup import ContextIds, JsonFormatter, bind_participant, request_id_var
 from lfd_study.api.ws.connection import Hub
 
 
@@ -52,8 +56,35 @@ def test_metrics_during_a_teleop_session_and_health(server: LiveServer) -> None:
         assert got["process_resident_memory_bytes"] > 0
         # Through a proxy (a forwarded header) the scraper is not known to be local.
         assert http.get("/metrics", headers={"X-Forwarded-For": "203.0.113.9"}).status_code == 404
-        assert http.get("/healthz").json() == {"status": "ok"}
+        health = http.get("/healthz", headers={"X-Request-ID": "probe-1"})
+        assert health.json() == {"status": "ok"}
+        assert health.headers["x-request-id"] == "probe-1"
+        assert (
+            len(http.get("/healthz", headers={"X-Request-ID": "bad id!"}).headers["x-request-id"])
+            == 16
+        )
         assert http.get("/readyz").json() == {"status": "ready"}
+
+
+def test_json_log_lines_carry_the_request_and_participant_ids() -> None:
+    def log_line() -> dict[str, object]:
+        request_id_var.set("req-1")
+        bind_participant(7)
+        record = logging.LogRecord(
+            "lfd_study.x", logging.WARNING, __file__, 1, "opened /p/%s", ("secret-token",), None
+        )
+        ContextIds().filter(record)
+        line: dict[str, object] = json.loads(JsonFormatter().format(record))
+        return line
+
+    line = contextvars.copy_context().run(log_line)
+    assert {k: line[k] for k in ("level", "logger", "message", "request_id", "participant")} == {
+        "level": "warning",
+        "logger": "lfd_study.x",
+        "message": "opened /p/…",
+        "request_id": "req-1",
+        "participant": 7,
+    }
 
 
 def test_abandoned_episodes_are_evicted_after_their_ttl() -> None:

@@ -18,6 +18,7 @@ from lfd_study.api.gc_pacing import GcPacer
 from lfd_study.api.http_headers import SecurityHeaders
 from lfd_study.api.limits import BodyLimit
 from lfd_study.api.live_episodes import evict_abandoned_episodes
+from lfd_study.api.logging_setup import RequestIds
 from lfd_study.api.metrics import Metrics
 from lfd_study.api.operations import operations_router
 from lfd_study.api.participant import remote, views
@@ -97,6 +98,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
     app.state.settings = settings
     app.add_middleware(BodyLimit)
     app.add_middleware(SecurityHeaders)
+    app.add_middleware(RequestIds)
     install_error_handlers(app)
     app.include_router(operations_router)
     app.include_router(views.link_router)

@@ -25,7 +25,7 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
     from lfd_study.api.settings import ApiSettings
 
     assert isinstance(settings, ApiSettings)
-    configure_logging(settings.log_level)
+    configure_logging(settings.log_level, settings.log_format)
     # Database commits run on worker threads; a short GIL switch interval lets the event
     # loop (the per-step path) take the interpreter back within a fraction of a millisecond
     # instead of the default 5 ms.

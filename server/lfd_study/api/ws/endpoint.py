@@ -7,6 +7,7 @@ from urllib.parse import urlsplit
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
+from lfd_study.api.logging_setup import bind_participant
 from lfd_study.api.services import services_of
 from lfd_study.api.settings import ApiSettings
 from lfd_study.api.ws.connection import Hub, TeleopConnection, TeleopStore
@@ -74,6 +75,7 @@ async def teleop_socket(websocket: WebSocket) -> None:
         )
         return
 
+    bind_participant(participant_id)  # this socket's log lines name its participant
     conn = TeleopConnection(
         websocket,
         participant_id,
