@@ -12,6 +12,7 @@ from sqlalchemy import Column, Integer, MetaData, Table
 
 from lfd_study.analysis import data_dictionary as dd
 from lfd_study.analysis.export import RESULTS_COLUMNS, TABLES, table_columns
+from lfd_study.analysis.export_lerobot import features as lerobot_features
 from lfd_study.sim.config import WorldConfig
 
 
@@ -21,6 +22,7 @@ def _exported() -> list[tuple[str, list[str], object]]:
         (t.name, table_columns(t, n), t.model) for t in TABLES
     ]
     tables.append(("results", list(RESULTS_COLUMNS), None))
+    tables.append(("lerobot_frames", list(lerobot_features(WorldConfig(), color=True)), None))
     return tables
 
 

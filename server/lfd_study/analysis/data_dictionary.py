@@ -105,6 +105,8 @@ def _entry(table: str, column: str) -> dict[str, Any] | None:
     for name, entry in columns.items():
         if "{i}" in name and _pattern(name).match(column):
             return dict(entry or {})
+        if name.endswith("*") and column.startswith(name[:-1]):
+            return dict(entry or {})
     return None
 
 

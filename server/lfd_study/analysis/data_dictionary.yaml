@@ -15,7 +15,8 @@
 #   renamed      the flat tables (CSV, Parquet) carry the column under this other name
 # A new database column on an exported table MUST get an entry here, or
 # tests/analysis/test_data_dictionary.py fails naming it.
-# `{i}` in a column name stands for the object index 0..n_objects-1.
+# `{i}` in a column name stands for the object index 0..n_objects-1; a name ending in `*`
+# covers every column that begins with what comes before it.
 
 tables:
   studies:
@@ -351,3 +352,4 @@ tables:
       success: {type: boolean, description: "True when the trajectory singulated an object."}
       initial_state_id: {type: integer, description: "Id of the initial state within the state set.", derived: "trajectories.initial_state_seed"}
       state_set_version: {type: string, description: "The study's initial-state set.", derived: "studies.state_set_version"}
+      "stats/*": {type: array, description: "The episode's own statistics of one feature, stats/<feature>/<stat> (min, max, mean, std, count, q01..q99), as meta/stats.json has them for the whole dataset."}

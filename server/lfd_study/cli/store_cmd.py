@@ -1,7 +1,7 @@
 """Experimenter commands of the study store.
 
 ``lfd-study db upgrade|downgrade|check``, ``lfd-study study create|status``,
-``lfd-study enrol``, ``lfd-study worker``, ``lfd-study simulate``, ``lfd-study export``.
+``lfd-study enrol``, ``lfd-study worker``, ``lfd-study simulate`` (exports: ``export_cmd``).
 The options are :mod:`lfd_study.cli.database`'s (``--db``, ``--study``).
 Heavy imports happen inside the commands so that ``--help`` stays instant.
 """
@@ -369,23 +369,6 @@ def register(app: typer.Typer) -> None:
                 get_study(s, result.study_id)
             written = export_study(factory, result.study_id, export_dir)
             console.print(f"exported {len(written)} files to {export_dir}")
-
-    @app.command("export")
-    def export(
-        study: StudyOption,
-        out: Annotated[Path, typer.Option("--out", help="output directory")],
-        db: DbOption = None,
-    ) -> None:
-        """One CSV per table (long format, pseudonymous), a data dictionary, a SQLite copy."""
-        from lfd_study.analysis.export import export_study
-        from lfd_study.study.errors import AppError
-
-        try:
-            written = export_study(session_factory(db), study, out)
-        except AppError as exc:
-            fail(exc.message)
-        for path in written:
-            typer.echo(str(path))
 
 
 def _null_lines(factory: sessionmaker[Session], study: int, null_study: int) -> list[str]:
