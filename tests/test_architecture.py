@@ -146,6 +146,7 @@ STUDY_LAYERS: tuple[tuple[str, ...], ...] = (
         "teleop",
         "rollouts",
         "labelling",
+        "interventions",
         "tasks",
         "status",
         "interactions",

@@ -1323,6 +1323,37 @@ export interface components {
             /** Hidden Trajectory Ids */
             hidden_trajectory_ids: number[];
         };
+        /**
+         * InterventionTask
+         * @description Watch the robot drive with its policy and take over where it goes wrong (HG).
+         */
+        InterventionTask: {
+            /** Done */
+            done: number;
+            /** Horizon */
+            horizon: number;
+            /** Iteration */
+            iteration: number;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "intervene";
+            /** N */
+            n: number;
+            /** Phase Id */
+            phase_id: string;
+            /** Phase Index */
+            phase_index: number;
+            /** Rate Hz */
+            rate_hz: number;
+            /** Resume T */
+            resume_t: number | null;
+            /** Speed */
+            speed: number;
+            /** Title */
+            title: string;
+        };
         /** JobOut */
         JobOut: {
             /** Attempts */
@@ -1578,7 +1609,7 @@ export interface components {
             /** Phase Index */
             phase_index: number;
             /** Task */
-            task: components["schemas"]["ConsentTask"] | components["schemas"]["InstructionsTask"] | components["schemas"]["WatchRobotTask"] | components["schemas"]["TeleopTask"] | components["schemas"]["ReviewTask"] | components["schemas"]["LabelTask"] | components["schemas"]["QuestionnaireTask"] | components["schemas"]["QuizTask"] | components["schemas"]["WaitingTask"] | components["schemas"]["DoneTask"] | components["schemas"]["StoppedTask"];
+            task: components["schemas"]["ConsentTask"] | components["schemas"]["InstructionsTask"] | components["schemas"]["WatchRobotTask"] | components["schemas"]["TeleopTask"] | components["schemas"]["ReviewTask"] | components["schemas"]["LabelTask"] | components["schemas"]["InterventionTask"] | components["schemas"]["QuestionnaireTask"] | components["schemas"]["QuizTask"] | components["schemas"]["WaitingTask"] | components["schemas"]["DoneTask"] | components["schemas"]["StoppedTask"];
         };
         /** PingMessage */
         PingMessage: {

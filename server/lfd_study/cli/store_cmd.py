@@ -236,6 +236,18 @@ def register(app: typer.Typer) -> None:
         seeds: Annotated[
             int, typer.Option(min=1, max=20, help="studies with seeds SEED, SEED+1, …")
         ] = 1,
+        takeover_threshold: Annotated[
+            float, typer.Option(help="HG: take over when intent and robot differ by more")
+        ] = 0.6,
+        reaction_steps: Annotated[
+            int, typer.Option(min=0, help="HG: reaction delay before taking over (steps)")
+        ] = 3,
+        hand_back_threshold: Annotated[
+            float, typer.Option(help="HG: the robot has recovered when it agrees within this")
+        ] = 0.3,
+        recover_steps: Annotated[
+            int, typer.Option(min=0, help="HG: hand back after this many agreeing steps")
+        ] = 4,
     ) -> None:
         """Synthetic participants take part through the engine, with real training jobs."""
         from rich.console import Console
@@ -252,7 +264,16 @@ def register(app: typer.Typer) -> None:
         from lfd_study.study.kernel.context import get_study
         from lfd_study.study.protocol import ProtocolError, load_protocol
         from lfd_study.study.simulate import simulate_study
+        from lfd_study.supervisors.intervention import InterventionParams
         from lfd_study.supervisors.participants import ParticipantParams
+
+        try:
+            intervention = InterventionParams(
+                threshold=takeover_threshold, delay_steps=reaction_steps,
+                hand_back_threshold=hand_back_threshold, recover_steps=recover_steps,
+            )  # fmt: skip
+        except ValueError as exc:
+            fail(str(exc))
 
         population = (
             None if participants_model is None else ParticipantParams.load(participants_model)
@@ -300,7 +321,7 @@ def register(app: typer.Typer) -> None:
                 common: dict[str, Any] = {
                     "n_participants": participants, "backend": backend, "drivers": drivers,
                     "seed": seed + k, "progress": progress, "jobs_progress": jobs_progress,
-                    "population": population,
+                    "population": population, "intervention": intervention,
                 }  # fmt: skip
                 run = simulate_study(factory, proto, source, **common)
                 # the null: the same participants and seed, identical noise in both conditions
@@ -317,13 +338,14 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         points = sorted({n for c in result.success.values() for d in c.values() for n in d})
-        table = Table("code", *[f"{c} @{n}" for c in ("hc", "rc") for n in points])
+        conditions = proto.conditions
+        table = Table("code", *[f"{c} @{n}" for c in conditions for n in points])
         for code, by_condition in result.success.items():
             table.add_row(
                 code,
                 *[
                     f"{by_condition.get(c, {}).get(n, float('nan')):.2f}"
-                    for c in ("hc", "rc")
+                    for c in conditions
                     for n in points
                 ],
             )

@@ -112,6 +112,8 @@ class TrajectoryKind(enum.StrEnum):
     PRACTICE_RC = "practice_rc"
     HC_DEMO = "hc_demo"
     RC_ROLLOUT = "rc_rollout"
+    #: HG-DAgger: the robot drove, the participant took over where it went wrong.
+    HG_ROLLOUT = "hg_rollout"
     EVALUATION = "evaluation"
     CONSISTENCY_TELEOP = "consistency_teleop"
     CONSISTENCY_RELABEL = "consistency_relabel"

@@ -2,10 +2,10 @@
 acknowledged), and entering a phase may ask for the policies it needs.
 
 Training follows the protocol's checkpoints: a kept demonstration that brings a
-condition's count to a checkpoint asks for that policy; an rc_iterations phase asks for
-θ_0 on entry; train_evaluate asks for the final policies and is left when every one of
-them is evaluated on the whole held-out set (possibly later, by the worker:
-:func:`on_evaluations_recorded`).
+condition's count to a checkpoint asks for that policy; an rc_iterations or hg_iterations
+phase asks for its θ_0 on entry; train_evaluate asks for the final policies and is left
+when every one of them is evaluated on the whole held-out set (possibly later, by the
+worker: :func:`on_evaluations_recorded`).
 """
 
 from __future__ import annotations
@@ -38,13 +38,14 @@ from lfd_study.study.kernel.context import (
 from lfd_study.study.kernel.slots import (
     demo_counts,
     filled_slots,
-    rc_policy_size,
+    iteration_policy_size,
     slot_count,
 )
 from lfd_study.study.protocol import (
+    ITERATION_CONDITION,
     InstructionsPhase,
+    IterationPhase,
     PlannedPhase,
-    RcIterationsPhase,
     TrainEvaluatePhase,
     WatchRobotPhase,
 )
@@ -98,10 +99,11 @@ def on_enter(session: Session, ctx: ParticipantContext, planned: PlannedPhase) -
         ensure_final_trainings(session, ctx, planned.phase)
         if final_evaluations_done(session, ctx, planned.phase):
             advance(session, ctx)
-    elif isinstance(planned.phase, RcIterationsPhase):
-        n = rc_policy_size(ctx, planned, 0)
-        if repo.policy_for(session, ctx.participant.id, "rc", n) is None:
-            request_training(session, ctx.participant.id, [("rc", n)])
+    elif isinstance(planned.phase, IterationPhase):
+        condition = ITERATION_CONDITION[planned.phase.kind]
+        n = iteration_policy_size(ctx, planned, 0)
+        if repo.policy_for(session, ctx.participant.id, condition, n) is None:
+            request_training(session, ctx.participant.id, [(condition, n)])
 
 
 def complete_phase(session: Session, participant_id: int, phase_index: int) -> WriteAck:

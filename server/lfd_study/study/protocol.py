@@ -5,9 +5,11 @@ differs between participants. Errors name the file, the field path and the probl
 experimenter can fix a protocol without reading this module.
 
 Conditions: every demonstration phase says which learning conditions' datasets it feeds.
-An ``hc_demos`` phase outside the counterbalanced blocks feeds both ``hc`` and ``rc`` (the
-paper's 20 initial teleoperated demos, the start of both learners); inside a block it feeds
-that block's condition. ``rc_iterations`` feeds ``rc``.
+An ``hc_demos`` phase outside the counterbalanced blocks feeds every condition of the
+protocol (the paper's 20 initial teleoperated demos, the start of every learner: ``hc``
+and ``rc``, and ``hg`` when the protocol has an ``hg_iterations`` phase); inside a block it
+feeds that block's condition. ``rc_iterations`` feeds ``rc``, ``hg_iterations`` (the robot
+drives θ_k, the participant takes over when it goes wrong: HG-DAgger) feeds ``hg``.
 """
 
 from __future__ import annotations
@@ -37,8 +39,17 @@ from lfd_study.study.protocol_remote import (
     QuizPhase,
 )
 
-Condition = Literal["hc", "rc"]
-CONDITIONS: tuple[Condition, ...] = ("hc", "rc")
+Condition = Literal["hc", "rc", "hg"]
+#: Every condition there is; a protocol's own are `Protocol.conditions`.
+CONDITIONS: tuple[Condition, ...] = ("hc", "rc", "hg")
+#: The paper's two, every protocol's conditions (HG joins with an hg_iterations phase).
+PAPER_CONDITIONS: tuple[Condition, ...] = ("hc", "rc")
+
+
+DEFAULT_LATENCY_FLAG_MS = 250.0
+#: Settings added after studies were stored: left out of the canonical JSON while unset,
+#: so that every stored snapshot keeps its hash.
+_LATER_SETTINGS = ("latency_p95_flag_ms",)
 
 
 class ProtocolError(ValueError):
@@ -73,6 +84,17 @@ class Settings(_Model):
     labelling: LabellingRule = LabellingRule()
     device_check: DeviceCheckSpec = DeviceCheckSpec()
     seed: int = Field(2017, ge=0, lt=2**31)
+    #: A participant whose round trip per step has a 95th percentile above this (ms) is
+    #: flagged in the report (latency is a covariate of their data); unset: 250 ms.
+    latency_p95_flag_ms: float | None = Field(None, gt=0, le=10_000)
+
+    @property
+    def latency_flag_ms(self) -> float:
+        return (
+            DEFAULT_LATENCY_FLAG_MS
+            if self.latency_p95_flag_ms is None
+            else self.latency_p95_flag_ms
+        )
 
     @field_validator("evaluation_set")
     @classmethod
@@ -123,6 +145,19 @@ class RcIterationsPhase(_Phase):
     kind: Literal["rc_iterations"]
     iterations: int = Field(ge=1, le=50)
     n: int = Field(ge=1, le=500, description="rollouts labelled per iteration")
+
+
+class HgIterationsPhase(_Phase):
+    """HG-DAgger: the robot drives with θ_k; the participant holds a button to take over.
+
+    ``speed`` is the playback rate of the robot's run relative to ``control_hz`` (1.0 real
+    time, 0.5 half speed): slower gives a person more time to see a mistake coming.
+    """
+
+    kind: Literal["hg_iterations"]
+    iterations: int = Field(ge=1, le=50)
+    n: int = Field(ge=1, le=500, description="intervention rollouts per iteration")
+    speed: float = Field(1.0, ge=0.1, le=1.0)
 
 
 class LikertItem(_Model):
@@ -263,6 +298,7 @@ LeafPhase = Annotated[
     | PracticeRcPhase
     | HcDemosPhase
     | RcIterationsPhase
+    | HgIterationsPhase
     | QuestionnairePhase
     | ConsistencyTeleopPhase
     | ConsistencyRelabelPhase
@@ -292,12 +328,16 @@ Leaf = (
     | PracticeRcPhase
     | HcDemosPhase
     | RcIterationsPhase
+    | HgIterationsPhase
     | QuestionnairePhase
     | ConsistencyTeleopPhase
     | ConsistencyRelabelPhase
     | TrainEvaluatePhase
     | QuizPhase
 )
+#: The phases that train a policy per iteration on the condition's data so far.
+IterationPhase = RcIterationsPhase | HgIterationsPhase
+ITERATION_CONDITION: dict[str, Condition] = {"rc_iterations": "rc", "hg_iterations": "hg"}
 
 
 @dataclass(frozen=True)
@@ -330,6 +370,12 @@ class Protocol(_Model):
         return None
 
     @property
+    def conditions(self) -> tuple[Condition, ...]:
+        """HC and RC, and HG when any phase collects intervention rollouts."""
+        hg = any(isinstance(leaf, HgIterationsPhase) for leaf, _ in self.leaves())
+        return (*PAPER_CONDITIONS, "hg") if hg else PAPER_CONDITIONS
+
+    @property
     def block_ids(self) -> tuple[str, ...]:
         cb = self.counterbalanced
         return tuple(b.id for b in cb.blocks) if cb else ()
@@ -352,18 +398,17 @@ class Protocol(_Model):
                 out.append(self._planned(len(out), p, None))
         return out
 
-    @staticmethod
-    def _planned(index: int, leaf: Leaf, block: Block | None) -> PlannedPhase:
+    def _planned(self, index: int, leaf: Leaf, block: Block | None) -> PlannedPhase:
         conditions: tuple[Condition, ...] = ()
         if isinstance(leaf, HcDemosPhase):
             if leaf.conditions is not None:
                 conditions = leaf.conditions
             elif block is None:
-                conditions = CONDITIONS
+                conditions = self.conditions
             else:
                 conditions = (block.condition or "hc",)
-        elif isinstance(leaf, RcIterationsPhase):
-            conditions = ("rc",)
+        elif isinstance(leaf, IterationPhase):
+            conditions = (ITERATION_CONDITION[leaf.kind],)
         return PlannedPhase(index, leaf, block.id if block else None, conditions)
 
     def leaves(self) -> list[tuple[Leaf, Block | None]]:
@@ -376,12 +421,12 @@ class Protocol(_Model):
         return out
 
     def demos_per_condition(self) -> dict[str, int]:
-        totals: dict[str, int] = dict.fromkeys(CONDITIONS, 0)
+        totals: dict[str, int] = dict.fromkeys(self.conditions, 0)
         for planned in self.plan(self.block_ids):
             leaf = planned.phase
             n = (
                 leaf.n * leaf.iterations
-                if isinstance(leaf, RcIterationsPhase)
+                if isinstance(leaf, IterationPhase)
                 else getattr(leaf, "n", 0)
             )
             for c in planned.conditions:
@@ -391,27 +436,31 @@ class Protocol(_Model):
     def training_checkpoints(self) -> dict[str, tuple[int, ...]]:
         """For each condition, the dataset sizes at which a policy is trained.
 
-        RC needs θ_k before iteration k (trained on the shared demos plus k·N rollouts);
-        the evaluation points (``train_evaluate.at_demos``) are trained for both conditions.
+        RC and HG need θ_k before iteration k (trained on the shared demos plus k·N
+        rollouts); the evaluation points (``train_evaluate.at_demos``) are trained for the
+        conditions they name.
         """
-        points: dict[str, set[int]] = {c: set() for c in CONDITIONS}
-        counts = {c: 0 for c in CONDITIONS}
+        points: dict[str, set[int]] = {c: set() for c in self.conditions}
+        counts = {c: 0 for c in self.conditions}
         for planned in self.plan(self.block_ids):
             leaf = planned.phase
-            if isinstance(leaf, RcIterationsPhase):
+            if isinstance(leaf, IterationPhase):
+                c = ITERATION_CONDITION[leaf.kind]
                 for k in range(leaf.iterations):
-                    points["rc"].add(counts["rc"] + k * leaf.n)
-                counts["rc"] += leaf.iterations * leaf.n
+                    points[c].add(counts[c] + k * leaf.n)
+                counts[c] += leaf.iterations * leaf.n
             elif isinstance(leaf, HcDemosPhase):
                 for c in planned.conditions:
                     counts[c] += leaf.n
             elif isinstance(leaf, TrainEvaluatePhase):
                 for c in leaf.conditions:
                     points[c].update(leaf.at_demos)
-        return {c: tuple(sorted(p for p in points[c] if 0 < p <= counts[c])) for c in CONDITIONS}
+        return {
+            c: tuple(sorted(p for p in points[c] if 0 < p <= counts[c])) for c in self.conditions
+        }
 
     def evaluation_points(self) -> dict[str, tuple[int, ...]]:
-        points: dict[str, set[int]] = {c: set() for c in CONDITIONS}
+        points: dict[str, set[int]] = {c: set() for c in self.conditions}
         for leaf, _ in self.leaves():
             if isinstance(leaf, TrainEvaluatePhase):
                 for c in leaf.conditions:
@@ -440,14 +489,19 @@ class Protocol(_Model):
                 )
             if isinstance(leaf, HcDemosPhase) and block is None and leaf.conditions is None:
                 shared_before_rc += leaf.n
-            if isinstance(leaf, RcIterationsPhase) and shared_before_rc == 0:
+            if isinstance(leaf, IterationPhase) and shared_before_rc == 0:
                 raise ValueError(
-                    f"phase {leaf.id!r}: rc_iterations needs shared hc_demos before it to train θ_0"
+                    f"phase {leaf.id!r}: {leaf.kind} needs shared hc_demos before it to train θ_0"
                 )
         totals = self.demos_per_condition()
         for leaf, _ in self.leaves():
             if isinstance(leaf, TrainEvaluatePhase):
                 for c in leaf.conditions:
+                    if c not in totals:
+                        raise ValueError(
+                            f"phase {leaf.id!r}: condition {c!r} has no data in this protocol "
+                            "(hg needs an hg_iterations phase)"
+                        )
                     too_many = [n for n in leaf.at_demos if n > totals[c] or n < 1]
                     if too_many:
                         raise ValueError(
@@ -458,7 +512,11 @@ class Protocol(_Model):
 
     # --- identity --------------------------------------------------------------------
     def canonical_json(self) -> str:
-        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        data = self.model_dump(mode="json")
+        for key in _LATER_SETTINGS:
+            if data["settings"].get(key) is None:
+                data["settings"].pop(key, None)
+        return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
     def sha256(self) -> str:
         return hashlib.sha256(self.canonical_json().encode()).hexdigest()

@@ -27,7 +27,7 @@ from lfd_study.db.models import (
 )
 from lfd_study.db.remote_models import CheckResult, InteractionEvent
 
-DEMO_KINDS = (TrajectoryKind.HC_DEMO, TrajectoryKind.RC_ROLLOUT)
+DEMO_KINDS = (TrajectoryKind.HC_DEMO, TrajectoryKind.RC_ROLLOUT, TrajectoryKind.HG_ROLLOUT)
 
 
 def get_study(session: Session, study_id: int) -> Study | None:

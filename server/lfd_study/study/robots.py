@@ -43,7 +43,8 @@ class SimRuntime:
         self._policies: OrderedDict[tuple[str, str], Policy] = OrderedDict()
         self._cache_size = cache_size
 
-    def _learned(self, path: str, preset: str, settings: Settings) -> Policy:
+    def learned(self, path: str, preset: str, settings: Settings) -> Policy:
+        """The trained policy in `path` (cached): what RC and HG rollouts drive with."""
         key = (path, preset)
         if key in self._policies:
             self._policies.move_to_end(key)
@@ -62,7 +63,7 @@ class SimRuntime:
         if plan.kind == "rc_rollout":
             if plan.policy_path is None or plan.policy_preset is None:
                 raise ValueError("an rc_rollout plan needs a policy")
-            return self._learned(plan.policy_path, plan.policy_preset, settings)
+            return self.learned(plan.policy_path, plan.policy_preset, settings)
         supervisor = ScriptedSupervisor(world_config(settings))
         if plan.kind == "watch_robot":
             return supervisor

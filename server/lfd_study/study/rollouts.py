@@ -38,8 +38,8 @@ from lfd_study.study.kernel.context import (
 )
 from lfd_study.study.kernel.slots import (
     filled_slots,
+    iteration_policy_size,
     next_slot,
-    rc_policy_size,
 )
 from lfd_study.study.kernel.steps import (
     StepIn,
@@ -116,7 +116,7 @@ def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) 
     policy: Policy | None = None
     if isinstance(phase, RcIterationsPhase):
         iteration = slot // phase.n
-        n = rc_policy_size(ctx, planned, iteration)
+        n = iteration_policy_size(ctx, planned, iteration)
         policy = repo.policy_for(session, participant_id, "rc", n)
         if policy is None:
             raise TrainingPending(f"policy θ_{iteration} ({n} demos) is still being trained")

@@ -1,8 +1,10 @@
 """Synthetic participants taking part through the engine, on a real database.
 
 Each synthetic participant is the scripted supervisor seen through the calibratable models
-of `supervisors.participants`: a delayed, unsteady hand when teleoperating, and when
-labelling a replay a lagged, noisier-near-contact one — the paper's explanation of why RC
+of `supervisors.participants`: a delayed, unsteady hand when teleoperating, when watching
+the robot in an intervention phase the take-over model of `supervisors.intervention`
+(`intervention`, the same for everyone; while driving, the hand's teleoperation noise),
+and when labelling a replay a lagged, noisier-near-contact one — the paper's explanation of why RC
 underperformed with people. `population` (e.g. from `lfd-study calibrate`) sets them;
 `null=True` gives each participant `ParticipantParams.with_teleop_labels`: the null run,
 identical noise in both conditions.
@@ -35,6 +37,7 @@ from lfd_study.sim.state import SceneState
 from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.errors import Conflict
+from lfd_study.study.interventions import finish_intervention, start_intervention
 from lfd_study.study.kernel.steps import StepIn, record_steps
 from lfd_study.study.kernel.trajectories import TrajectoryInfo
 from lfd_study.study.labelling import finish_labelling, record_label, rollout_view, start_relabel
@@ -53,6 +56,7 @@ from lfd_study.study.tasks import (
     ConsentTask,
     DoneTask,
     InstructionsTask,
+    InterventionTask,
     LabelTask,
     QuestionnaireTask,
     ReviewTask,
@@ -64,7 +68,8 @@ from lfd_study.study.tasks import (
 )
 from lfd_study.study.teleop import decide_trajectory, finish_trajectory, start_trajectory
 from lfd_study.study.training.registry import load_backend
-from lfd_study.supervisors import NoisyPolicy, ScriptedSupervisor
+from lfd_study.supervisors import AxisGaussianLabelNoise, NoisyPolicy, ScriptedSupervisor
+from lfd_study.supervisors.intervention import InterventionParams, InterventionPolicy
 from lfd_study.supervisors.participants import ParticipantParams, RelabelModel, TeleopModel
 
 log = logging.getLogger(__name__)
@@ -107,8 +112,10 @@ class Simulation:
         *,
         progress: ProgressHook | None = None,
         jobs_progress: JobsHook | None = None,
+        intervention: InterventionParams | None = None,
     ) -> None:
         self.jobs_progress = jobs_progress
+        self.intervention = intervention or InterventionParams()
         self.factory = factory
         self.runtime = runtime
         self.settings = settings
@@ -147,6 +154,8 @@ class Simulation:
                     complete_phase(s, p.participant_id, index)
             case TeleopTask():
                 self._teleoperate(p, index)
+            case InterventionTask():
+                self._intervene(p, index)
             case ReviewTask():
                 with unit_of_work(self.factory) as s:
                     decide_trajectory(s, task.trajectory_id, redo=True)
@@ -188,6 +197,34 @@ class Simulation:
             self._flush(info.trajectory_id, batch)
         with unit_of_work(self.factory) as s:
             finish_trajectory(s, info.trajectory_id, success=episode.success)
+
+    def _intervene(self, p: SyntheticParticipant, index: int) -> None:
+        """Watch θ_k drive; take over where the supervisor disagrees (step by step, as the
+        server would store a browser's rollout: who drove, and the person's commands)."""
+        with unit_of_work(self.factory) as s:
+            run = start_intervention(s, p.participant_id, index)
+        robot = self.runtime.learned(run.policy_path, run.policy_preset, self.settings)
+        teleop = p.profile.teleop
+        hand = AxisGaussianLabelNoise(teleop.rotation_sd, teleop.extension_sd, p.rng)
+        gated = InterventionPolicy(robot, self.supervisor, self.intervention, hand)
+        initial = SceneState.from_json(run.trajectory.initial_state)
+        episode = rollout(gated, self.config, initial)
+        tid = run.trajectory.trajectory_id
+        batch: list[StepIn] = []
+        for t, (state, u) in enumerate(episode.pairs()):
+            control = (float(u[0]), float(u[1]))
+            human = gated.drivers[t] == "human"
+            raw = {"device": "synthetic", "axes": list(control)} if human else None
+            batch.append(
+                StepIn(t=t, state=state.to_json(), control=control,
+                       driver=gated.drivers[t], raw_input=raw)
+            )  # fmt: skip
+            if len(batch) >= STEP_BATCH:
+                self._flush(tid, batch)
+        if batch:
+            self._flush(tid, batch)
+        with unit_of_work(self.factory) as s:
+            finish_intervention(s, tid, success=episode.success)
 
     def _flush(self, trajectory_id: int, batch: list[StepIn]) -> None:
         with unit_of_work(self.factory) as s:
@@ -307,6 +344,7 @@ def _driver_main(
     settings: dict[str, Any],
     participants: list[SyntheticParticipant],
     timeout_s: float,
+    intervention: dict[str, Any],
 ) -> None:
     """Entry point of a driver process: run some of the participants to the end."""
     eng = make_engine(url)
@@ -314,6 +352,7 @@ def _driver_main(
         sim = Simulation(
             make_session_factory(eng), SimRuntime(load_backend(backend)),
             Settings.model_validate(settings),
+            intervention=InterventionParams.from_json(intervention),
         )  # fmt: skip
         sim.run(participants, timeout_s=timeout_s)
     finally:
@@ -330,6 +369,7 @@ def _run_in_processes(
     progress: ProgressHook | None,
     jobs_progress: JobsHook | None,
     timeout_s: float,
+    intervention: InterventionParams,
 ) -> None:
     """Participants split over `drivers` processes; progress is read back from the database."""
     bind = factory.kw["bind"]
@@ -339,7 +379,14 @@ def _run_in_processes(
     procs = [
         context.Process(
             target=_driver_main,
-            args=(url, backend, protocol.settings.model_dump(mode="json"), group, timeout_s),
+            args=(
+                url,
+                backend,
+                protocol.settings.model_dump(mode="json"),
+                group,
+                timeout_s,
+                intervention.to_json(),
+            ),
             daemon=True,
         )
         for group in groups
@@ -388,12 +435,14 @@ def simulate_study(
     timeout_s: float = 3600.0,
     population: ParticipantParams | None = None,
     null: bool = False,
+    intervention: InterventionParams | None = None,
 ) -> SimulationReport:
     """Create a study, enrol `n_participants` and run them all to the end.
 
     Each participant is drawn from `population` (default: `ParticipantParams()`, the
     defaults calibrated to the paper's consistency pair); with `null`, each relabels with
     their own teleoperation noise, so HC and RC differ only in where the states come from.
+    `intervention` sets when everyone takes over from the robot in hg_iterations phases.
 
     With ``drivers > 1`` the participants are split over that many processes (each with
     its own database connection and a `backend` runtime), since one Python process
@@ -419,6 +468,7 @@ def simulate_study(
         _run_in_processes(
             factory, protocol, participants, drivers=drivers, backend=backend,
             progress=progress, jobs_progress=jobs_progress, timeout_s=timeout_s,
+            intervention=intervention or InterventionParams(),
         )  # fmt: skip
     else:
         sim = Simulation(
@@ -427,6 +477,7 @@ def simulate_study(
             protocol.settings,
             progress=progress,
             jobs_progress=jobs_progress,
+            intervention=intervention,
         )
         sim.run(participants, timeout_s=timeout_s)
         sim._report_jobs()

@@ -16,7 +16,7 @@ from lfd_study.db.models import Job, JobKind, JobStatus, Participant, Participan
 from lfd_study.study import repository as repo
 from lfd_study.study.kernel.context import ParticipantContext, context_of, get_study
 from lfd_study.study.kernel.slots import demo_counts
-from lfd_study.study.protocol import PlannedPhase, RcIterationsPhase, TrainEvaluatePhase
+from lfd_study.study.protocol import IterationPhase, PlannedPhase, TrainEvaluatePhase
 
 OPEN_JOB_STATUSES = (JobStatus.QUEUED, JobStatus.RUNNING)
 
@@ -52,7 +52,7 @@ def participant_progress(
     current = ctx.current
     open_jobs = [j for j in jobs if j.status in OPEN_JOB_STATUSES]
     needs_policy = current is not None and isinstance(
-        current.phase, RcIterationsPhase | TrainEvaluatePhase
+        current.phase, IterationPhase | TrainEvaluatePhase
     )
     in_phase = repo.phase_trajectories(session, participant.id, participant.phase_index)
     return ParticipantProgress(

@@ -25,12 +25,13 @@ from lfd_study.study.kernel.context import (
     context_of,
     get_participant,
 )
-from lfd_study.study.kernel.slots import filled_slots, next_slot, rc_policy_size, slot_count
+from lfd_study.study.kernel.slots import filled_slots, iteration_policy_size, next_slot, slot_count
 from lfd_study.study.kernel.trajectories import TrajectoryInfo, pending_review, trajectory_info
 from lfd_study.study.progress import advance, ensure_final_trainings, final_evaluations_done
 from lfd_study.study.protocol import (
     ConsentPhase,
     HcDemosPhase,
+    HgIterationsPhase,
     InstructionsPhase,
     PlannedPhase,
     QuestionnairePhase,
@@ -130,6 +131,24 @@ class LabelTask(TaskBase):
 
 
 @dataclass(frozen=True)
+class InterventionTask(TaskBase):
+    """Watch θ_`iteration` drive and take over where it goes wrong (hg_iterations).
+
+    `trajectory` is the open rollout to resume, if any; the robot streams at
+    `rate_hz` · `speed` steps per second.
+    """
+
+    kind: ClassVar[Literal["intervene"]] = "intervene"
+    n: int
+    done: int
+    iteration: int
+    rate_hz: float
+    speed: float
+    horizon: int
+    trajectory: TrajectoryInfo | None
+
+
+@dataclass(frozen=True)
 class QuestionnaireTask(TaskBase):
     kind: ClassVar[Literal["questionnaire"]] = "questionnaire"
     questionnaire: str
@@ -197,6 +216,7 @@ Task = (
     | TeleopTask
     | ReviewTask
     | LabelTask
+    | InterventionTask
     | QuestionnaireTask
     | QuizTask
     | WaitingTask
@@ -211,6 +231,7 @@ TASK_TYPES: tuple[type[TaskBase], ...] = (
     TeleopTask,
     ReviewTask,
     LabelTask,
+    InterventionTask,
     QuestionnaireTask,
     QuizTask,
     WaitingTask,
@@ -366,6 +387,25 @@ def get_current_task(session: Session, participant_id: int) -> Task:
             device_check=settings.device_check,
             trajectory=trajectory_info(session, recording) if recording is not None else None,
         )
+    if isinstance(phase, HgIterationsPhase):
+        recording = next((t for t in trajectories if t.status == TrajectoryStatus.RECORDING), None)
+        k = next_slot(filled) // phase.n if recording is None else recording.iteration
+        assert k is not None
+        if recording is None:
+            n = iteration_policy_size(ctx, planned, k)
+            if repo.policy_for(session, participant.id, "hg", n) is None:
+                request_training(session, participant.id, [("hg", n)])
+                return _waiting(session, ctx, planned, k)
+        return InterventionTask(
+            **where,
+            n=total,
+            done=len(filled),
+            iteration=k,
+            rate_hz=settings.control_hz,
+            speed=phase.speed,
+            horizon=settings.horizon,
+            trajectory=trajectory_info(session, recording) if recording is not None else None,
+        )
     if isinstance(phase, WatchRobotPhase):
         ids = tuple(t.id for t in trajectories if t.kept)
         return WatchRobotTask(
@@ -394,7 +434,7 @@ def get_current_task(session: Session, participant_id: int) -> Task:
             )
     if isinstance(phase, RcIterationsPhase):
         assert iteration is not None
-        n = rc_policy_size(ctx, planned, iteration)
+        n = iteration_policy_size(ctx, planned, iteration)
         if repo.policy_for(session, participant.id, "rc", n) is None:
             request_training(session, participant.id, [("rc", n)])
             return _waiting(session, ctx, planned, iteration)

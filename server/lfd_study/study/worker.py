@@ -24,7 +24,15 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Evaluation, Job, JobKind, Study, Trajectory, TrajectoryKind
+from lfd_study.db.models import (
+    Driver,
+    Evaluation,
+    Job,
+    JobKind,
+    Study,
+    Trajectory,
+    TrajectoryKind,
+)
 from lfd_study.sim.initial_states import HELD_OUT_SIZE
 from lfd_study.study import repository as repo
 from lfd_study.study.kernel.plans import study_protocol
@@ -48,7 +56,9 @@ log = logging.getLogger(__name__)
 
 
 def load_demos(session: Session, trajectory_ids: list[int]) -> list[DemoTrajectory]:
-    """Training pairs: executed controls of HC demos, latest labels of RC rollouts."""
+    """Training pairs: executed controls of HC demos, latest labels of RC rollouts, and
+    of HG rollouts the steps the participant drove (HG-DAgger: the robot's own steps carry
+    no label)."""
     demos = []
     for tid in trajectory_ids:
         traj = session.get(Trajectory, tid)
@@ -61,6 +71,12 @@ def load_demos(session: Session, trajectory_ids: list[int]) -> list[DemoTrajecto
                 (s.state, (labels[s.t].rotation, labels[s.t].extension))
                 for s in steps
                 if s.t in labels
+            ]
+        elif traj.kind == TrajectoryKind.HG_ROLLOUT:
+            pairs = [
+                (s.state, (s.control_rotation, s.control_extension))
+                for s in steps
+                if s.driver == Driver.HUMAN
             ]
         else:
             pairs = [(s.state, (s.control_rotation, s.control_extension)) for s in steps]

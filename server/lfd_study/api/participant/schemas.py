@@ -136,6 +136,21 @@ class LabelTask(_Task):
     iteration: int | None
 
 
+class InterventionTask(_Task):
+    """Watch the robot drive with its policy and take over where it goes wrong (HG)."""
+
+    kind: Literal["intervene"] = "intervene"
+    n: int
+    done: int
+    iteration: int
+    rate_hz: float
+    #: Playback rate relative to rate_hz (1.0 real time, 0.5 half speed).
+    speed: float
+    horizon: int
+    #: An unfinished rollout to resume at this step (a reload, a dropped connection).
+    resume_t: int | None
+
+
 class QuestionItemOut(BaseModel):
     id: str
     text: str
@@ -218,6 +233,7 @@ Task = Annotated[
     | TeleopTask
     | ReviewTask
     | LabelTask
+    | InterventionTask
     | QuestionnaireTask
     | QuizTask
     | WaitingTask

@@ -21,6 +21,7 @@ from lfd_study.api.participant.schemas import (
     DeviceCheckOut,
     DoneTask,
     InstructionsTask,
+    InterventionTask,
     JobProgressOut,
     LabelAck,
     LabelIn,
@@ -74,6 +75,7 @@ TITLES = {
     "practice_rc": "Practice: labelling",
     "hc_demos": "Demonstrations",
     "rc_iterations": "Label the robot's attempts",
+    "hg_iterations": "Step in when the robot goes wrong",
     "questionnaire": "Questionnaire",
     "consistency_teleop": "Demonstrations",
     "consistency_relabel": "Relabel your demonstrations",
@@ -178,6 +180,18 @@ def task_out(task: tasks.Task) -> Task:
                 n=task.n,
                 done=task.done,
                 iteration=task.iteration,
+            )
+        case tasks.InterventionTask():
+            resume = task.trajectory.next_t if task.trajectory is not None else 0
+            return InterventionTask(
+                **_where(task),
+                n=task.n,
+                done=task.done,
+                iteration=task.iteration,
+                rate_hz=task.rate_hz,
+                speed=task.speed,
+                horizon=task.horizon,
+                resume_t=resume if resume > 0 else None,
             )
         case tasks.QuestionnaireTask():
             return QuestionnaireTask(

@@ -31,6 +31,7 @@ from lfd_study.study.protocol import (
     ConsistencyRelabelPhase,
     ConsistencyTeleopPhase,
     HcDemosPhase,
+    HgIterationsPhase,
     PlannedPhase,
     PracticeHcPhase,
     PracticeRcPhase,
@@ -123,6 +124,8 @@ def actor_of(participant: Participant) -> str:
 TELEOP_PHASES = (PracticeHcPhase, HcDemosPhase, ConsistencyTeleopPhase)
 ROBOT_PHASES = (WatchRobotPhase, PracticeRcPhase, RcIterationsPhase)
 LABEL_PHASES = (PracticeRcPhase, RcIterationsPhase, ConsistencyRelabelPhase)
+#: The robot drives, the participant takes over and hands back (HG-DAgger).
+INTERVENTION_PHASES = (HgIterationsPhase,)
 TRAJECTORY_KIND = {
     "practice_hc": TrajectoryKind.PRACTICE_HC,
     "hc_demos": TrajectoryKind.HC_DEMO,
@@ -130,6 +133,7 @@ TRAJECTORY_KIND = {
     "watch_robot": TrajectoryKind.WATCH_ROBOT,
     "practice_rc": TrajectoryKind.PRACTICE_RC,
     "rc_iterations": TrajectoryKind.RC_ROLLOUT,
+    "hg_iterations": TrajectoryKind.HG_ROLLOUT,
     "consistency_relabel": TrajectoryKind.CONSISTENCY_RELABEL,
 }
 LABELLABLE = (
@@ -142,6 +146,8 @@ HUMAN_DRIVEN = (
     TrajectoryKind.HC_DEMO,
     TrajectoryKind.CONSISTENCY_TELEOP,
 )
+#: Trajectories in which each step says who drove it (robot or participant).
+SHARED_DRIVING = (TrajectoryKind.HG_ROLLOUT,)
 
 
 def end_session(ps: ParticipantSession, reason: str) -> None:

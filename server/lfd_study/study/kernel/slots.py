@@ -1,8 +1,8 @@
 """How many slots each phase has, which are filled, and each policy's dataset size.
 
-These counts are the protocol's arithmetic (RC iteration k trains on the demos of every
-earlier rc phase plus k rounds of this one); the phase machine, the task ladder and the
-status read models all ask them here, so none recomputes them.
+These counts are the protocol's arithmetic (RC or HG iteration k trains on the demos of
+every earlier phase feeding its condition plus k rounds of this one); the phase machine,
+the task ladder and the status read models all ask them here, so none recomputes them.
 """
 
 from __future__ import annotations
@@ -21,23 +21,27 @@ from lfd_study.study.kernel.context import (
 )
 from lfd_study.study.protocol import (
     CONDITIONS,
+    ITERATION_CONDITION,
     ConsistencyRelabelPhase,
     HcDemosPhase,
+    IterationPhase,
     PlannedPhase,
-    RcIterationsPhase,
 )
 
 
-def rc_policy_size(ctx: ParticipantContext, planned: PlannedPhase, iteration: int) -> int:
-    """Dataset size of θ_iteration for this rc_iterations phase."""
-    before = sum(_phase_demo_count(p) for p in ctx.plan[: planned.index] if "rc" in p.conditions)
-    assert isinstance(planned.phase, RcIterationsPhase)
+def iteration_policy_size(ctx: ParticipantContext, planned: PlannedPhase, iteration: int) -> int:
+    """Dataset size of θ_iteration for this rc_iterations or hg_iterations phase."""
+    assert isinstance(planned.phase, IterationPhase)
+    condition = ITERATION_CONDITION[planned.phase.kind]
+    before = sum(
+        _phase_demo_count(p) for p in ctx.plan[: planned.index] if condition in p.conditions
+    )
     return before + iteration * planned.phase.n
 
 
 def _phase_demo_count(planned: PlannedPhase) -> int:
     phase = planned.phase
-    if isinstance(phase, RcIterationsPhase):
+    if isinstance(phase, IterationPhase):
         return phase.n * phase.iterations
     if isinstance(phase, HcDemosPhase):
         return phase.n
@@ -45,7 +49,7 @@ def _phase_demo_count(planned: PlannedPhase) -> int:
 
 
 def slot_count(phase: Any, session: Session, ctx: ParticipantContext, planned: PlannedPhase) -> int:
-    if isinstance(phase, RcIterationsPhase):
+    if isinstance(phase, IterationPhase):
         return int(phase.n * phase.iterations)
     if isinstance(phase, ConsistencyRelabelPhase):
         return len(relabel_sources(session, ctx, phase))

@@ -189,8 +189,7 @@ def record_steps(session: Session, trajectory_id: int, steps: Sequence[StepIn]) 
                 f"step t={new[0].t} would leave a gap: trajectory {trajectory_id} continues at "
                 f"t={top + 1}"
             )
-        expected = Driver.HUMAN if traj.kind in HUMAN_DRIVEN else Driver.ROBOT
-        if any(c.driver != expected for c in new) and traj.kind in HUMAN_DRIVEN:
+        if traj.kind in HUMAN_DRIVEN and any(c.driver != Driver.HUMAN for c in new):
             raise InvalidInput(f"a {traj.kind.value} trajectory is driven by the human")
         now = utcnow()
         session.add_all(

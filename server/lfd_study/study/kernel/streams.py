@@ -23,7 +23,7 @@ from lfd_study.study.kernel.context import (
 )
 from lfd_study.study.protocol import (
     HcDemosPhase,
-    RcIterationsPhase,
+    IterationPhase,
 )
 from lfd_study.study.sim_setup import initial_state_json, require_state_set, world_config
 
@@ -62,12 +62,12 @@ def reachable_state_json(config: WorldConfig, stream: int, index: int) -> tuple[
 def initial_state(ctx: ParticipantContext, phase_index: int, slot: int) -> tuple[str, int]:
     """The initial state of a trajectory slot, and its index in the stream it came from.
 
-    Data slots of the counterbalanced blocks (HC demos, RC rollouts) draw from one stream
-    shared by both conditions and every participant: HC demo k and RC rollout k of the
-    block start from the same pile (common random numbers, so the conditions differ only
-    in how data is collected), and the paper's Fig. 1 overlay of HC and RC trajectories on
-    one initial state has every participant's paths. Other phases use the participant's
-    own stream.
+    Data slots of the counterbalanced blocks (HC demos, RC and HG rollouts) draw from one
+    stream shared by every condition and participant: HC demo k, RC rollout k and HG
+    rollout k of the blocks start from the same pile (common random numbers, so the
+    conditions differ only in how data is collected), and the paper's Fig. 1 overlay of HC
+    and RC trajectories on one initial state has every participant's paths. Other phases
+    use the participant's own stream.
     """
     require_state_set(ctx.study.id, ctx.study.state_set_version)
     config = world_config(ctx.protocol.settings)
@@ -75,7 +75,7 @@ def initial_state(ctx: ParticipantContext, phase_index: int, slot: int) -> tuple
     if (
         planned is not None
         and planned.block_id is not None
-        and isinstance(planned.phase, HcDemosPhase | RcIterationsPhase)
+        and isinstance(planned.phase, HcDemosPhase | IterationPhase)
     ):
         index = BLOCK_SLOT_BASE + slot
         stream = (ctx.study.seed % 100_000) * 10_000 + SHARED_BLOCK_STREAM
