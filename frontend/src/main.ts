@@ -9,12 +9,16 @@ import "./style.css";
 import { api, ApiError, type ParticipantState } from "./api/client.js";
 import type { AppContext } from "./context.js";
 import { h, type Disposable } from "./dom.js";
-import { consentPage, donePage, instructionsPage, stoppedPage } from "./pages/simple.js";
+import { consentPage, instructionsPage, stoppedPage } from "./pages/simple.js";
 import { questionnairePage } from "./pages/questionnaire.js";
 import { waitingPage } from "./pages/waiting.js";
 import { watchPage } from "./pages/watch.js";
 import { teleopPage } from "./pages/teleop.js";
 import { labelPage } from "./pages/label.js";
+import { quizPage } from "./pages/quiz.js";
+import { completionPage } from "./pages/completion.js";
+import { withdrawControl } from "./pages/withdraw.js";
+import { startInteractionLog } from "./net/interaction-log.js";
 
 const root = document.getElementById("app") as HTMLElement;
 const progress = document.getElementById("progress") as HTMLElement;
@@ -22,6 +26,8 @@ let current: Disposable | null = null;
 let currentKey = "";
 let renders = 0;
 let code = "";
+/** The participant's phase on screen (-1: none yet, or the protocol is over). */
+let phaseIndex = -1;
 
 const NOUNS: Partial<Record<ParticipantState["task"]["kind"], string>> = {
   teleop: "demonstration",
@@ -56,6 +62,9 @@ const ctx: AppContext = {
     // Pages publish their state as data attributes (tests read them); start each page clean.
     for (const k of Object.keys(root.dataset)) delete root.dataset[k];
     const t = state.task;
+    const over = t.kind === "done" || (t.kind === "stopped" && t.reason !== "paused");
+    phaseIndex = over ? -1 : state.phase_index;
+    withdraw.hidden = over;
     progress.textContent = t.kind === "done" ? `Participant ${state.code}` : `Participant ${state.code} · ${whereIn(state)}`;
     document.title = `${t.title || "Teach the robot"} — lfd-study`;
     switch (t.kind) {
@@ -81,11 +90,14 @@ const ctx: AppContext = {
       case "waiting":
         current = waitingPage(root, t, ctx);
         break;
+      case "quiz":
+        current = quizPage(root, t, ctx);
+        break;
       case "stopped":
-        current = stoppedPage(root, t, ctx);
+        current = t.reason === "paused" ? stoppedPage(root, t, ctx) : completionPage(root, t);
         break;
       case "done":
-        current = donePage(root, t);
+        current = completionPage(root, t);
         break;
     }
     root.dataset["page"] = t.kind;
@@ -151,6 +163,13 @@ window.addEventListener("pageshow", (e) => {
 window.addEventListener("focus", () => void resync(false));
 document.addEventListener("visibilitychange", () => {
   if (document.visibilityState === "visible") void resync(false);
+});
+
+const withdraw = withdrawControl(document.querySelector(".topbar") as HTMLElement, ctx);
+withdraw.hidden = true;
+startInteractionLog(() => {
+  const episode = Number(root.dataset["episode"]);
+  return { phase_index: phaseIndex, trajectory_id: Number.isInteger(episode) && episode > 0 ? episode : null };
 });
 
 void ctx.refresh();

@@ -21,4 +21,15 @@ export const api = {
     call<"putLabel">("PUT", `/api/participant/rollouts/${trajectoryId}/labels/${t}`, b),
   finishLabelling: (trajectoryId: number) =>
     call<"finishLabelling">("POST", `/api/participant/rollouts/${trajectoryId}/finish`),
+  quiz: (b: Body<"answerQuiz">) => call<"answerQuiz">("POST", "/api/participant/quiz", b),
+  deviceCheck: (b: Body<"reportDeviceCheck">) =>
+    call<"reportDeviceCheck">("POST", "/api/participant/device-check", b),
+  withdraw: (b: Body<"withdrawSelf">) => call<"withdrawSelf">("POST", "/api/participant/withdraw", b),
+  logInteractions: (b: Body<"logInteractions">) =>
+    call<"logInteractions">("POST", "/api/participant/interactions", b),
 };
+
+/** Where the consent copy (a printable page) is served. */
+export const CONSENT_COPY_URL = "/api/participant/consent-copy";
+/** The interaction log's text/plain twin of `logInteractions`, for `sendBeacon`. */
+export const INTERACTIONS_BEACON_URL = "/api/participant/interactions/beacon";

@@ -1,8 +1,10 @@
 /**
  * The device check before the first demo of a browser tab: press any button, move the
  * stick fully in each direction, remap axes and the dead zone if needed — or use the
- * keyboard. The choice is kept for the tab (a reload does not ask again).
+ * keyboard. The choice is kept for the tab (a reload does not ask again). Before it, the
+ * protocol's thresholds (window size, round trip, canvas) are checked: `environmentCheck`.
  */
+import { api, type Schemas } from "../api/client.js";
 import { h } from "../dom.js";
 import {
   DEFAULT_GAMEPAD_MAPPING,
@@ -182,4 +184,73 @@ export function deviceCheck(
   );
   useKeys.focus();
   return stop;
+}
+
+type DeviceThresholds = Schemas["DeviceCheckOut"];
+
+async function medianRoundTripMs(n = 5): Promise<number> {
+  const times: number[] = [];
+  for (let i = 0; i < n; i++) {
+    const start = performance.now();
+    await fetch("/api/participant/ping", { cache: "no-store", credentials: "same-origin" });
+    times.push(performance.now() - start);
+  }
+  times.sort((a, b) => a - b);
+  return times[Math.floor(times.length / 2)] ?? 0;
+}
+
+function canvasWorks(): boolean {
+  try {
+    const c = document.createElement("canvas");
+    const g = c.getContext("2d");
+    if (g === null) return false;
+    g.fillRect(0, 0, 1, 1);
+    return g.getImageData(0, 0, 1, 1).data[3] === 255;
+  } catch {
+    return false;
+  }
+}
+
+/**
+ * Before the controller: is the window large enough, the connection fast enough and can
+ * the browser draw (the protocol's thresholds; the server judges and stores each try)?
+ * `passed` runs once it is; otherwise the problems are listed with "Check again".
+ */
+export function environmentCheck(panel: HTMLElement, heading: HTMLElement, spec: DeviceThresholds, passed: () => void): () => void {
+  let stopped = false;
+  const status = h("p", { "aria-live": "polite", id: "env-status" }, "Checking your browser and connection…");
+  const problems = h("ul", { class: "checks", id: "env-problems" });
+  const again = h("button", { type: "button", class: "primary", text: "Check again", id: "env-again", hidden: true });
+  panel.replaceChildren(heading, h("h2", {}, "Check your browser"), status, problems, h("div", { class: "actions" }, again));
+  const run = async (): Promise<void> => {
+    again.hidden = true;
+    status.textContent = "Checking your browser and connection…";
+    try {
+      const rtt = await medianRoundTripMs();
+      const out = await api.deviceCheck({
+        width: window.innerWidth,
+        height: window.innerHeight,
+        rtt_ms: Math.round(rtt),
+        canvas_ok: !spec.require_canvas || canvasWorks(),
+        input_device: "unknown",
+      });
+      if (stopped) return;
+      if (out.passed) {
+        passed();
+        return;
+      }
+      status.textContent = "Your setup needs a change before the demonstrations:";
+      problems.replaceChildren(...out.problems.map((p) => h("li", {}, p)));
+    } catch {
+      if (stopped) return;
+      status.textContent = "The study server could not be reached. Check your connection.";
+    }
+    again.hidden = false;
+    again.focus();
+  };
+  again.addEventListener("click", () => void run());
+  void run();
+  return () => {
+    stopped = true;
+  };
 }

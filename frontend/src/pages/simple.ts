@@ -61,11 +61,6 @@ export function instructionsPage(root: HTMLElement, t: TaskOf<"instructions">, c
   return noop;
 }
 
-export function donePage(root: HTMLElement, t: TaskOf<"done">): Disposable {
-  root.append(h("section", { class: "card" }, h("h1", {}, t.title || "Thank you"), paragraphs(t.text)));
-  return noop;
-}
-
 export function stoppedPage(root: HTMLElement, t: TaskOf<"stopped">, ctx: AppContext): Disposable {
   root.append(h("section", { class: "card" }, h("h1", {}, "Paused"), paragraphs(t.text)));
   const timer = setInterval(() => void ctx.refresh(), 5000);

@@ -8,7 +8,7 @@ import { api, type TaskOf } from "../api/client.js";
 import type { AppContext } from "../context.js";
 import { h, type Disposable } from "../dom.js";
 import { KeyboardSource, type InputSource } from "../input/source.js";
-import { deviceCheck, loadPref, savedSource } from "./device-check.js";
+import { deviceCheck, environmentCheck, loadPref, savedSource } from "./device-check.js";
 import { runEpisode, TeleopCanvas } from "./teleop-episode.js";
 
 export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"review">, ctx: AppContext): Disposable {
@@ -51,8 +51,9 @@ export function teleopPage(root: HTMLElement, t: TaskOf<"teleop"> | TaskOf<"revi
   };
   // The check runs before the first demo of every browser tab (a reload keeps its choice).
   const saved = savedSource(pref, keyboard);
-  if (saved === null) check();
-  else episode(saved);
+  if (saved !== null) episode(saved);
+  else if (t.needs_device_check) stop = environmentCheck(panel, heading, t.device_check, check);
+  else check();
 
   return {
     dispose() {

@@ -19,12 +19,13 @@ from urllib.parse import quote
 
 from sqlalchemy.orm import Session
 
-from lfd_study.db.models import JobStatus, ParticipantStatus
+from lfd_study.db.models import ConsentRecord, JobStatus, ParticipantStatus
 from lfd_study.study import repository as repo
 from lfd_study.study.enrolment import set_participant_status
 from lfd_study.study.errors import Conflict, InvalidInput
-from lfd_study.study.kernel.audit import audit
+from lfd_study.study.kernel.audit import audit, sha256_hex
 from lfd_study.study.kernel.context import actor_of, context_of, get_participant
+from lfd_study.study.protocol import ConsentPhase
 from lfd_study.study.protocol_remote import template_fields
 from lfd_study.study.recruitment import external_values
 
@@ -129,3 +130,45 @@ def withdraw_self(
     )
     session.flush()
     return Withdrawal(counts, False)
+
+
+@dataclass(frozen=True)
+class ConsentCopy:
+    """The consent a participant agreed to, for them to keep (REDCap gives one too)."""
+
+    study_title: str
+    participant_code: str
+    version: str
+    text: str
+    given_at: str
+    text_sha256: str
+
+
+def consent_copies(session: Session, participant_id: int) -> list[ConsentCopy]:
+    """Each consent the participant gave, with the very text shown (checked by its hash)."""
+    participant = get_participant(session, participant_id)
+    ctx = context_of(session, participant)
+    records = (
+        session.query(ConsentRecord)
+        .filter_by(participant_id=participant_id)
+        .order_by(ConsentRecord.phase_index)
+        .all()
+    )
+    out = []
+    for record in records:
+        planned = ctx.phase(record.phase_index)
+        if planned is None or not isinstance(planned.phase, ConsentPhase):
+            continue
+        if sha256_hex(planned.phase.text) != record.text_sha256:
+            continue  # not the text they saw: never hand out a different one
+        out.append(
+            ConsentCopy(
+                study_title=ctx.protocol.title,
+                participant_code=participant.code,
+                version=record.consent_version,
+                text=planned.phase.text,
+                given_at=record.given_at.strftime("%Y-%m-%d %H:%M UTC"),
+                text_sha256=record.text_sha256,
+            )
+        )
+    return out

@@ -81,9 +81,10 @@ def _limiter(request: Request, settings: ApiSettings) -> VisitLimiter:
     return limiter
 
 
+#: Plain pages: the CSP allows no inline style, and a browser's defaults print well.
 _PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
 <meta name="viewport" content="width=device-width,initial-scale=1"><title>Study link</title>
-<main style="font:1.1rem/1.5 system-ui,sans-serif;max-width:36rem;margin:3rem auto;padding:0 1rem">
+<main>
 <h1>Study link</h1><p id="link-problem">{message}</p></main></html>"""
 
 
@@ -228,3 +229,30 @@ def log_interactions_beacon(
         where = ".".join(str(p) for p in first["loc"])
         raise InvalidInput(f"interaction log: {where}: {first['msg']}") from None
     return _store_batch(session, participant.id, batch)
+
+
+_COPY = """<!doctype html><html lang="en"><meta charset="utf-8">
+<meta name="viewport" content="width=device-width,initial-scale=1">
+<title>Your consent — {title}</title>
+<main>
+<h1>{title}</h1>{body}
+<p>Keep this page for your records; print it or save it as a PDF.</p></main></html>"""
+
+
+@router.get("/consent-copy", operation_id="getConsentCopy", response_class=HTMLResponse)
+def consent_copy(participant: CurrentParticipant, session: SessionDep) -> HTMLResponse:
+    """A printable page of the consent the participant agreed to (version, date, code)."""
+    copies = completion.consent_copies(session, participant.id)
+    if not copies:
+        raise NotFound("no consent has been given yet")
+    parts = []
+    for c in copies:
+        text = "".join(f"<p>{html.escape(p)}</p>" for p in c.text.split("\n\n") if p.strip())
+        parts.append(
+            f"<section><p><strong>Participant {html.escape(c.participant_code)}</strong> · "
+            f"consent version {html.escape(c.version)} · agreed {html.escape(c.given_at)}</p>"
+            f"{text}<p><small>SHA-256 of the text: "
+            f"{c.text_sha256}</small></p></section>"
+        )
+    page = _COPY.format(title=html.escape(copies[0].study_title), body="".join(parts))
+    return HTMLResponse(page, headers={"Cache-Control": "no-store"})
