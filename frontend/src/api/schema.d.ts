@@ -1445,6 +1445,8 @@ export interface components {
             client_time?: number | null;
             /** Extension */
             extension: number;
+            /** Frame Delay Ms */
+            frame_delay_ms?: number | null;
             /** Revision */
             revision: number;
             /** Rotation */

@@ -120,14 +120,14 @@ tables:
       participant_id: {description: "The participant (participants.id)."}
       phase_index: {description: "The phase's position in the participant's phase sequence."}
       phase_id: {description: "The protocol's id of the phase the trajectory was recorded in."}
-      kind: {description: "What the trajectory is: hc_demo (teleoperated demonstration), rc_rollout (robot rollout to label), practice, watching, evaluation or consistency trajectories."}
-      conditions: {description: "The learning conditions whose datasets the trajectory feeds (JSON list of 'hc'/'rc'; empty for practice, watching and consistency)."}
-      iteration: {description: "RC: index k of the policy θ_k that drove the rollout; empty for teleoperated trajectories."}
+      kind: {description: "What the trajectory is: hc_demo (teleoperated demonstration), rc_rollout (robot rollout to label), hg_rollout (the robot drove, the participant took over where it went wrong: steps.driver says who drove each step), practice, watching, evaluation or consistency trajectories."}
+      conditions: {description: "The learning conditions whose datasets the trajectory feeds (JSON list of 'hc'/'rc'/'hg'; empty for practice, watching and consistency)."}
+      iteration: {description: "RC and HG: index k of the policy θ_k that drove the rollout; empty for teleoperated trajectories."}
       slot: {description: "Which demonstration of the phase the trajectory fills (0-based)."}
       attempt: {description: "Retries of the slot before this one (0 = first try)."}
       initial_state: {type: json, description: "The initial scene state (SceneState JSON: step, robot, objects; cm and rad)."}
       initial_state_seed: {description: "Id of the initial state within the study's state set (the stream index it was drawn with)."}
-      policy_id: {description: "RC: the policy that drove the rollout (policies.id); empty for teleoperated trajectories."}
+      policy_id: {description: "RC and HG: the policy that drove the rollout (policies.id); empty for teleoperated trajectories."}
       source_trajectory_id: {description: "Relabelling trajectories: the trajectory whose frames are relabelled; empty otherwise."}
       session_id: {description: "The browser session that recorded it (participant_sessions.id); empty for synthetic participants."}
       status: {description: "Recording state: recording (open), complete (reached its end), incomplete (interrupted)."}
@@ -160,9 +160,15 @@ tables:
       control_rotation: {description: "Executed control, rotation, normalised.", unit: "× the protocol's rotation bound per step (1.5° by default)", allowed: "[-1, 1]"}
       control_extension: {description: "Executed control, extension, normalised.", unit: "× the protocol's extension bound per step (1 cm by default)", allowed: "[-1, 1]"}
       raw_input: {description: "The input device's raw reading for human steps (JSON: device, id, mapping, values); empty for robot steps."}
-      driver: {description: "Who chose the executed control.", allowed: "human, robot"}
+      driver: {description: "Who chose the executed control (in an hg_rollout the participant's take-overs are human steps, and their control is the participant's command, the label HG-DAgger trains on).", allowed: "human, robot"}
       client_time: {description: "The browser's clock when the command was sent; empty for robot steps.", unit: "ms (performance.now)"}
       server_time: {description: "When the server simulated the step.", unit: "UTC timestamp"}
+      client_frame_t: {description: "The frame the browser was showing when it sent the command (the t of that frame); empty for robot steps and rows stored before timing was recorded.", unit: "control steps"}
+      server_received_at: {description: "When the server received the command of a human step; empty for robot steps.", unit: "UTC timestamp"}
+      server_step_ms: {description: "Server time from receiving the command to sending the next frame (simulation and queueing for the store).", unit: "ms"}
+      server_sent_at: {description: "When the server sent the frame the step led to.", unit: "UTC timestamp"}
+      round_trip_ms: {description: "Round trip the browser measured for this step: command sent to its frame received (matched by the echoed sequence number); empty for robot steps.", unit: "ms (browser clock)"}
+      frame_displayed_ms: {description: "When the browser displayed the step's frame.", unit: "ms (performance.now, the browser's clock of client_time)"}
       recorded_at: {description: "When the step was committed to the store.", unit: "UTC timestamp"}
       payload_sha256: {description: "SHA-256 of the stored payload; answers resends idempotently.", allowed: "64 hex digits"}
 
@@ -178,6 +184,7 @@ tables:
       rotation: {description: "Label: the rotation the participant says should have been executed, normalised.", allowed: "[-1, 1]", unit: "× rotation bound"}
       extension: {description: "Label: the extension the participant says should have been executed, normalised.", allowed: "[-1, 1]", unit: "× extension bound"}
       client_time: {description: "The browser's clock when the label was given.", unit: "ms (performance.now)"}
+      frame_delay_ms: {description: "How long after its frame was shown the label was given (browser-measured); empty for labels stored before timing was recorded.", unit: "ms"}
       given_at: {description: "When the label was stored.", unit: "UTC timestamp"}
       payload_sha256: {description: "SHA-256 of the stored payload; answers resends idempotently.", allowed: "64 hex digits"}
 
@@ -235,7 +242,7 @@ tables:
       participant_code: {type: string, description: "Pseudonymous code of the participant the row belongs to.", derived: "participants.code via participant_id"}
       id: {description: "Policy id (primary key)."}
       participant_id: {description: "The participant whose data trained it (participants.id)."}
-      condition: {description: "Learning condition.", allowed: "hc, rc"}
+      condition: {description: "Learning condition.", allowed: "hc, rc, hg"}
       iteration: {description: "Index of the policy among its condition's training points (RC: θ_k)."}
       n_demos: {description: "Number of demonstrations (kept trajectories) in the training set.", unit: "trajectories"}
       dataset_sha256: {description: "SHA-256 of the training set (trajectory ids and their data); equal hashes = same data."}
@@ -302,7 +309,7 @@ tables:
     columns:
       participant_code: {type: string, description: "Pseudonymous participant code."}
       policy_id: {type: integer, description: "The policy evaluated (policies.id)."}
-      condition: {type: string, description: "Learning condition.", allowed: "hc, rc"}
+      condition: {type: string, description: "Learning condition.", allowed: "hc, rc, hg"}
       n_demos: {type: integer, description: "Demonstrations the policy was trained on.", unit: "trajectories"}
       successes: {type: integer, description: "Held-out states singulated.", unit: "states", derived: "sum of evaluations.success"}
       n_states: {type: integer, description: "Held-out states evaluated.", unit: "states", derived: "count of evaluations"}
@@ -343,7 +350,7 @@ tables:
       meta/episodes/file_index: {type: integer, description: "File within the chunk of this episodes file."}
       trajectory_id: {type: integer, description: "The stored trajectory (trajectories.id); `lfd-study replay --trajectory N` re-simulates it."}
       participant_code: {type: string, description: "Pseudonymous participant code."}
-      condition: {type: string, description: "The learning condition(s) the trajectory feeds (hc, rc, or hc+rc for shared demonstrations).", derived: "trajectories.conditions joined with +"}
+      condition: {type: string, description: "The learning condition(s) the trajectory feeds (hc, rc, hg, or hc+rc(+hg) for shared demonstrations).", derived: "trajectories.conditions joined with +"}
       kind: {type: string, description: "hc_demo or rc_rollout.", derived: "trajectories.kind"}
       phase_id: {type: string, description: "The protocol's phase id."}
       slot: {type: integer, description: "Demonstration slot within the phase (0-based)."}

@@ -298,6 +298,16 @@ class Step(Base):
     driver: Mapped[Driver] = mapped_column(_enum(Driver))
     client_time: Mapped[float | None] = mapped_column(Float)
     server_time: Mapped[dt.datetime | None]
+    # Latency, a covariate of the human's data (NULL for robot steps and older rows): the
+    # frame (its t) the browser showed when it sent the command, when the server received
+    # the command and sent the next frame, the server's time on the step, the round trip
+    # the browser measured for it and when the browser displayed the step's frame.
+    client_frame_t: Mapped[int | None] = mapped_column(Integer)
+    server_received_at: Mapped[dt.datetime | None]
+    server_step_ms: Mapped[float | None] = mapped_column(Float)
+    server_sent_at: Mapped[dt.datetime | None]
+    round_trip_ms: Mapped[float | None] = mapped_column(Float)
+    frame_displayed_ms: Mapped[float | None] = mapped_column(Float)
     recorded_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     payload_sha256: Mapped[str] = mapped_column(String(64))
 
@@ -316,6 +326,8 @@ class Label(Base):
     rotation: Mapped[float] = mapped_column(Float)
     extension: Mapped[float] = mapped_column(Float)
     client_time: Mapped[float | None] = mapped_column(Float)
+    #: How long after its frame was shown the label was given (browser-measured, ms).
+    frame_delay_ms: Mapped[float | None] = mapped_column(Float)
     given_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     payload_sha256: Mapped[str] = mapped_column(String(64))
 

@@ -214,6 +214,7 @@ def record_label(
     *,
     revision: int = 1,
     client_time: float | None = None,
+    frame_delay_ms: float | None = None,
 ) -> LabelAck:
     """Store revision `revision` of the label of step `t` (1 = first label, 2 = first edit…).
 
@@ -236,6 +237,13 @@ def record_label(
         or not math.isfinite(client_time)
     ):
         raise InvalidInput("client_time must be a finite number")
+    if frame_delay_ms is not None and (
+        isinstance(frame_delay_ms, bool)
+        or not isinstance(frame_delay_ms, int | float)
+        or not math.isfinite(frame_delay_ms)
+        or frame_delay_ms < 0
+    ):
+        raise InvalidInput("frame_delay_ms must be a finite non-negative number")
     digest = sha256_hex(canonical_json([control[0], control[1]]))
     versions = repo.label_versions(session, trajectory_id, t)
     if revision <= len(versions):
@@ -265,6 +273,7 @@ def record_label(
             rotation=control[0],
             extension=control[1],
             client_time=None if client_time is None else float(client_time),
+            frame_delay_ms=None if frame_delay_ms is None else float(frame_delay_ms),
             payload_sha256=digest,
         )
     )

@@ -301,6 +301,8 @@ class LabelIn(_In):
     extension: Unit
     revision: int = Field(ge=1, le=10_000)
     client_time: Finite | None = Field(default=None, ge=0, le=1e13)
+    #: How long after the frame was shown the label was given (ms, the browser's clock).
+    frame_delay_ms: Finite | None = Field(default=None, ge=0, le=1e9)
 
 
 class TeleopDecisionIn(_In):

@@ -389,6 +389,7 @@ def label(
         body.extension,
         revision=body.revision,
         client_time=body.client_time,
+        frame_delay_ms=body.frame_delay_ms,
     )
     return LabelAck(
         trajectory_id=ack.trajectory_id,

@@ -60,6 +60,37 @@ class StepIn:
     raw_input: Mapping[str, Any] | None = None
     client_time: float | None = None
     server_time: dt.datetime | None = None
+    timing: StepTiming | None = None
+
+
+@dataclass(frozen=True)
+class StepTiming:
+    """A human-driven step's latency (see `db.models.Step`); not part of its payload hash:
+    a resend of the same step with other timings is the same step."""
+
+    client_frame_t: int | None = None
+    server_received_at: dt.datetime | None = None
+    server_step_ms: float | None = None
+    server_sent_at: dt.datetime | None = None
+    round_trip_ms: float | None = None
+    frame_displayed_ms: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("server_step_ms", "round_trip_ms", "frame_displayed_ms"):
+            value = getattr(self, name)
+            if value is not None and (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+                or value < 0
+            ):
+                raise InvalidInput(f"{name} must be a finite non-negative number")
+        frame = self.client_frame_t
+        if frame is not None and (isinstance(frame, bool) or not isinstance(frame, int)):
+            raise InvalidInput("client_frame_t must be an integer")
+
+
+NO_TIMING = StepTiming()
 
 
 @dataclass(frozen=True)
@@ -113,6 +144,7 @@ class _CleanStep:
     raw_input: dict[str, Any] | None
     client_time: float | None
     server_time: dt.datetime | None
+    timing: StepTiming
     digest: str
 
 
@@ -144,6 +176,7 @@ def _clean_step(step: StepIn, horizon: int) -> _CleanStep:
         raw,
         None if client_time is None else float(client_time),
         step.server_time,
+        step.timing or NO_TIMING,
         digest,
     )
 
@@ -204,6 +237,12 @@ def record_steps(session: Session, trajectory_id: int, steps: Sequence[StepIn]) 
                     driver=c.driver,
                     client_time=c.client_time,
                     server_time=c.server_time or now,
+                    client_frame_t=c.timing.client_frame_t,
+                    server_received_at=c.timing.server_received_at,
+                    server_step_ms=c.timing.server_step_ms,
+                    server_sent_at=c.timing.server_sent_at,
+                    round_trip_ms=c.timing.round_trip_ms,
+                    frame_displayed_ms=c.timing.frame_displayed_ms,
                     recorded_at=now,
                     payload_sha256=c.digest,
                 )
