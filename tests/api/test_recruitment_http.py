@@ -4,15 +4,18 @@ panel ids leave, and only for a logged-in experimenter."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from fastapi.testclient import TestClient
+from sqlalchemy import select
 
 from api.test_admin_security import PASSWORD, fast_hasher, login  # noqa: F401
 from lfd_study.api.admin import auth
 from lfd_study.api.app import create_app
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
+from lfd_study.db.models import Participant
 from lfd_study.study import recruitment
 from lfd_study.study.enrolment import create_study
 from lfd_study.study.protocol import load_protocol
@@ -78,3 +81,45 @@ def test_link_enrols_resumes_caps_limits_and_names_nobody(sqlite_url: str, tmp_p
         assert panel["full"] is True
         assert [o["n"] for o in panel["by_order"]] == [1, 1]
         assert "pid-a" not in str(panel)
+        # The participant's own routes: consent and its printable copy, the device check,
+        # the beacon's text/plain log, self-withdrawal with the code typed.
+        assert a.get("/api/participant/consent-copy").status_code == 404
+        ok = a.post(
+            "/api/participant/consent", json={"phase_index": 0, "version": "r1", "agree": True}
+        )
+        assert ok.status_code == 200
+        copy = a.get("/api/participant/consent-copy")
+        assert copy.status_code == 200
+        assert "Remote consent text, version r1." in copy.text
+        assert "P001" in copy.text
+        check = a.post(
+            "/api/participant/device-check",
+            json={"width": 300, "height": 900, "rtt_ms": 20.0, "canvas_ok": True,
+                  "input_device": "keyboard"},
+        ).json()  # fmt: skip
+        assert check["passed"] is False
+        assert "300×900" in check["problems"][0]
+        event = {"seq": 0, "event": "hidden", "phase_index": 1, "t": 1.0}
+        beacon = json.dumps({"client_id": "page-0001", "events": [event]})
+        r = a.post(
+            "/api/participant/interactions/beacon",
+            content=beacon,
+            headers={"Content-Type": "text/plain;charset=UTF-8"},
+        )
+        assert r.json() == {"stored": 1}
+        with unit_of_work(factory) as s:
+            a_id = s.scalar(select(Participant.id).where(Participant.code == "P001"))
+        log = admin.get(f"/api/admin/participants/{a_id}/interactions")
+        assert log.status_code == 200
+        assert [e["event"] for e in log.json()["events"]] == ["hidden"]
+        wrong = a.post(
+            "/api/participant/withdraw", json={"delete_data": False, "confirm_code": "P002"}
+        )
+        assert wrong.status_code == 422
+        out = a.post(
+            "/api/participant/withdraw", json={"delete_data": False, "confirm_code": "P001"}
+        )
+        assert out.status_code == 200
+        stopped = out.json()["state"]["task"]
+        assert stopped["reason"] == "withdrawn"
+        assert stopped["completion"]["code"] == "WITHDRAW7"

@@ -26,6 +26,7 @@ from tests.conftest import _copy_sqlite
 
 from api.live import LiveServer, live_server
 from browser.axe import assert_accessible
+from lfd_study.api.admin import auth
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import OrderAssignment, Trajectory
 from lfd_study.db.remote_models import ExternalId, InteractionEvent
@@ -33,6 +34,7 @@ from lfd_study.study import interactions, recruitment
 from study.helpers import protocol_path
 
 pytestmark = pytest.mark.browser
+PASSWORD = "correct horse battery staple"
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +51,7 @@ def remote(
     ) as live:  # fmt: skip
         names, key = recruitment.PANEL_PRESETS["prolific"]
         with unit_of_work(live.factory) as s:
+            auth.create_account(s, "alice", PASSWORD)
             link = recruitment.configure_link(
                 s, live.study_id, is_open=True, cap=None, id_params=names, key_param=key,
                 actor="test",
@@ -200,8 +203,7 @@ def test_completion_shows_the_code_and_redirects_and_a_hidden_tab_is_logged(
         page.wait_for_timeout(100)
     _page_is(page, "done")
     expect(page.locator("#completion-code")).to_have_text("DONE123")
-    expect(page.locator("#consent-copy")).to_be_visible()
-    assert_accessible(page, "completion")
+    expect(page.locator("#consent-copy")).to_be_visible()  # (axe would race the redirect)
     page.wait_for_url("https://panel.example/complete?cc=DONE123&pid=done1", timeout=15_000)
     ctx.close()
     assert episode
@@ -228,3 +230,20 @@ def test_completion_shows_the_code_and_redirects_and_a_hidden_tab_is_logged(
         assert ("visible", episode, traj.phase_id) in logged
         assert episode in hidden
         assert s.scalar(select(InteractionEvent.id).where(InteractionEvent.participant_id == pid))
+    # The dashboard shows the log and flags the trajectory; the recruitment panel its link.
+    admin = _context(browser)
+    page = admin.new_page()
+    page.goto(f"{live.base_url}/admin")
+    page.fill("#login-username", "alice")
+    page.fill("#login-password", PASSWORD)
+    page.click("button[type=submit]")
+    expect(page.get_by_test_id("username")).to_have_text("alice")
+    page.goto(f"{live.base_url}/admin#/participant/{pid}")
+    expect(page.locator("#hidden-trajectories")).to_contain_text(str(episode))
+    expect(page.get_by_test_id("interactions")).to_contain_text("left the tab")
+    page.goto(f"{live.base_url}/admin#/study/{live.study_id}/recruitment")
+    expect(page.locator("#rec-state")).to_have_text("open")
+    expect(page.locator("#rec-link")).to_contain_text("/r/")
+    expect(page.get_by_test_id("rec-status")).to_contain_text("screened out")
+    assert_accessible(page, "recruitment panel")
+    admin.close()

@@ -56,6 +56,20 @@ export const adminApi = {
   replay: (trajectoryId: number) => call<"adminReplay">("GET", `${A}/trajectories/${trajectoryId}/replay`),
   evaluate: (policyId: number) => call<"adminEvaluatePolicy">("POST", `${A}/policies/${policyId}/evaluate`),
   analysis: (id: number) => call<"adminAnalysis">("GET", `${A}/studies/${id}/analysis`),
+  recruitment: (id: number) => call<"adminGetRecruitment">("GET", `${A}/studies/${id}/recruitment`),
+  setRecruitment: (id: number, body: Body<"adminSetRecruitment">) =>
+    call<"adminSetRecruitment">("PUT", `${A}/studies/${id}/recruitment`, body),
+  interactions: (pid: number) => call<"adminGetInteractions">("GET", `${A}/participants/${pid}/interactions`),
+  /** The payment CSV (panel ids): a POST with the CSRF header, answered as a file. */
+  paymentsCsv: async (id: number): Promise<Blob> => {
+    const res = await fetch(`${A}/studies/${id}/payments.csv`, {
+      method: "POST",
+      credentials: "same-origin",
+      headers: { "X-CSRF-Token": csrfToken },
+    });
+    if (!res.ok) throw new Error(`the payment CSV was refused (${res.status})`);
+    return res.blob();
+  },
 };
 
 export const exportUrls = {

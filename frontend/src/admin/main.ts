@@ -21,6 +21,7 @@ import {
 } from "./api.js";
 import { ago, fmtTime, phaseText, svgImage } from "./format.js";
 import { liveView, replayPlayer } from "./player.js";
+import { interactionSection, recruitmentPanel } from "./recruitment.js";
 
 const root = document.getElementById("admin") as HTMLElement;
 const userBox = document.getElementById("user") as HTMLElement;
@@ -157,7 +158,7 @@ async function studiesView(): Promise<HTMLElement> {
 
 // ------------------------------------------------------------------------------ study
 
-const TABS = ["progress", "enrol", "counterbalancing", "analysis", "exports", "audit"] as const;
+const TABS = ["progress", "enrol", "recruitment", "counterbalancing", "analysis", "exports", "audit"] as const;
 type Tab = (typeof TABS)[number];
 
 function connectionBadge(c: ParticipantProgress["connection"]): HTMLElement {
@@ -326,6 +327,7 @@ async function studyView(studyId: number, tab: Tab): Promise<HTMLElement> {
   let panel: HTMLElement;
   if (tab === "progress") panel = progressPanel(studyId, setCount);
   else if (tab === "enrol") panel = enrolPanel(studyId, setCount);
+  else if (tab === "recruitment") panel = await recruitmentPanel(studyId);
   else if (tab === "counterbalancing") panel = await counterbalancePanel(studyId);
   else if (tab === "analysis") panel = await analysisPanel(studyId);
   else if (tab === "exports") panel = exportsPanel(studyId);
@@ -455,6 +457,7 @@ async function participantView(pid: number): Promise<HTMLElement> {
     h("h2", {}, "Policies and evaluations (30 held-out states)"),
     policies,
     evalMsg,
+    await interactionSection(pid),
     h("h2", {}, "Jobs"),
     jobs,
     h("h2", {}, "Order history"),
