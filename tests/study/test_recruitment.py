@@ -12,7 +12,10 @@ import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from lfd_study.analysis.exclusions import participants_with_reasons
 from lfd_study.analysis.export import export_study
+from lfd_study.analysis.loader import load_analysis_input
+from lfd_study.analysis.report import write_report
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import OrderAssignment, Participant, ParticipantStatus
 from lfd_study.db.remote_models import ExternalId
@@ -21,6 +24,7 @@ from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study
 from lfd_study.study.errors import Conflict, InvalidInput, NotFound
 from lfd_study.study.protocol import load_protocol
+from lfd_study.study.questionnaires import answer_questionnaire
 from lfd_study.study.tasks import StoppedTask, get_current_task
 from study.helpers import protocol_path
 
@@ -194,3 +198,35 @@ def test_interaction_log_is_idempotent_and_refuses_foreign_trajectories(
     assert "interaction_events.csv" in names
     for f in files:
         assert b"logger" not in f.read_bytes(), f.name
+
+
+def test_the_analysis_excludes_by_the_protocols_rules_and_says_why(
+    factory: sessionmaker[Session], tmp_path: Path
+) -> None:
+    study_id, token = _study(factory)
+    # Rows 0, 1, 0 of the balanced design: both answerers meet the questionnaire first.
+    careless, _, careful = (
+        _through_consent(factory, token, p) for p in ("careless", "drives_first", "careful")
+    )
+    with unit_of_work(factory) as s:
+        for pid, value in ((careless, 5), (careful, 2)):
+            checks.answer_quiz(s, pid, 1, 0, {"goal": 1})
+            phase = s.get_one(Participant, pid).phase_index
+            answer_questionnaire(s, pid, phase, {"care": value})
+    leaver = _through_consent(factory, token, "leaver")
+    with unit_of_work(factory) as s:
+        completion.withdraw_self(s, leaver, delete_data=False, reason="")
+        included, excluded = participants_with_reasons(s, study_id)
+        codes = {p.id: p.code for p in s.scalars(select(Participant))}
+    assert careful in included
+    assert careless not in included
+    assert excluded == {
+        codes[careless]: "1 attention check failed (rule: at most 0)",
+        codes[leaver]: "withdrawn",
+    }
+    with unit_of_work(factory) as s:
+        data = load_analysis_input(s, study_id)
+    write_report(data, tmp_path / "report")
+    page = (tmp_path / "report" / "index.html").read_text()
+    assert f"{codes[careless]} (1 attention check failed (rule: at most 0))" in page
+    assert f"{codes[leaver]} (withdrawn)" in page

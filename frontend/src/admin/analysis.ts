@@ -55,12 +55,14 @@ export async function analysisPanel(studyId: number): Promise<HTMLElement> {
   const parts: Child[] = [];
   const participants = arr(r["participants"]).map(String);
   const excluded = arr(r["excluded"]).map(String);
+  const why = obj(r["exclusion_reasons"]);
+  const excludedText = excluded.map((c) => `${c} (${typeof why[c] === "string" ? why[c] : "withdrawn"})`).join("; ");
   parts.push(
     h(
       "p",
       { "data-testid": "analysis-participants" },
-      `${participants.length} participant${participants.length === 1 ? "" : "s"} included (everyone enrolled and not withdrawn, with or without data yet)`,
-      excluded.length ? `; ${excluded.length} withdrawn, excluded: ${excluded.join(", ")}` : "",
+      `${participants.length} participant${participants.length === 1 ? "" : "s"} included (everyone enrolled and not excluded, with or without data yet)`,
+      excluded.length ? `; ${excluded.length} excluded: ${excludedText}` : "",
       ". Each cell's n counts the participants measured in that cell, and the paired tests those measured in both conditions. Mean ± standard error over participants; HC vs RC compared within participants (paired t, Wilcoxon signed-rank; Holm across demonstration counts).",
     ),
   );

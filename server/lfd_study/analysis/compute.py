@@ -118,6 +118,8 @@ class AnalysisResult:
     consistency: ConsistencyResult
     overlay: OverlayChoice
     questionnaire: tuple[QuestionnaireItem, ...]
+    #: Why each excluded participant is left out (withdrawn, screened out, a protocol rule).
+    exclusion_reasons: dict[str, str] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (NaN and ±inf become None), what the Analysis tab renders."""
@@ -342,4 +344,5 @@ def compute_analysis(data: AnalysisInput) -> AnalysisResult:
         consistency=consistency(data),
         overlay=choose_overlay_state(data.gripper_paths),
         questionnaire=questionnaire_items(data),
+        exclusion_reasons=dict(data.exclusion_reasons),
     )

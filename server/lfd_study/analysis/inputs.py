@@ -244,6 +244,8 @@ class AnalysisInput:
     gripper_paths: tuple[GripperPath, ...] = ()
     questionnaire: tuple[QuestionnaireAnswer, ...] = ()
     excluded: tuple[str, ...] = ()
+    #: Why each excluded participant is left out (`analysis.exclusions`).
+    exclusion_reasons: Mapping[str, str] = field(default_factory=dict)
     consistency_participants: tuple[str, ...] = ()
     control_scale: ControlScale = ControlScale()
     #: Supervisor / best constant / random success on the same held-out states

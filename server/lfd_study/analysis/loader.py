@@ -27,6 +27,7 @@ from sqlalchemy import Integer, func, select
 from sqlalchemy.orm import Session
 
 from lfd_study.analysis.compute import choose_overlay_key
+from lfd_study.analysis.exclusions import participants_with_reasons
 from lfd_study.analysis.inputs import (
     AnalysisInput,
     Condition,
@@ -100,14 +101,9 @@ def _protocol_facts(
 
 
 def participants_of(session: Session, study_id: int) -> tuple[dict[int, str], tuple[str, ...]]:
-    rows = session.execute(
-        select(m.Participant.id, m.Participant.code, m.Participant.status)
-        .where(m.Participant.study_id == study_id)
-        .order_by(m.Participant.enrol_seq)
-    ).all()
-    included = {pid: code for pid, code, status in rows if status != m.ParticipantStatus.WITHDRAWN}
-    excluded = tuple(code for _, code, status in rows if status == m.ParticipantStatus.WITHDRAWN)
-    return included, excluded
+    """(included id → code, excluded codes): `exclusions` decides who and why."""
+    included, excluded = participants_with_reasons(session, study_id)
+    return included, tuple(excluded)
 
 
 def _success(
@@ -395,7 +391,8 @@ def load_analysis_input(
     if study is None:
         raise StudyNotFoundError(f"no study with id {study_id}")
     scale, blocks, items, evaluation_set = _protocol_facts(study.protocol_snapshot)
-    codes, excluded = participants_of(session, study_id)
+    codes, reasons = participants_with_reasons(session, study_id)
+    excluded = tuple(reasons)
     consistency = _consistency(session, codes)
     consistency_codes: tuple[str, ...] = ()
     if consistency_study_id is not None and consistency_study_id != study_id:
@@ -415,6 +412,7 @@ def load_analysis_input(
         gripper_paths=tuple(_gripper_paths(session, codes)),
         questionnaire=tuple(_questionnaire(session, codes, blocks, items)),
         excluded=excluded,
+        exclusion_reasons=reasons,
         consistency_participants=tuple(c for c in consistency_codes if c not in participants),
         control_scale=scale,
         baselines=_baselines(study),

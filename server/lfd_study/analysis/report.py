@@ -296,10 +296,15 @@ def render_html(
     parts: list[str] = []
     title = f"Study {result.study}: HC vs RC sampling"
     parts.append(f"<h1>{html.escape(title)}</h1>")
-    excluded = ", ".join(result.excluded) if result.excluded else "none"
+    why = result.exclusion_reasons
+    excluded = (
+        "; ".join(f"{code} ({why.get(code, 'withdrawn')})" for code in result.excluded)
+        if result.excluded
+        else "none"
+    )
     parts.append(
         f"<p>{len(result.participants)} participants analysed "
-        f"({html.escape(', '.join(result.participants))}); excluded (withdrawn): "
+        f"({html.escape(', '.join(result.participants))}); excluded: "
         f"{html.escape(excluded)}. Tables: "
         '<a href="success_vs_demos.csv">success</a>, '
         '<a href="surrogate_loss.csv">surrogate loss</a>, '
