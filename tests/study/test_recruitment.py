@@ -26,7 +26,7 @@ from lfd_study.study.errors import Conflict, InvalidInput, NotFound
 from lfd_study.study.protocol import load_protocol
 from lfd_study.study.questionnaires import answer_questionnaire
 from lfd_study.study.tasks import StoppedTask, get_current_task
-from study.helpers import protocol_path
+from study.helpers import make_study, protocol_path, simulation, synthetic
 
 PROLIFIC = recruitment.PANEL_PRESETS["prolific"]
 
@@ -230,3 +230,15 @@ def test_the_analysis_excludes_by_the_protocols_rules_and_says_why(
     page = (tmp_path / "report" / "index.html").read_text()
     assert f"{codes[careless]} (1 attention check failed (rule: at most 0))" in page
     assert f"{codes[leaver]} (withdrawn)" in page
+
+
+def test_synthetic_participants_pass_the_quiz_and_finish(factory: sessionmaker[Session]) -> None:
+    _, enrolments = make_study(factory, n=1, protocol_file="remote.yaml")
+    participant = synthetic(enrolments[0])
+    sim = simulation(factory, "remote.yaml")
+    for _ in range(20):
+        if participant.done:
+            break
+        assert sim.step(participant)
+    assert participant.done
+    assert participant.phase_id == "done"

@@ -105,6 +105,16 @@ def answer_quiz(
     return _outcome(row, quiz, attempt, participant.status, duplicate=False)
 
 
+def answer_key(session: Session, participant_id: int, phase_index: int) -> dict[str, int]:
+    """The right answers of a quiz phase: what a synthetic participant who read the
+    instructions gives (`study.simulate`); never sent to a browser."""
+    participant = get_participant(session, participant_id)
+    planned = context_of(session, participant).phase(phase_index)
+    if planned is None or not isinstance(planned.phase, QuizPhase):
+        raise WrongPhase(f"phase {phase_index} is not a quiz")
+    return {q.id: q.correct for q in planned.phase.questions}
+
+
 def _outcome(
     row: CheckResult, quiz: QuizPhase, attempt: int, status: ParticipantStatus, *, duplicate: bool
 ) -> QuizOutcome:

@@ -34,6 +34,7 @@ from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.models import Evaluation, Job, JobStatus, Participant, Policy
 from lfd_study.sim.rollout import label_episode, rollout
 from lfd_study.sim.state import SceneState
+from lfd_study.study.checks import answer_key, answer_quiz
 from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.errors import Conflict
@@ -59,6 +60,7 @@ from lfd_study.study.tasks import (
     InterventionTask,
     LabelTask,
     QuestionnaireTask,
+    QuizTask,
     ReviewTask,
     StoppedTask,
     TeleopTask,
@@ -130,9 +132,9 @@ class Simulation:
         with unit_of_work(self.factory) as s:
             task = get_current_task(s, p.participant_id)
         match task:
-            case DoneTask() | StoppedTask(reason="withdrawn"):
+            case DoneTask() | StoppedTask(reason="withdrawn" | "screened_out"):
                 p.done = True
-                p.phase_id = "done" if isinstance(task, DoneTask) else "withdrawn"
+                p.phase_id = "done" if isinstance(task, DoneTask) else task.reason
                 return True
             case WaitingTask() | StoppedTask():
                 p.phase_index, p.phase_id = task.phase_index, f"{task.phase_id} ({task.kind})"
@@ -163,6 +165,10 @@ class Simulation:
                 self._label(p, task)
             case QuestionnaireTask():
                 self._questionnaire(p, task)
+            case QuizTask():
+                with unit_of_work(self.factory) as s:
+                    key = answer_key(s, p.participant_id, index)
+                    answer_quiz(s, p.participant_id, index, task.attempt, key)
         return True
 
     def _robot_rollout(self, p: SyntheticParticipant, index: int) -> TrajectoryInfo:
