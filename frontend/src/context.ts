@@ -10,4 +10,8 @@ export interface AppContext {
   error(err: unknown): void;
   /** The participant's code (drafts kept in this browser are keyed by it). */
   participant(): string;
+  /** Whether the experimenter has paused the study (pushed by the server): take no input. */
+  paused(): boolean;
+  /** Resolves once the study is not paused (at once when it is not). */
+  whenActive(): Promise<void>;
 }

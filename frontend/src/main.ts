@@ -19,6 +19,7 @@ import { quizPage } from "./pages/quiz.js";
 import { completionPage } from "./pages/completion.js";
 import { withdrawControl } from "./pages/withdraw.js";
 import { startInteractionLog } from "./net/interaction-log.js";
+import { StatusEvents } from "./net/status-events.js";
 
 const root = document.getElementById("app") as HTMLElement;
 const progress = document.getElementById("progress") as HTMLElement;
@@ -113,6 +114,8 @@ const ctx: AppContext = {
     }
   },
   participant: () => code,
+  paused: () => events.status === "paused",
+  whenActive: () => events.whenActive(),
   error(err) {
     const message =
       err instanceof ApiError
@@ -172,4 +175,29 @@ startInteractionLog(() => {
   return { phase_index: phaseIndex, trajectory_id: Number.isInteger(episode) && episode > 0 ? episode : null };
 });
 
-void ctx.refresh();
+/**
+ * The experimenter's pause covers whatever page is open (its state kept: a label being
+ * saved is sent once the study goes on) and takes no input until they resume; a withdrawal
+ * shows where the participant is now. The teleop page also hears both over its socket.
+ */
+const events = new StatusEvents((s) => {
+  document.getElementById("paused-overlay")?.remove();
+  root.inert = false;
+  if (s.status === "paused") {
+    document.body.dataset["paused"] = "1";
+    if (root.dataset["page"] === "stopped") return; // the page itself says so
+    const box = h(
+      "div",
+      { id: "paused-overlay", class: "overlay", role: "alertdialog", "aria-modal": "true", "aria-labelledby": "paused-title" },
+      h("div", { class: "card" }, h("h1", { id: "paused-title" }, "Paused"), h("p", {}, s.message)),
+    );
+    document.body.append(box);
+    root.inert = true;
+  } else {
+    delete document.body.dataset["paused"];
+    if (s.status === "withdrawn") void ctx.refresh();
+    else void resync(true);
+  }
+});
+
+void ctx.refresh().then(() => events.start());

@@ -54,7 +54,7 @@ test("never encodes what the server would refuse", () => {
 test("parses every valid server fixture and refuses the invalid ones", () => {
   // The Python half encodes each of its server message models to exactly these texts.
   const fx = readJson("server_messages.json") as { valid: Array<{ op: string }>; invalid: string[] };
-  const ops: Array<ServerMessage["op"]> = ["ack", "end", "episode", "error", "pong"];
+  const ops: Array<ServerMessage["op"]> = ["ack", "end", "episode", "error", "pong", "status"];
   assert.deepEqual(fx.valid.map((m) => m.op).sort(), ops, "one fixture for every server message");
   for (const m of fx.valid) assert.deepEqual(parseServerMessage(JSON.stringify(m)), m);
   for (const text of fx.invalid) assert.throws(() => parseServerMessage(text), ProtocolParseError, text);

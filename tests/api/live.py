@@ -17,7 +17,7 @@ import uvicorn
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.app import create_app
-from lfd_study.api.serving import uvicorn_config
+from lfd_study.api.serving import study_server
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.study.enrolment import create_study, enrol
@@ -62,10 +62,9 @@ def start_uvicorn(app: Any, port: int, **options: Any) -> tuple[uvicorn.Server, 
     The configuration is the product's (`api.serving`), built from the app's own settings,
     so the tests meet the same forwarded-header and WebSocket limits as `lfd-study serve`.
     """
-    config = uvicorn_config(
+    server = study_server(
         app, app.state.settings, "127.0.0.1", port, log_level="warning", lifespan="on", **options
     )
-    server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 20

@@ -20,6 +20,7 @@ from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.errors import NotFound
 from lfd_study.study.protocol import parse_protocol
+from lfd_study.study.sessions import claim_live_session
 from lfd_study.study.teleop import start_trajectory
 
 PROTOCOL = """
@@ -33,8 +34,9 @@ phases:
 """
 
 
-def _recording(factory: sessionmaker[Session], n: int) -> list[tuple[int, int, SceneState]]:
-    """`n` participants, each with a trajectory recording: (participant, trajectory, state)."""
+def _recording(factory: sessionmaker[Session], n: int) -> list[tuple[int, int, int, SceneState]]:
+    """`n` participants, each with a live socket session and a trajectory recording:
+    (participant, session, trajectory, state)."""
     protocol = parse_protocol(PROTOCOL, "group-commit.yaml")
     with unit_of_work(factory) as s:
         study = create_study(s, protocol, PROTOCOL)
@@ -45,7 +47,8 @@ def _recording(factory: sessionmaker[Session], n: int) -> list[tuple[int, int, S
         with unit_of_work(factory) as s:
             give_consent(s, pid, 0, "g1")
             info = start_trajectory(s, pid, 1)
-        out.append((pid, info.trajectory_id, SceneState.from_json(info.initial_state)))
+            sid = claim_live_session(s, pid).session_id
+        out.append((pid, sid, info.trajectory_id, SceneState.from_json(info.initial_state)))
     return out
 
 
@@ -60,7 +63,7 @@ def _steps(state: SceneState, first: int, n: int) -> list[StepRecord]:
 def test_one_transaction_per_tick_and_a_refused_batch_fails_alone(
     factory: sessionmaker[Session],
 ) -> None:
-    (p0, t0, s0), (p1, t1, s1), (p2, _, _) = _recording(factory, 3)
+    (p0, q0, t0, s0), (p1, q1, t1, s1), (p2, q2, _, _) = _recording(factory, 3)
     lanes = DatabaseLanes(single_writer=factory.kw["bind"].dialect.name == "sqlite")
     commits: list[tuple[int, int]] = []
 
@@ -70,14 +73,16 @@ def test_one_transaction_per_tick_and_a_refused_batch_fails_alone(
         )
         committer.start()
         outcomes = await asyncio.gather(
-            committer.record(p0, t0, _steps(s0, 0, 4)),
-            committer.record(p1, t1, _steps(s1, 0, 6)),
-            committer.record(p2, t0, _steps(s0, 4, 1)),  # another participant's trajectory
+            committer.record(p0, q0, t0, _steps(s0, 0, 4)),
+            committer.record(p1, q1, t1, _steps(s1, 0, 6)),
+            committer.record(p2, q2, t0, _steps(s0, 4, 1)),  # another participant's trajectory
             return_exceptions=True,
         )
         # An urgent batch (an episode's end) does not wait for the next tick (here 60 s).
         committer.interval_s = 60.0
-        urgent = await asyncio.wait_for(committer.record(p0, t0, _steps(s0, 4, 2), urgent=True), 30)
+        urgent = await asyncio.wait_for(
+            committer.record(p0, q0, t0, _steps(s0, 4, 2), urgent=True), 30
+        )
         await committer.stop()
         return list(outcomes), urgent
 

@@ -11,6 +11,7 @@ import pytest
 from pydantic import ValidationError
 
 from lfd_study.api.scene import scene_spec
+from lfd_study.api.ws.connection import PAUSED_MESSAGE
 from lfd_study.api.ws.protocol import (
     AckMessage,
     CloseCode,
@@ -21,6 +22,7 @@ from lfd_study.api.ws.protocol import (
     PongMessage,
     ProtocolError,
     ServerMessage,
+    StatusMessage,
     decode_frame,
     encode_frame,
     encode_server_message,
@@ -119,6 +121,7 @@ def _server_messages() -> dict[str, ServerMessage]:
         "ack": AckMessage(trajectory_id=3, t=12),
         "end": EndMessage(trajectory_id=3, t=40, success=True, can_redo=False),
         "pong": PongMessage(id=9),
+        "status": StatusMessage(status="paused", message=PAUSED_MESSAGE),
         "error": ProtocolError(
             CloseCode.OUT_OF_ORDER, "out_of_order", "expected step 5, got 6"
         ).to_message(),

@@ -76,7 +76,7 @@ def test_a_resumed_demonstration_stores_the_same_steps(server: LiveServer) -> No
         for _ in range(5):
             command(ws, ep, (0.4, 1.0))
         first = ep.trajectory_id
-    _wait_stored(server, first, 5)  # a reconnect racing the last flush is issue 13's item 3
+    # At once: the new socket takes over only after the old one's last batch is stored.
     with open_socket(server.ws_url, server.tokens[0]) as ws:
         ep = start(ws)
         assert ep.trajectory_id == first
@@ -112,6 +112,7 @@ def test_the_store_refuses_another_participants_trajectory(server: LiveServer) -
     assert owner != intruder
     before = _stored(server, ep.trajectory_id)[1]
     store = StudyTeleopStore(server.factory, committer=None)  # type: ignore[arg-type]  # finish only
+    session_id = store.claim(intruder)  # the intruder's own live session: the fence passes
     record = StepRecord(
         t=len(before),
         state=SceneState.from_json(before[-1].state),
@@ -120,11 +121,13 @@ def test_the_store_refuses_another_participants_trajectory(server: LiveServer) -
         server_time=dt.datetime.now(dt.UTC),
     )
     # The group commit's transaction, as the socket's batches take it.
-    outcomes, stored = commit_group(server.factory, [(intruder, ep.trajectory_id, [record])])
+    outcomes, stored = commit_group(
+        server.factory, [(intruder, session_id, ep.trajectory_id, [record])]
+    )
     assert isinstance(outcomes[0], NotFound)
     assert stored == 0
     with pytest.raises(NotFound):
-        store.finish(intruder, ep.trajectory_id, success=True)
+        store.finish(intruder, session_id, ep.trajectory_id, success=True)
     after = _stored(server, ep.trajectory_id)[1]
     assert [(s.t, s.state) for s in after] == [(s.t, s.state) for s in before]
     assert _step_count(server, ep.trajectory_id) == len(before)

@@ -22,7 +22,7 @@ from api.live import REPO_ROOT, LiveServer
 from browser.axe import assert_accessible
 from browser.waiting import csp_violations, wait_for_js
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Label, Step, Trajectory, TrajectoryKind
+from lfd_study.db.models import Label, Step, TeleopPause, Trajectory, TrajectoryKind
 
 pytestmark = pytest.mark.browser
 
@@ -253,8 +253,24 @@ def test_participant_completes_pilot_in_chromium(
     # commands were still in flight while the page unloaded.
     assert list(stored) == list(range(resumed))
     assert before <= resumed <= before + 2, (before, resumed)
-    set_pad(page, axes=[0.4, -1.0, 0, 0])
+    # The resumed demonstration waits for Continue or a gamepad button: the stick held
+    # meanwhile drives nothing, and the stand-still is stored once it goes on.
+    expect(page.locator("#continue")).to_be_visible()
+    set_pad(page, axes=[0.4, -1.0, 0, 0], button=False)
+    page.wait_for_timeout(600)  # six control periods: a page that did not wait sends 6 steps
+    with unit_of_work(browser_server.factory) as db:
+        n = db.scalar(select(func.count()).where(Step.trajectory_id == trajectory_id))
+    assert n == resumed, "steps were sent before Continue"
+    set_pad(page, button=True)
+    expect(page.locator("#continue")).to_be_hidden()
+    set_pad(page, button=False)
     finish_episode(page)
+    with unit_of_work(browser_server.factory) as db:
+        pauses = db.scalars(
+            select(TeleopPause).where(TeleopPause.trajectory_id == trajectory_id)
+        ).all()
+        assert [p.t for p in pauses] == [resumed]
+        assert pauses[0].seconds >= 0.6
 
     # Remaining demos and rollouts in the counterbalanced order, with the keyboard.
     deadline = time.monotonic() + 150
@@ -337,6 +353,10 @@ def test_server_restart_mid_demo_reconnects_without_replaying(
     wait_for_js(
         page, f"document.querySelector('#app').dataset.episode !== '{first}'", timeout=30_000
     )
+    # A demonstration the page restarted by itself waits for Continue (nothing is sent).
+    expect(page.locator("#continue")).to_be_visible(timeout=10_000)
+    wait_for_js(page, "document.querySelector('#app').dataset.step === '0'")
+    page.locator("#continue").click()
     wait_for_js(page, "Number(document.querySelector('#app').dataset.step || 0) >= 3")
     page.keyboard.up("ArrowUp")
     assert errors == []

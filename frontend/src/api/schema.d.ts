@@ -597,6 +597,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/participant/events": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Participant Events
+         * @description The participant's status as server-sent events (`StatusMessage` JSON per event).
+         */
+        get: operations["participantEvents"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/participant/interactions": {
         parameters: {
             query?: never;
@@ -2084,6 +2104,30 @@ export interface components {
         StatusIn: {
             /** Reason */
             reason: string;
+            /**
+             * Status
+             * @enum {string}
+             */
+            status: "active" | "paused" | "withdrawn";
+        };
+        /**
+         * StatusMessage
+         * @description The experimenter paused or resumed the participant, pushed as it happens.
+         *
+         *     While ``paused`` the server executes no command (the page stops sending them); after
+         *     ``active`` the page starts the episode again, which resumes at the last stored step.
+         *     The same message is the data of the participant's server-sent events
+         *     (``/api/participant/events``), so pages without a socket hear it too.
+         */
+        StatusMessage: {
+            /** Message */
+            message: string;
+            /**
+             * Op
+             * @default status
+             * @constant
+             */
+            op: "status";
             /**
              * Status
              * @enum {string}
@@ -4728,6 +4772,35 @@ export interface operations {
             };
             /** @description Too Many Requests */
             429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    participantEvents: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description StatusMessage events */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/event-stream": unknown;
+                };
+            };
+            /** @description Unauthorized */
+            401: {
                 headers: {
                     [name: string]: unknown;
                 };

@@ -5,7 +5,7 @@
  * label. Labels are saved as they are given (one PUT per frame, in order, acknowledged
  * after commit); labelling a labelled frame again makes a new revision.
  */
-import { api, type Schemas, type TaskOf } from "../api/client.js";
+import { api, ApiError, type Schemas, type TaskOf } from "../api/client.js";
 import type { AppContext } from "../context.js";
 import { h, type Disposable } from "../dom.js";
 import { CanvasStack, canvasSize } from "../render/canvas-stack.js";
@@ -156,6 +156,7 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
   };
 
   const save = (i: number, u: Control): void => {
+    if (ctx.paused()) return; // no input while the experimenter holds the study
     const prev = labels.get(i);
     if (prev !== undefined && prev.u[0] === u[0] && prev.u[1] === u[1]) return;
     const revision = (prev?.revision ?? 0) + 1;
@@ -174,6 +175,13 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
           update();
           return;
         } catch (err) {
+          if (err instanceof ApiError && err.status === 409 && (await pausedNow(ctx))) {
+            // Refused because the experimenter paused meanwhile: nothing is lost, it is
+            // sent again once they resume (the pause does not count as a failed try).
+            await ctx.whenActive();
+            attempt -= 1;
+            continue;
+          }
           if (attempt >= 4) {
             failed = true;
             ctx.error(err);
@@ -202,7 +210,7 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     if (on) {
       if (fromStart && index >= steps - 1) index = 0;
       timer = setInterval(() => {
-        if (index >= steps - 1) setPlaying(false);
+        if (index >= steps - 1 || ctx.paused()) setPlaying(false);
         else go(index + 1);
       }, 1000 / (r.rate_hz * r.playback_speed));
     }
@@ -236,6 +244,7 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     if (playing) setPlaying(true, false); // the replay goes on from the chosen frame
   });
   const keys = (e: KeyboardEvent): void => {
+    if (ctx.paused()) return; // the page behind the pause takes no keys either
     if (e.target instanceof HTMLInputElement || e.target instanceof HTMLButtonElement) {
       if (e.key === " ") return;
     }
@@ -293,4 +302,16 @@ function framePosition(trajectoryId: number): { load(): number; save(i: number):
     save: (i) => store?.setItem(key, String(i)),
     clear: () => store?.removeItem(key),
   };
+}
+
+/** Whether the server says the participant is paused now (a 409 may be the pause, pushed a
+ * moment later than the refusal). */
+async function pausedNow(ctx: AppContext): Promise<boolean> {
+  if (ctx.paused()) return true;
+  try {
+    const s = await api.state();
+    return s.task.kind === "stopped"; // paused (a withdrawal replaces this page anyway)
+  } catch {
+    return false;
+  }
 }

@@ -109,14 +109,23 @@ export interface EpisodeSetup {
 /** Connect and run the task's episode (resuming where the server says); returns its stop. */
 export function runEpisode(e: EpisodeSetup): () => void {
   const t = e.task;
+  // Only a demonstration under way is held; one not begun yet waits for Begin as usual.
+  const resuming = t.resume_t !== null && t.resume_t > 0;
   const info = h("dl", { class: "hud" });
   const conn = h("p", { class: "muted", "aria-live": "polite", id: "conn" }, "Connecting…");
-  const begin = h("button", {
-    type: "button",
-    class: "primary",
-    id: "begin",
-    text: t.resume_t !== null ? `Resume at step ${t.resume_t}` : "Begin demonstration",
-  });
+  const begin = h("button", { type: "button", class: "primary", id: "begin", text: "Begin demonstration" });
+  // A resumed demonstration waits here, its last position on screen, until the
+  // participant is back at the controls (the clock does not run meanwhile).
+  const cont = h("button", { type: "button", class: "primary", id: "continue", text: "Continue the demonstration" });
+  const holdHint = h(
+    "p",
+    { class: "muted", id: "hold-hint", role: "status" },
+    e.source.device === "gamepad"
+      ? "The demonstration is paused where you left it. Press Continue or any button on your gamepad when you are ready."
+      : "The demonstration is paused where you left it. Press Continue when you are ready.",
+  );
+  const holdBox = h("div", { class: "actions", id: "hold" }, cont);
+  const notice = h("div", { id: "notice", role: "alert" });
   const deviceLine = h(
     "p",
     { class: "muted" },
@@ -131,8 +140,8 @@ export function runEpisode(e: EpisodeSetup): () => void {
   );
   const change = h("button", { type: "button", class: "link", text: "Change controller" });
   change.addEventListener("click", e.changeController);
-  e.panel.replaceChildren(e.heading, deviceLine, change, legend, info, conn, h("div", { class: "actions" }, begin));
-  begin.focus();
+  const actions = h("div", { class: "actions" }, begin);
+  e.panel.replaceChildren(e.heading, deviceLine, change, legend, info, conn, notice, actions);
   let step = t.resume_t ?? 0;
   let acked = -1;
   let rtt: number | null = null;
@@ -152,13 +161,26 @@ export function runEpisode(e: EpisodeSetup): () => void {
   hud();
 
   const data = e.root.dataset;
+  let disposed = false;
+  /** Show a resumable state's words and its one button (replacing Begin/Continue). */
+  const showNotice = (kind: string, words: string, button: HTMLButtonElement | null): void => {
+    data["notice"] = kind;
+    notice.replaceChildren(h("p", { id: kind }, words), ...(button === null ? [] : [h("div", { class: "actions" }, button)]));
+    actions.replaceChildren();
+    button?.focus();
+  };
+  const clearNotice = (): void => {
+    delete data["notice"];
+    notice.replaceChildren();
+  };
   const client = new TeleopClient(browserSocketFactory(SUBPROTOCOL), e.source, {
     episode: (ep: EpisodeMessage) => {
       step = ep.t;
+      clearNotice();
       e.canvas.startEpisode(ep.scene);
       // Focus goes to the scene before the button it was on disappears (not to the body).
-      if (document.activeElement === begin || document.activeElement === document.body) e.canvas.focus();
-      begin.remove();
+      if (document.activeElement === begin || document.activeElement === cont || document.activeElement === document.body) e.canvas.focus();
+      actions.replaceChildren();
       data["episode"] = String(ep.trajectory_id);
       data["episodeStart"] = String(ep.t);
       hud();
@@ -176,13 +198,50 @@ export function runEpisode(e: EpisodeSetup): () => void {
       hud();
     },
     end: (m) => e.ended(m.success, m.can_redo, m.trajectory_id),
-    status: (s, detail) => {
+    connection: (s, detail) => {
       conn.textContent =
         s === "open" ? "Connected." : s === "reconnecting" ? "Connection lost — reconnecting…" : s === "closed" ? `Disconnected ${detail}` : "Connecting…";
     },
+    held: (on) => {
+      data["held"] = on ? "1" : "0";
+      if (on) {
+        actions.replaceChildren(holdHint, holdBox);
+        cont.disabled = false;
+        cont.focus();
+      } else {
+        actions.replaceChildren();
+        e.canvas.focus();
+      }
+    },
+    superseded: () => {
+      // Words, and a way back: this tab takes the study over again from where it stands.
+      const back = h("button", { type: "button", class: "primary", id: "take-back", text: "Take it back here" });
+      back.addEventListener("click", () => {
+        back.disabled = true;
+        void e.ctx.refresh();
+      });
+      showNotice("takeover", "This study is open in another tab — continue there, or take it back here.", back);
+    },
+    status: (s) => {
+      if (s.status === "paused") showNotice("paused", s.message, null);
+      else if (s.status === "active") {
+        const go = h("button", { type: "button", class: "primary", id: "continue", text: "Continue the demonstration" });
+        go.addEventListener("click", () => {
+          go.disabled = true;
+          clearNotice();
+          client.begin();
+        });
+        showNotice("resumed", "The experimenter has resumed the study. Continue when you are ready.", go);
+      } else void e.ctx.refresh();
+    },
     error: (message, fatal) => {
       conn.textContent = message;
-      if (fatal) e.ctx.error(new Error(message));
+      if (!fatal) return;
+      // No close code leaves the page dead: ask the server where the participant is and
+      // show that page (a demonstration resumes, held, from its last stored step).
+      setTimeout(() => {
+        if (!disposed) void e.ctx.refresh();
+      }, 500);
     },
     sample: (s) => e.canvas.showSample(s),
   });
@@ -191,10 +250,17 @@ export function runEpisode(e: EpisodeSetup): () => void {
     begin.disabled = true;
     client.begin();
   });
-  // Keyboard users: the overlay stays focusable, and keys drive the arm wherever focus is.
-  if (t.resume_t !== null) {
-    begin.disabled = true;
-    client.begin();
-  }
-  return () => client.dispose();
+  cont.addEventListener("click", () => {
+    cont.disabled = true;
+    client.release();
+  });
+  if (resuming) {
+    // The episode is fetched at once (its last position drawn) and held for Continue.
+    actions.replaceChildren();
+    client.begin(true);
+  } else begin.focus();
+  return () => {
+    disposed = true;
+    client.dispose();
+  };
 }

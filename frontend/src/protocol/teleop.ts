@@ -33,8 +33,22 @@ export type EpisodeMessage = Schemas["EpisodeMessage"];
 export type AckMessage = Schemas["AckMessage"];
 export type EndMessage = Schemas["EndMessage"];
 export type PongMessage = Schemas["PongMessage"];
+export type StatusMessage = Schemas["StatusMessage"];
 export type ErrorMessage = Schemas["ErrorMessage"];
-export type ServerMessage = EpisodeMessage | AckMessage | EndMessage | PongMessage | ErrorMessage;
+export type ServerMessage = EpisodeMessage | AckMessage | EndMessage | PongMessage | StatusMessage | ErrorMessage;
+
+/** Close codes (the server's `CloseCode`) the page acts on. */
+export const CLOSE_SUPERSEDED = 4009;
+export const CLOSE_UNAUTHENTICATED = 4005;
+
+/** The experimenter's status, pushed over the socket and as server-sent events. */
+export function parseStatus(data: Record<string, unknown>): StatusMessage {
+  const status = data["status"];
+  if (status !== "active" && status !== "paused" && status !== "withdrawn") {
+    throw new ProtocolParseError("status: expected active, paused or withdrawn");
+  }
+  return { op: "status", status, message: str(data, "message") };
+}
 
 export interface Frame {
   episode: number;
@@ -184,6 +198,8 @@ export function parseServerMessage(text: string): ServerMessage {
       };
     case "pong":
       return { op, id: int(data, "id") };
+    case "status":
+      return parseStatus(data);
     case "error":
       return { op, code: int(data, "code"), error: str(data, "error"), message: str(data, "message") };
     default:

@@ -1,7 +1,10 @@
 /**
  * The browser half of a teleoperation episode: one command per control tick, only for the
  * step the last frame showed, never more than one in flight, nothing queued while offline.
- * After a reconnect it sends `start` again and continues from the step the server names.
+ * After a reconnect it sends `start` again and continues from the step the server names —
+ * but an episode the client (re)started by itself (a reload, a reconnect) is *held*: its
+ * frame is shown and nothing is sent until the participant presses Continue or a gamepad
+ * button (`release`), so the clock never runs with nobody at the controls.
  */
 import {
   decodeFrame,
@@ -12,6 +15,8 @@ import {
   type EpisodeMessage,
   type Frame,
   type StartMessage,
+  type StatusMessage,
+  CLOSE_SUPERSEDED,
 } from "../protocol/teleop.js";
 import { ReconnectingSocket, type SocketFactory } from "../net/reconnect.js";
 import type { InputSample, InputSource } from "../input/source.js";
@@ -23,9 +28,15 @@ export interface TeleopEvents {
   frame(f: Frame, rttMs: number | null): void;
   ack(t: number): void;
   end(e: EndMessage): void;
-  status(s: ConnectionStatus, detail: string): void;
+  connection(s: ConnectionStatus, detail: string): void;
   /** A server error or an unparseable message; `fatal` when the socket will not come back. */
   error(message: string, fatal: boolean): void;
+  /** Another tab (or device) took the study over; this socket is closed until taken back. */
+  superseded(message: string): void;
+  /** The experimenter paused or resumed the participant (resumed: `begin()` goes on). */
+  status(s: StatusMessage): void;
+  /** Held at a resumed episode's step until `release()` (true), or released (false). */
+  held(on: boolean): void;
   /** The sample sent with each command (for the on-screen command indicator). */
   sample(s: InputSample): void;
 }
@@ -37,6 +48,11 @@ export class TeleopClient {
   private inFlight: { t: number; sentAt: number } | null = null;
   private running = false;
   private wanted = false;
+  /** The next episode message is held (the client started it by itself). */
+  private holdNext = true;
+  private holding = false;
+  /** A gamepad button seen up while holding: the next press releases (an edge, not a level). */
+  private buttonUp = false;
   private timer: ReturnType<typeof setInterval> | null = null;
 
   constructor(
@@ -47,8 +63,11 @@ export class TeleopClient {
   ) {
     this.socket = new ReconnectingSocket(factory, {
       onOpen: () => {
-        this.events.status("open", "");
-        if (this.wanted) this.sendStart();
+        this.events.connection("open", "");
+        if (this.wanted) {
+          this.holdNext = true; // a reconnect resumes held
+          this.sendStart();
+        }
       },
       onText: (text) => this.onText(text),
       onBinary: (data) => this.onBinary(data),
@@ -56,13 +75,19 @@ export class TeleopClient {
         // Whatever was in flight is void: the server will say where the episode stands.
         this.running = false;
         this.inFlight = null;
-        this.events.status(willRetry ? "reconnecting" : "closed", `${code} ${reason}`.trim());
+        this.events.connection(willRetry ? "reconnecting" : "closed", `${code} ${reason}`.trim());
+        if (code === CLOSE_SUPERSEDED && !this.superseded) {
+          this.superseded = true;
+          this.events.superseded(reason);
+        }
       },
     });
   }
 
+  private superseded = false;
+
   connect(): void {
-    this.events.status("connecting", "");
+    this.events.connection("connecting", "");
     this.socket.start();
   }
 
@@ -70,10 +95,25 @@ export class TeleopClient {
     this.source = source;
   }
 
-  /** Start (or resume) the current episode. */
-  begin(): void {
+  /**
+   * Start (or resume) the current episode. `held`: the client starts it by itself (a
+   * reload) and waits for `release()`; otherwise the participant asked (Begin, Continue).
+   */
+  begin(held = false): void {
     this.wanted = true;
+    this.holdNext = held;
     if (this.socket.isOpen) this.sendStart();
+  }
+
+  /** Continue a held episode: commands flow from the next tick. */
+  release(): void {
+    if (!this.holding) return;
+    this.holding = false;
+    this.events.held(false);
+  }
+
+  get isHeld(): boolean {
+    return this.holding;
   }
 
   get currentT(): number {
@@ -100,6 +140,11 @@ export class TeleopClient {
     if (!this.running || ep === null || this.inFlight !== null) return;
     const sample = this.source.poll() ?? { u: [0, 0] as [number, number], raw: [], anyButton: false };
     this.events.sample(sample);
+    if (this.holding) {
+      if (!sample.anyButton) this.buttonUp = true;
+      else if (this.buttonUp && this.source.device === "gamepad") this.release();
+      return;
+    }
     if (this.socket.send(encodeCommand(ep.episode, ep.trajectory_id, this.t, sample.u, sample.raw))) {
       this.inFlight = { t: this.t, sentAt: this.now() };
     }
@@ -119,9 +164,15 @@ export class TeleopClient {
         this.t = msg.t;
         this.inFlight = null;
         this.running = true;
+        // Started by the client itself (a reload, a reconnect, a restart's new attempt):
+        // held until the participant is back at the controls.
+        this.holding = this.holdNext;
+        this.holdNext = true;
+        this.buttonUp = false;
         this.startTicking(msg.rate_hz);
         this.events.episode(msg);
         if (msg.acked_t >= 0) this.events.ack(msg.acked_t);
+        if (this.holding) this.events.held(true);
         break;
       case "ack":
         if (this.episode !== null && msg.trajectory_id === this.episode.trajectory_id) this.events.ack(msg.t);
@@ -133,7 +184,19 @@ export class TeleopClient {
         break;
       case "error":
         this.running = false;
-        this.events.error(msg.message, msg.code >= 4000 && msg.code <= 4999);
+        if (msg.code === CLOSE_SUPERSEDED) {
+          this.superseded = true;
+          this.events.superseded(msg.message);
+        } else this.events.error(msg.message, msg.code >= 4000 && msg.code <= 4999);
+        break;
+      case "status":
+        if (msg.status !== "active") {
+          // Nothing more is executed; the page resumes with `begin()` once resumed.
+          this.running = false;
+          this.inFlight = null;
+          this.holding = false;
+        }
+        this.events.status(msg);
         break;
       case "pong":
         break;

@@ -172,6 +172,20 @@ tables:
       recorded_at: {description: "When the step was committed to the store.", unit: "UTC timestamp"}
       payload_sha256: {description: "SHA-256 of the stored payload; answers resends idempotently.", allowed: "64 hex digits"}
 
+  teleop_pauses:
+    description: >-
+      Each time a teleoperated demonstration stood still and went on (a reload, a dropped
+      connection, another tab taking over, the experimenter's pause): the page waited for
+      the participant's Continue. The demonstration's own clock excludes these.
+    columns:
+      participant_code: {type: string, description: "Pseudonymous code of the participant the row belongs to.", derived: "participants.code via trajectories"}
+      id: {description: "Pause id (primary key)."}
+      trajectory_id: {description: "The demonstration (trajectories.id)."}
+      t: {description: "The step the demonstration went on at (steps.t of the first step after it).", unit: "control steps"}
+      paused_at: {description: "When the last step before the pause was executed.", unit: "UTC timestamp"}
+      resumed_at: {description: "When step t was commanded after Continue.", unit: "UTC timestamp"}
+      seconds: {description: "resumed_at minus paused_at.", unit: "s"}
+
   labels:
     description: Retroactive labels; every revision (edits append; the highest revision is current).
     columns:

@@ -59,6 +59,7 @@ from lfd_study.db.models import (
     QuestionnaireAnswer,
     Step,
     Study,
+    TeleopPause,
     Trajectory,
     utcnow,
 )
@@ -181,6 +182,7 @@ TABLES: list[TableExport] = [
     TableExport("trajectories", Trajectory, _by_participant(Trajectory)),
     TableExport("steps", Step, _by_trajectory(Step)),
     TableExport("labels", Label, _by_trajectory(Label)),
+    TableExport("teleop_pauses", TeleopPause, _by_trajectory(TeleopPause)),
     TableExport("questionnaire_answers", QuestionnaireAnswer, _by_participant(QuestionnaireAnswer)),
     TableExport("check_results", CheckResult, _by_participant(CheckResult)),
     TableExport("interaction_events", InteractionEvent, _by_participant(InteractionEvent)),

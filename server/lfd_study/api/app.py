@@ -8,7 +8,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import gc
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Sequence
 
 from fastapi import FastAPI
 
@@ -18,10 +18,11 @@ from lfd_study.api.gc_pacing import GcPacer
 from lfd_study.api.http_headers import SecurityHeaders
 from lfd_study.api.limits import BodyLimit
 from lfd_study.api.live_episodes import evict_abandoned_episodes
+from lfd_study.api.live_watch import LiveWatch
 from lfd_study.api.logging_setup import RequestIds
 from lfd_study.api.metrics import Metrics
 from lfd_study.api.operations import operations_router
-from lfd_study.api.participant import remote, views
+from lfd_study.api.participant import events, remote, views
 from lfd_study.api.services import AppServices, make_rollout_runtime
 from lfd_study.api.settings import ApiSettings
 from lfd_study.api.static import mount_frontend
@@ -31,6 +32,7 @@ from lfd_study.api.ws.group_commit import GroupCommitter
 from lfd_study.api.ws.step_store import StudyTeleopStore
 from lfd_study.db.engine import is_sqlite, make_engine, make_session_factory, unit_of_work
 from lfd_study.db.lanes import DatabaseLanes
+from lfd_study.study.sessions import LiveState, live_states
 from lfd_study.study.teleop import recover_interrupted
 
 
@@ -53,18 +55,29 @@ def create_app(settings: ApiSettings) -> FastAPI:
         # incomplete (their acknowledged steps stay) and the slot restarts afresh.
         with unit_of_work(session_factory) as s:
             recover_interrupted(s)
+
+        def read_live_states(participant_ids: Sequence[int]) -> dict[int, LiveState]:
+            with unit_of_work(session_factory) as s:
+                return live_states(s, participant_ids)
+
+        async def read_live(participant_ids: Sequence[int]) -> dict[int, LiveState]:
+            return await lanes.interactive(read_live_states, participant_ids)
+
+        watch = LiveWatch(hub, read_live)
         app.state.services = AppServices(
             db_engine=db_engine,
             session_factory=session_factory,
             run_sync=lanes.interactive,
             lanes=lanes,
             hub=hub,
+            watch=watch,
             committer=committer,
             teleop_store=StudyTeleopStore(session_factory, committer),
             metrics=metrics,
             runtime=make_rollout_runtime(settings.learning_backend),
         )
         committer.start()
+        watch.start()
         # Everything imported so far (torch, numpy, SQLAlchemy...) lives for the whole
         # process; keeping it out of the cyclic collector's scans avoids full collections
         # of hundreds of milliseconds that would stall every live teleoperation socket.
@@ -81,6 +94,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
         finally:
             app.state.ready = False
             evictor.cancel()
+            await watch.stop()
             await hub.close_all(1012)
             await committer.stop()  # after the sockets' last flushes
             await gc_pacer.stop()
@@ -103,6 +117,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
     app.include_router(operations_router)
     app.include_router(views.link_router)
     app.include_router(views.router)
+    app.include_router(events.router)
     app.include_router(remote.link_router)
     app.include_router(remote.router)
     app.include_router(endpoint.router)

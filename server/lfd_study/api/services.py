@@ -18,6 +18,7 @@ from fastapi import FastAPI
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
+from lfd_study.api.live_watch import LiveWatch
 from lfd_study.api.metrics import Metrics
 from lfd_study.api.ws.connection import Hub
 from lfd_study.api.ws.group_commit import GroupCommitter
@@ -39,6 +40,8 @@ class AppServices:
     run_sync: RunSync
     lanes: DatabaseLanes
     hub: Hub
+    #: Pushes pauses, resumes, withdrawals and take-overs to this server's open pages.
+    watch: LiveWatch
     committer: GroupCommitter
     teleop_store: StudyTeleopStore
     metrics: Metrics

@@ -12,6 +12,7 @@ Two of its settings are security decisions rather than tuning:
 
 from __future__ import annotations
 
+import socket
 from typing import Any
 
 import uvicorn
@@ -35,3 +36,30 @@ def uvicorn_config(
     }
     options.update(extra)
     return uvicorn.Config(app, **options)
+
+
+class StudyServer(uvicorn.Server):
+    """uvicorn, telling the app when a graceful shutdown begins.
+
+    uvicorn waits for open responses before it runs the app's lifespan shutdown; the
+    participants' event streams (`api.participant.events`) never finish by themselves, so
+    without this they would hold every restart for the whole graceful timeout. Here they are
+    ended first (the browsers reopen them on the next server), then uvicorn goes on as usual.
+    """
+
+    def __init__(self, config: uvicorn.Config, app: Any) -> None:
+        super().__init__(config)
+        self._app = app
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        services = getattr(self._app.state, "services", None)
+        if services is not None:
+            services.watch.end_streams()
+        await super().shutdown(sockets)
+
+
+def study_server(
+    app: Any, settings: ApiSettings, host: str, port: int, **extra: Any
+) -> StudyServer:
+    """The product's server for `app`: `uvicorn_config` and `StudyServer` together."""
+    return StudyServer(uvicorn_config(app, settings, host, port, **extra), app)

@@ -17,11 +17,9 @@ REPO_ROOT = Path(__file__).resolve().parents[3]
 
 
 def _uvicorn(settings: object, host: str, port: int) -> None:
-    import uvicorn
-
     from lfd_study.api.app import create_app
     from lfd_study.api.logging_setup import configure_logging
-    from lfd_study.api.serving import uvicorn_config
+    from lfd_study.api.serving import study_server
     from lfd_study.api.settings import ApiSettings
 
     assert isinstance(settings, ApiSettings)
@@ -31,7 +29,7 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
     # instead of the default 5 ms.
     sys.setswitchinterval(0.0005)
     settings = settings.model_copy(update={"host": host, "port": port})
-    uvicorn.Server(uvicorn_config(create_app(settings), settings, host, port)).run()
+    study_server(create_app(settings), settings, host, port).run()
 
 
 def _exit_on_sigterm(signum: int, _frame: object) -> None:

@@ -312,6 +312,22 @@ class Step(Base):
     payload_sha256: Mapped[str] = mapped_column(String(64))
 
 
+class TeleopPause(Base):
+    """A teleoperated demonstration stood still: a reload, a reconnect, a take-over or the
+    experimenter's pause. The page waited for "Continue"; `t` is the step it resumed at,
+    `paused_at` when the last step before it was executed, `resumed_at` when step `t` was
+    commanded."""
+
+    __tablename__ = "teleop_pauses"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trajectory_id: Mapped[int] = mapped_column(ForeignKey("trajectories.id"), index=True)
+    t: Mapped[int] = mapped_column(Integer)
+    paused_at: Mapped[dt.datetime]
+    resumed_at: Mapped[dt.datetime]
+    seconds: Mapped[float] = mapped_column(Float)
+
+
 class Label(Base):
     """One version of a retroactive correction; edits append a new revision."""
 

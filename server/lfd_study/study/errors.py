@@ -44,6 +44,18 @@ class SessionConflict(Conflict):
     code = "session_active"
 
 
+class SessionEnded(SessionConflict):
+    """This connection's session was taken over (another tab, another server) or ended."""
+
+    code = "session_ended"
+
+
+class ParticipantPaused(Conflict):
+    """The experimenter paused the participant: nothing is accepted until they resume."""
+
+    code = "paused"
+
+
 class NotAuthenticated(AppError):  # noqa: N818
     """No valid participant link cookie, or no dashboard session."""
 

@@ -2,27 +2,41 @@
 
 A second tab is refused unless the participant chose "continue here", which ends the old
 session in the same transaction.
+
+The teleoperation socket is such a session (`claim_live_session`): each accepted socket
+takes the participant's one row over, whichever server process it reached, and every write
+it makes afterwards goes through `require_live_session` first, in the write's own
+transaction. The take-over and the fence touch the same row (locked on PostgreSQL, the one
+writer on SQLite), so a superseded socket's write either committed before the take-over or
+is refused: the connection that replaced it reads a store nothing can be added to behind
+its back. Servers learn of a take-over elsewhere from `live_states`, polled.
 """
 
 from __future__ import annotations
 
 import json
 import secrets
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
+    Participant,
     ParticipantSession,
+    ParticipantStatus,
     utcnow,
 )
 from lfd_study.study import repository as repo
 from lfd_study.study.errors import (
+    Conflict,
     NotFound,
+    ParticipantPaused,
     SessionConflict,
+    SessionEnded,
 )
 from lfd_study.study.kernel.audit import (
     TOKEN_BYTES,
@@ -61,6 +75,17 @@ def open_session(
     """
     participant = get_participant(session, participant_id)
     require_active(participant)
+    return _open(session, participant, client_info, takeover=takeover)
+
+
+def _open(
+    session: Session,
+    participant: Participant,
+    client_info: Mapping[str, Any] | None,
+    *,
+    takeover: bool,
+) -> OpenedSession:
+    participant_id = participant.id
     replaced: int | None = None
     current = repo.active_session(session, participant_id)
     if current is not None:
@@ -113,3 +138,62 @@ def close_session(session: Session, session_id: int, reason: str = "closed") -> 
         raise NotFound(f"session {session_id} does not exist")
     if ps.active_participant_id is not None:
         end_session(ps, reason)
+
+
+def claim_live_session(
+    session: Session, participant_id: int, client_info: Mapping[str, Any] | None = None
+) -> OpenedSession:
+    """A teleoperation socket was accepted: it becomes the participant's one session.
+
+    The session it replaces (another tab's socket, a dropped one, one on another server)
+    ends here, in this transaction; from its commit on that socket's writes are refused by
+    `require_live_session`. A paused participant may connect (the socket tells the page it
+    is paused and when it resumes); a withdrawn or finished one may not.
+    """
+    participant = get_participant(session, participant_id)
+    if participant.status in (ParticipantStatus.WITHDRAWN, ParticipantStatus.COMPLETED):
+        raise Conflict(f"participant {participant.code} is {participant.status.value}")
+    return _open(session, participant, client_info, takeover=True)
+
+
+def require_live_session(session: Session, session_id: int) -> ParticipantSession:
+    """The fence before every write of a socket: its session is still the active one.
+
+    The row is locked (``FOR UPDATE``; SQLite has one writer anyway) so that a take-over
+    committing meanwhile waits for this transaction, or this one sees it ended. A paused
+    participant's socket is refused too (`ParticipantPaused`): nothing is stored while the
+    experimenter holds the study.
+    """
+    ps = session.scalars(
+        select(ParticipantSession).where(ParticipantSession.id == session_id).with_for_update()
+    ).one_or_none()
+    if ps is None or ps.active_participant_id is None:
+        reason = ps.end_reason if ps is not None else "unknown"
+        raise SessionEnded(f"this connection's session has ended ({reason})")
+    participant = get_participant(session, ps.participant_id)
+    if participant.status == ParticipantStatus.PAUSED:
+        raise ParticipantPaused(f"participant {participant.code} is paused")
+    if participant.status != ParticipantStatus.ACTIVE:
+        raise SessionEnded(f"participant {participant.code} is {participant.status.value}")
+    return ps
+
+
+@dataclass(frozen=True)
+class LiveState:
+    """What a server watching a participant's open page needs to know, read in one query."""
+
+    status: str
+    #: The participant's active session (the socket that may drive), None when none.
+    active_session_id: int | None
+
+
+def live_states(session: Session, participant_ids: Sequence[int]) -> dict[int, LiveState]:
+    """Status and active session of each participant (one query for all of a server's pages)."""
+    if not participant_ids:
+        return {}
+    rows = session.execute(
+        select(Participant.id, Participant.status, ParticipantSession.id)
+        .outerjoin(ParticipantSession, ParticipantSession.active_participant_id == Participant.id)
+        .where(Participant.id.in_(list(participant_ids)))
+    ).all()
+    return {pid: LiveState(status.value, sid) for pid, status, sid in rows}

@@ -8,10 +8,13 @@ After an unsuccessful HC demo the participant may redo it, if the protocol allow
 
 from __future__ import annotations
 
+import datetime as dt
+
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
+    TeleopPause,
     Trajectory,
     TrajectoryStatus,
     utcnow,
@@ -180,6 +183,38 @@ def decide_trajectory(session: Session, trajectory_id: int, *, redo: bool) -> Fi
         accept(session, ctx, planned, traj)
     session.flush()
     return finish_result(traj, duplicate=False)
+
+
+def record_pause(
+    session: Session,
+    trajectory_id: int,
+    t: int,
+    *,
+    paused_at: dt.datetime,
+    resumed_at: dt.datetime,
+) -> TeleopPause:
+    """A resumed demonstration went on at step `t`: store how long it stood still.
+
+    The page waits for "Continue" after a reload, a reconnect, a take-over or the
+    experimenter's pause, so this is the time the participant was away from the controls
+    (`paused_at`: the last step before it; `resumed_at`: step `t`'s command).
+    """
+    traj = repo.get_trajectory(session, trajectory_id)
+    if traj is None:
+        raise NotFound(f"trajectory {trajectory_id} does not exist")
+    if traj.status != TrajectoryStatus.RECORDING:
+        raise Conflict(f"trajectory {trajectory_id} is {traj.status.value}")
+    seconds = max(0.0, (resumed_at - paused_at).total_seconds())
+    pause = TeleopPause(
+        trajectory_id=trajectory_id,
+        t=t,
+        paused_at=paused_at,
+        resumed_at=resumed_at,
+        seconds=seconds,
+    )
+    session.add(pause)
+    session.flush()
+    return pause
 
 
 def recover_interrupted(session: Session) -> int:

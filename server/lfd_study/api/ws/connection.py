@@ -7,11 +7,22 @@ store, which commits every socket's batch together once per tick (`group_commit`
 socket acknowledges the highest committed `t` only after that transaction is durable.
 Nothing waits for the disk on the per-step path.
 
-Resuming: the live world of an unfinished trajectory stays in the hub while its socket is
-gone; a new connection (a reload, a reconnect) first waits until the old one has flushed
-its steps, then continues from the last committed step — from the live world when it is
-exactly there, otherwise rebuilt from the stored states. Commands sent while offline are
-never replayed: the client learns the step from `episode` and starts from there.
+One socket drives a participant at any instant, and the hand-over is atomic:
+
+- A new socket of the same participant in this process first *retires* the old one: a
+  flag set without an intervening `await`, so the old connection executes no command from
+  then on (every step checks it after its last `await`), then the old one's last batch
+  is flushed and its socket closed with `superseded`. Only then does the new connection
+  take the participant's session row over in the database (`study.sessions`).
+- Every write a connection makes (steps, episode start and end) is fenced by that row in
+  the write's own transaction, so a socket superseded from another server process can
+  store nothing after the take-over; the hub's `LiveWatch` poll closes it within a second.
+
+Resuming: the new connection continues from the last stored step. The live world of an
+unfinished trajectory stays in the hub while its socket is gone and is reused when its
+executed controls are exactly the stored ones; otherwise the world is rebuilt by replaying
+the stored controls from the initial state, which reproduces it bit for bit. Commands sent
+while offline are never replayed: the client learns the step from `episode`.
 """
 
 from __future__ import annotations
@@ -39,6 +50,7 @@ from lfd_study.api.ws.protocol import (
     ProtocolError,
     ServerMessage,
     StartMessage,
+    StatusMessage,
     encode_frame,
     encode_server_message,
     parse_client_message,
@@ -46,9 +58,12 @@ from lfd_study.api.ws.protocol import (
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
-from lfd_study.study.errors import AppError
+from lfd_study.study.errors import AppError, ParticipantPaused, SessionEnded
 
 log = logging.getLogger(__name__)
+
+SUPERSEDED_MESSAGE = "This study is open in another tab — continue there, or take it back here."
+PAUSED_MESSAGE = "The experimenter has paused the study. Please wait; it will go on from here."
 
 
 @dataclass(frozen=True)
@@ -67,8 +82,10 @@ class EpisodeStart:
     task_kind: str
     config: WorldConfig
     initial_state: SceneState
-    #: The last committed step (state before its control, the control), or None.
-    last_step: tuple[int, SceneState, tuple[float, float]] | None
+    #: Every stored step's control, in order (the next command is for t = len(controls)).
+    controls: tuple[tuple[float, float], ...]
+    #: When the last stored step was executed (None before the first).
+    last_step_at: dt.datetime | None = None
 
 
 @dataclass(frozen=True)
@@ -89,13 +106,24 @@ class EpisodeEnd:
 
 
 class TeleopStore(Protocol):
-    """The study engine as the socket needs it; every call is a committed unit of work."""
+    """The study engine as the socket needs it; every call is a committed unit of work.
 
-    def begin(self, participant_id: int, input_info: InputInfo) -> EpisodeStart: ...
+    ``session_id`` is the connection's session row: every call but `claim` is refused
+    (`SessionEnded`) once another connection has taken the participant over.
+    """
+
+    def claim(self, participant_id: int) -> int:
+        """Take the participant's one live session over; returns its id."""
+        ...
+
+    def begin(
+        self, participant_id: int, session_id: int, input_info: InputInfo
+    ) -> EpisodeStart: ...
 
     async def record(
         self,
         participant_id: int,
+        session_id: int,
         trajectory_id: int,
         steps: Sequence[StepRecord],
         *,
@@ -105,7 +133,21 @@ class TeleopStore(Protocol):
         highest committed t of the trajectory."""
         ...
 
-    def finish(self, participant_id: int, trajectory_id: int, success: bool) -> EpisodeEnd: ...
+    def finish(
+        self, participant_id: int, session_id: int, trajectory_id: int, success: bool
+    ) -> EpisodeEnd: ...
+
+    def record_pause(
+        self,
+        participant_id: int,
+        session_id: int,
+        trajectory_id: int,
+        t: int,
+        paused_at: dt.datetime,
+        resumed_at: dt.datetime,
+    ) -> None:
+        """Store that the demonstration stood still before step `t` (a reload, a pause)."""
+        ...
 
 
 class TeleopObserver(Protocol):
@@ -140,12 +182,16 @@ class LiveEpisode:
     trajectory_id: int
     config: WorldConfig
     world: SingulationWorld
-    #: The step index of the state the world is in (= next command's t).
-    t: int
+    #: The controls executed so far (the world is at step len(controls)).
+    controls: list[tuple[float, float]]
     done: bool = False
     success: bool = False
-    #: Snapshot of the world at step `t` (None until taken).
+    #: Snapshot of the world at the current step (None until taken).
     state: SceneState | None = None
+
+    @property
+    def t(self) -> int:
+        return len(self.controls)
 
 
 @dataclass
@@ -155,28 +201,36 @@ class Hub:
     connections: dict[int, TeleopConnection] = field(default_factory=dict)
     episodes: dict[int, LiveEpisode] = field(default_factory=dict)
     observer: TeleopObserver = field(default_factory=_Unobserved)
-    _lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    _locks: dict[int, asyncio.Lock] = field(default_factory=dict)
 
     async def claim(self, participant_id: int, conn: TeleopConnection) -> None:
-        """Make `conn` the participant's socket; an older one is closed and flushed first."""
-        async with self._lock:
+        """Make `conn` the participant's socket: the old one is retired (it executes nothing
+        more, its last batch is flushed, it is closed), then the session row taken over.
+        Claims of one participant run one at a time."""
+        lock = self._locks.setdefault(participant_id, asyncio.Lock())
+        async with lock:
             old = self.connections.get(participant_id)
             self.connections[participant_id] = conn
-        if old is not None and old is not conn:
-            await old.shutdown(
-                ProtocolError(
-                    CloseCode.SUPERSEDED, "superseded", "this session continues in another window"
-                )
-            )
+            if old is not None and old is not conn:
+                await old.retire(superseded())
+            await conn.claim_session()
 
     def release(self, participant_id: int, conn: TeleopConnection) -> None:
         if self.connections.get(participant_id) is conn:
             del self.connections[participant_id]
 
+    def forget(self, trajectory_id: int) -> None:
+        """The live world ran ahead of the store (steps refused or lost): rebuild it next time."""
+        self.episodes.pop(trajectory_id, None)
+
     async def close_all(self, code: int = 1012) -> None:
         """Graceful restart: flush what is in flight, then close every socket with 1012."""
         for conn in list(self.connections.values()):
             await conn.shutdown(None, close_code=code)
+
+
+def superseded() -> ProtocolError:
+    return ProtocolError(CloseCode.SUPERSEDED, "superseded", SUPERSEDED_MESSAGE)
 
 
 class TeleopConnection:
@@ -198,24 +252,43 @@ class TeleopConnection:
         self._run_sync = run_sync or asyncio.to_thread
         self.episode_serial = 0
         self.live: LiveEpisode | None = None
+        self.session_id: int | None = None
         self._pending: list[StepRecord] = []
         self._flush_lock = asyncio.Lock()
         self._wake = asyncio.Event()
         self._committer: asyncio.Task[None] | None = None
-        self._closed = False
+        self._closing: asyncio.Task[None] | None = None
+        #: Set (without an await) when another connection takes over: nothing runs after.
+        self.retired = False
+        self.paused = False
         self._last_step_at = 0.0
         self._input: InputInfo | None = None
+        #: A resumed episode's stand-still, stored when its first command arrives.
+        self._resume_from: dt.datetime | None = None
+        #: When the session row became this connection's (a watch reading older is stale).
+        self._claimed_at = float("inf")
         self.acked_t = -1
 
     # -- lifecycle ----------------------------------------------------------------------
 
     async def open(self) -> None:
+        """Take the participant over (see the module docstring); raises ProtocolError."""
         await self.hub.claim(self.participant_id, self)
         self._committer = asyncio.create_task(self._commit_loop())
+
+    async def claim_session(self) -> None:
+        try:
+            self.session_id = await self._run_sync(self.store.claim, self.participant_id)
+            self._claimed_at = time.monotonic()
+        except AppError as exc:
+            self.hub.release(self.participant_id, self)
+            raise ProtocolError(CloseCode.ENDED, exc.code, exc.message) from None
 
     async def handle_text(self, text: str) -> None:
         """Process one client message; raises ProtocolError for the caller to close with."""
         msg = parse_client_message(text)
+        if self.retired:
+            return  # superseded: this socket is closing and executes nothing more
         if isinstance(msg, CommandMessage):
             await self._command(msg, time.perf_counter())
         elif isinstance(msg, StartMessage):
@@ -223,19 +296,31 @@ class TeleopConnection:
         elif isinstance(msg, PingMessage):
             await self._send(PongMessage(id=msg.id))
 
+    async def retire(self, error: ProtocolError) -> None:
+        """Another connection takes over: execute nothing more, flush, close with `error`."""
+        self.retired = True
+        await self.shutdown(error)
+
     async def shutdown(self, error: ProtocolError | None, close_code: int | None = None) -> None:
-        """Flush recorded steps, tell the client why (if an error), close. Idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        if self._committer is not None and self._committer is not asyncio.current_task():
-            self._committer.cancel()
+        """Flush recorded steps, tell the client why (if an error), close.
+
+        Every caller (the socket's own end, a take-over, a restart) awaits the same closing,
+        so nobody proceeds while this connection's last batch is still on its way."""
+        if self._closing is None:
+            self._closing = asyncio.ensure_future(self._close(error, close_code))
+        await asyncio.shield(self._closing)
+
+    async def _close(self, error: ProtocolError | None, close_code: int | None) -> None:
+        committer = self._committer
+        if committer is not None and committer is not asyncio.current_task():
+            committer.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
-                await self._committer
+                await committer
         try:
             await self.flush()
-        except AppError as exc:
-            log.warning("could not flush steps on close: %s", exc.message)
+        except (AppError, Exception) as exc:
+            log.warning("could not flush steps on close: %s", exc)
+            self._drop_pending()
         self.hub.release(self.participant_id, self)
         with contextlib.suppress(Exception):
             if error is not None:
@@ -244,6 +329,45 @@ class TeleopConnection:
             else:
                 await self.socket.close(close_code or 1000)
 
+    # -- what the watch reports -----------------------------------------------------------
+
+    async def on_live_state(
+        self, status: str, active_session_id: int | None, read_at: float
+    ) -> None:
+        """The participant's state as the hub's watch read it at `read_at` (monotonic); any
+        server may have changed it. A reading begun before this connection's claim is stale."""
+        if self.retired or self._closing is not None or read_at < self._claimed_at:
+            return
+        if active_session_id != self.session_id:
+            if status == "withdrawn":
+                await self.retire(_withdrawn())
+            else:
+                await self.retire(superseded())
+        elif status == "paused" and not self.paused:
+            await self._pause()
+        elif status == "active" and self.paused:
+            self.paused = False
+            with contextlib.suppress(Exception):
+                await self._send(StatusMessage(status="active", message="The study goes on."))
+        elif status not in ("paused", "active"):
+            await self.retire(_withdrawn())
+
+    async def _pause(self) -> None:
+        """Nothing is executed from now on; what was executed but not stored is dropped (the
+        page resumes from the last stored step once the experimenter resumes)."""
+        self.paused = True
+        with contextlib.suppress(AppError, Exception):
+            await self.flush()
+        self._drop_pending()
+        self.live = None
+        with contextlib.suppress(Exception):
+            await self._send(StatusMessage(status="paused", message=PAUSED_MESSAGE))
+
+    def _drop_pending(self) -> None:
+        if self._pending and self.live is not None:
+            self.hub.forget(self.live.trajectory_id)
+        self._pending = []
+
     # -- messages -----------------------------------------------------------------------
 
     async def _send(self, message: ServerMessage) -> None:
@@ -251,19 +375,28 @@ class TeleopConnection:
 
     async def _start(self, msg: StartMessage) -> None:
         began = time.perf_counter()
+        if self.paused:
+            await self._send(StatusMessage(status="paused", message=PAUSED_MESSAGE))
+            return
         # Flush this socket's own unfinished steps first so the store's view is complete.
         await self.flush()
         self._input = InputInfo(
             device=msg.input.device, id=msg.input.id, mapping=msg.input.mapping.model_dump()
         )
+        assert self.session_id is not None
         try:
-            start = await self._run_sync(self.store.begin, self.participant_id, self._input)
+            start = await self._run_sync(
+                self.store.begin, self.participant_id, self.session_id, self._input
+            )
         except AppError as exc:
-            raise ProtocolError(CloseCode.NO_TELEOP_TASK, exc.code, exc.message) from None
+            raise self._study_error(exc, CloseCode.NO_TELEOP_TASK) from None
+        if self.retired:
+            return
         self.live = self._resume(start)
         self.episode_serial += 1
         self._pending = []
-        self.acked_t = start.last_step[0] if start.last_step else -1
+        self.acked_t = len(start.controls) - 1
+        self._resume_from = start.last_step_at if start.controls else None
         live = self.live
         state = live.world.state()
         await self._send(
@@ -294,27 +427,26 @@ class TeleopConnection:
             await self._end()
 
     def _resume(self, start: EpisodeStart) -> LiveEpisode:
-        next_t = start.last_step[0] + 1 if start.last_step else 0
         cached = self.hub.episodes.get(start.trajectory_id)
-        if cached is not None and cached.t == next_t:
+        if cached is not None and tuple(cached.controls) == start.controls:
             return cached
+        # Replaying every stored control from the initial state rebuilds the world bit for
+        # bit (restoring the last stored state would not: the solver's warm start is lost).
         world = SingulationWorld(start.config)
-        if start.last_step is None:
-            world.reset_to(start.initial_state)
-        else:
-            # Steps store the state *before* their control; re-execute the last one.
-            _, before, control = start.last_step
-            world.reset_to(before)
+        world.reset_to(start.initial_state)
+        for control in start.controls:
             world.step(np.array(control))
-        live = LiveEpisode(start.trajectory_id, start.config, world, next_t)
+        live = LiveEpisode(start.trajectory_id, start.config, world, list(start.controls))
         live.success = world.is_success()
-        live.done = live.success or next_t >= start.config.horizon
+        live.done = live.success or live.t >= start.config.horizon
         self.hub.episodes[start.trajectory_id] = live
         return live
 
     async def _command(self, msg: CommandMessage, received: float) -> None:
         arrived = received
         live = self.live
+        if self.paused:
+            return  # sent before the page heard of the pause: not executed, not stored
         if live is None or msg.episode != self.episode_serial:
             raise ProtocolError(
                 CloseCode.WRONG_EPISODE, "wrong_episode", "no such episode on this connection"
@@ -335,19 +467,24 @@ class TeleopConnection:
             raise ProtocolError(
                 CloseCode.OUT_OF_ORDER, "out_of_order", f"expected step {live.t}, got {msg.t}"
             )
+        if self._resume_from is not None:
+            await self._store_pause(live, self._resume_from)
         # Authoritative rate: a command early by more than a quarter period waits its turn.
         period = 1.0 / live.config.control_hz
         wait = self._last_step_at + 0.75 * period - received
         if wait > 0:
             await asyncio.sleep(wait)
             received = time.perf_counter()
+        # The hand-over point: after the last await, before the world moves.
+        if self.retired or self.paused or self.live is not live:
+            return
         # The state the last step led to is the state before this one: snapshot once.
         before = live.state if live.state is not None else live.world.state()
         control = (float(msg.u[0]), float(msg.u[1]))
         live.world.step(np.array(control))
         after = live.world.state()
         live.state = after
-        live.t += 1
+        live.controls.append(control)
         live.success = live.world.is_success()
         live.done = live.success or live.t >= live.config.horizon
         assert self._input is not None
@@ -384,17 +521,39 @@ class TeleopConnection:
         else:
             self._wake.set()
 
+    async def _store_pause(self, live: LiveEpisode, paused_at: dt.datetime) -> None:
+        """The first command after a resume: the stand-still since the last stored step."""
+        self._resume_from = None
+        assert self.session_id is not None
+        try:
+            await self._run_sync(
+                self.store.record_pause,
+                self.participant_id,
+                self.session_id,
+                live.trajectory_id,
+                live.t,
+                paused_at,
+                dt.datetime.now(dt.UTC),
+            )
+        except AppError as exc:
+            raise self._study_error(exc, CloseCode.STUDY_ERROR) from None
+
     async def _end(self) -> None:
         began = time.perf_counter()
         live = self.live
         assert live is not None
+        assert self.session_id is not None
         await self.flush()
         try:
             end = await self._run_sync(
-                self.store.finish, self.participant_id, live.trajectory_id, live.success
+                self.store.finish,
+                self.participant_id,
+                self.session_id,
+                live.trajectory_id,
+                live.success,
             )
         except AppError as exc:
-            raise ProtocolError(CloseCode.STUDY_ERROR, exc.code, exc.message) from None
+            raise self._study_error(exc, CloseCode.STUDY_ERROR) from None
         self.hub.episodes.pop(live.trajectory_id, None)
         await self._send(
             EndMessage(
@@ -406,28 +565,40 @@ class TeleopConnection:
         )
         self.hub.observer.observe_end(time.perf_counter() - began)
 
+    def _study_error(self, exc: AppError, code: CloseCode) -> ProtocolError:
+        if isinstance(exc, SessionEnded):
+            self.retired = True
+            return superseded()
+        return ProtocolError(code, exc.code, exc.message)
+
     # -- durability ---------------------------------------------------------------------
 
     async def flush(self, *, urgent: bool = True) -> None:
         """Commit pending steps (in order) and acknowledge the highest committed t.
 
         Urgent unless it is the background tick: someone (an episode's end, a close, a new
-        start) waits on it."""
+        start) waits on it. A batch refused because the session was taken over or paused
+        is dropped (it was never acknowledged) and the live world forgotten, so that
+        whoever resumes rebuilds it from what is stored."""
         async with self._flush_lock:
-            if not self._pending or self.live is None:
+            if not self._pending or self.live is None or self.session_id is None:
                 return
             batch, self._pending = self._pending, []
             trajectory_id = self.live.trajectory_id
             try:
                 high = await self.store.record(
-                    self.participant_id, trajectory_id, batch, urgent=urgent
+                    self.participant_id, self.session_id, trajectory_id, batch, urgent=urgent
                 )
+            except (SessionEnded, ParticipantPaused):
+                self.hub.forget(trajectory_id)
+                self._pending = []
+                raise
             except BaseException:
                 # Not durable: keep the steps for the next try, ahead of newer ones.
                 self._pending = batch + self._pending
                 raise
             self.acked_t = high
-            if not self._closed:
+            if self._closing is None:
                 with contextlib.suppress(Exception):
                     await self._send(AckMessage(trajectory_id=trajectory_id, t=high))
 
@@ -436,12 +607,26 @@ class TeleopConnection:
             await self._wake.wait()
             self._wake.clear()
             try:
-                await self.flush(urgent=False)  # the store's tick sets the pace
+                # The store's tick sets the pace. Shielded: a take-over cancelling this loop
+                # waits for the batch in flight (its own flush takes the same lock) rather
+                # than sending it twice.
+                await asyncio.shield(self.flush(urgent=False))
+            except SessionEnded:
+                await self.retire(superseded())
+                return
+            except ParticipantPaused:
+                await self._pause()
             except AppError as exc:
                 await self.shutdown(ProtocolError(CloseCode.STUDY_ERROR, exc.code, exc.message))
                 return
+            except asyncio.CancelledError:
+                raise
             except Exception:
                 # A transient database error (a lock held too long, a dropped connection):
                 # the steps stay pending, unacknowledged, and are retried on the next tick.
                 log.warning("step commit failed; retrying", exc_info=True)
                 self._wake.set()
+
+
+def _withdrawn() -> ProtocolError:
+    return ProtocolError(CloseCode.ENDED, "withdrawn", "Your participation has ended. Thank you.")

@@ -83,9 +83,9 @@ async def teleop_socket(websocket: WebSocket) -> None:
         hub,
         run_sync=services.run_sync,
     )
-    await conn.open()
     limit = settings.ws_max_message_bytes
     try:
+        await conn.open()
         while True:
             message = await websocket.receive()
             if message["type"] == "websocket.disconnect":

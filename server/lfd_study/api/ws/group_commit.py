@@ -30,6 +30,7 @@ from lfd_study.db.engine import unit_of_work
 from lfd_study.study.errors import AppError
 from lfd_study.study.kernel.steps import StepIn, record_steps
 from lfd_study.study.kernel.trajectories import owned_trajectory
+from lfd_study.study.sessions import require_live_session
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +42,7 @@ CommitObserver = Callable[[float, int, int], None]
 @dataclass
 class _Batch:
     participant_id: int
+    session_id: int
     trajectory_id: int
     steps: Sequence[StepRecord]
     future: asyncio.Future[int]
@@ -57,21 +59,24 @@ def _step_in(r: StepRecord) -> StepIn:
 
 
 def commit_group(
-    factory: sessionmaker[Session], batches: Sequence[tuple[int, int, Sequence[StepRecord]]]
+    factory: sessionmaker[Session], batches: Sequence[tuple[int, int, int, Sequence[StepRecord]]]
 ) -> tuple[list[int | AppError], int]:
     """Store every batch in one transaction; per batch its highest stored t or its error.
 
-    Returns the outcomes and the number of steps stored. A batch the study refuses rolls
-    back to its savepoint; any other error aborts the whole transaction (nothing of it is
-    acknowledged, and the sockets retry).
+    A batch is (participant, the socket's session row, trajectory, steps). Returns the
+    outcomes and the number of steps stored. A batch the study refuses — one from a socket
+    whose session was taken over (`require_live_session`) among them — rolls back to its
+    savepoint; any other error aborts the whole transaction (nothing of it is acknowledged,
+    and the sockets retry).
     """
-    prepared = [(pid, tid, [_step_in(r) for r in steps]) for pid, tid, steps in batches]
+    prepared = [(pid, sid, tid, [_step_in(r) for r in steps]) for pid, sid, tid, steps in batches]
     outcomes: list[int | AppError] = []
     stored = 0
     with unit_of_work(factory) as s:
-        for participant_id, trajectory_id, steps in prepared:
+        for participant_id, session_id, trajectory_id, steps in prepared:
             try:
                 with s.begin_nested():
+                    require_live_session(s, session_id)
                     owned_trajectory(s, participant_id, trajectory_id)
                     ack = record_steps(s, trajectory_id, steps)
             except AppError as exc:
@@ -106,6 +111,7 @@ class GroupCommitter:
     async def record(
         self,
         participant_id: int,
+        session_id: int,
         trajectory_id: int,
         steps: Sequence[StepRecord],
         *,
@@ -113,7 +119,7 @@ class GroupCommitter:
     ) -> int:
         """Commit `steps` with the next group; the trajectory's highest committed t."""
         future: asyncio.Future[int] = asyncio.get_running_loop().create_future()
-        self._pending.append(_Batch(participant_id, trajectory_id, steps, future))
+        self._pending.append(_Batch(participant_id, session_id, trajectory_id, steps, future))
         self._wake.set()
         if urgent:
             self._urgent.set()
@@ -159,7 +165,7 @@ class GroupCommitter:
             outcomes, stored = await self._run_bulk(
                 commit_group,
                 self._factory,
-                [(b.participant_id, b.trajectory_id, b.steps) for b in batches],
+                [(b.participant_id, b.session_id, b.trajectory_id, b.steps) for b in batches],
             )
         except Exception as exc:
             # Nothing of the group is durable: every socket keeps its steps and retries.

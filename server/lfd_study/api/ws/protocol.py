@@ -67,6 +67,22 @@ class CloseCode(IntEnum):
     SUPERSEDED = 4009
     STUDY_ERROR = 4010
     VERSION = 4011
+    #: The participant was withdrawn (or finished): the page shows where they are now.
+    ENDED = 4012
+
+
+#: Close codes after which the page asks the server where the participant is and carries
+#: on from there; SUPERSEDED waits for the participant to take the study back instead.
+#: None of them leaves a page without a way on.
+RECOVERABLE = frozenset(
+    {
+        CloseCode.NO_TELEOP_TASK,
+        CloseCode.WRONG_EPISODE,
+        CloseCode.STUDY_ERROR,
+        CloseCode.OUT_OF_ORDER,
+        CloseCode.ENDED,
+    }
+)
 
 
 class ProtocolError(Exception):
@@ -241,6 +257,21 @@ class PongMessage(BaseModel):
     id: Id
 
 
+class StatusMessage(BaseModel):
+    """The experimenter paused or resumed the participant, pushed as it happens.
+
+    While ``paused`` the server executes no command (the page stops sending them); after
+    ``active`` the page starts the episode again, which resumes at the last stored step.
+    The same message is the data of the participant's server-sent events
+    (``/api/participant/events``), so pages without a socket hear it too.
+    """
+
+    model_config = _Outgoing
+    op: Literal["status"] = "status"
+    status: Literal["active", "paused", "withdrawn"]
+    message: str
+
+
 class ErrorMessage(BaseModel):
     """Why the socket is about to close; `code` is the close code that follows."""
 
@@ -251,7 +282,9 @@ class ErrorMessage(BaseModel):
     message: str
 
 
-ServerMessage = EpisodeMessage | AckMessage | EndMessage | PongMessage | ErrorMessage
+ServerMessage = (
+    EpisodeMessage | AckMessage | EndMessage | PongMessage | StatusMessage | ErrorMessage
+)
 #: Every message model of the protocol, both ways: their schemas join the OpenAPI document
 #: (`lfd_study.api.openapi`) so that the TypeScript types are generated, not copied.
 MESSAGE_MODELS: tuple[type[BaseModel], ...] = (
@@ -262,6 +295,7 @@ MESSAGE_MODELS: tuple[type[BaseModel], ...] = (
     AckMessage,
     EndMessage,
     PongMessage,
+    StatusMessage,
     ErrorMessage,
 )
 #: Parses server messages as the browser does (the tests check the fixtures with it).

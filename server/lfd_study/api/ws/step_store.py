@@ -7,6 +7,7 @@ socket's batch in one transaction per tick.
 
 from __future__ import annotations
 
+import datetime as dt
 from collections.abc import Sequence
 
 from sqlalchemy.orm import Session, sessionmaker
@@ -20,9 +21,10 @@ from lfd_study.study.enrolment import participant_for_token
 from lfd_study.study.errors import WrongPhase
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.trajectories import owned_trajectory
+from lfd_study.study.sessions import claim_live_session, require_live_session
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.tasks import TeleopTask, get_current_task
-from lfd_study.study.teleop import finish_trajectory, start_trajectory
+from lfd_study.study.teleop import finish_trajectory, record_pause, start_trajectory
 
 
 def participant_id_for_token(session_factory: sessionmaker[Session], token: str) -> int:
@@ -32,14 +34,23 @@ def participant_id_for_token(session_factory: sessionmaker[Session], token: str)
 
 
 class StudyTeleopStore:
-    """`TeleopStore` over the study: episodes one unit of work each, steps group-committed."""
+    """`TeleopStore` over the study: episodes one unit of work each, steps group-committed.
+
+    Every call but `claim` first checks (`require_live_session`) that the socket still owns
+    the participant's session, in the same transaction (the group commit: in each batch's
+    savepoint)."""
 
     def __init__(self, session_factory: sessionmaker[Session], committer: GroupCommitter) -> None:
         self.session_factory = session_factory
         self.committer = committer
 
-    def begin(self, participant_id: int, input_info: InputInfo) -> EpisodeStart:
+    def claim(self, participant_id: int) -> int:
         with unit_of_work(self.session_factory) as s:
+            return claim_live_session(s, participant_id, {"via": "teleop_socket"}).session_id
+
+    def begin(self, participant_id: int, session_id: int, input_info: InputInfo) -> EpisodeStart:
+        with unit_of_work(self.session_factory) as s:
+            require_live_session(s, session_id)
             task = get_current_task(s, participant_id)
             if not isinstance(task, TeleopTask):
                 raise WrongPhase("there is no demonstration to give now")
@@ -51,36 +62,49 @@ class StudyTeleopStore:
             study = repo.get_study(s, participant.study_id)
             assert study is not None
             config = world_config(study_protocol(study).settings)
-            last = None
-            if info.next_t > 0:
-                step = repo.step_at(s, traj.id, info.next_t - 1)
-                assert step is not None
-                last = (
-                    step.t,
-                    SceneState.from_json(step.state),
-                    (step.control_rotation, step.control_extension),
-                )
+            steps = repo.trajectory_steps(s, traj.id) if info.next_t > 0 else ()
             return EpisodeStart(
                 trajectory_id=traj.id,
                 attempt=traj.attempt,
                 task_kind=task.phase_kind or "",
                 config=config,
                 initial_state=SceneState.from_json(traj.initial_state),
-                last_step=last,
+                controls=tuple((st.control_rotation, st.control_extension) for st in steps),
+                last_step_at=steps[-1].server_time if steps else None,
             )
 
     async def record(
         self,
         participant_id: int,
+        session_id: int,
         trajectory_id: int,
         steps: Sequence[StepRecord],
         *,
         urgent: bool,
     ) -> int:
-        return await self.committer.record(participant_id, trajectory_id, steps, urgent=urgent)
+        return await self.committer.record(
+            participant_id, session_id, trajectory_id, steps, urgent=urgent
+        )
 
-    def finish(self, participant_id: int, trajectory_id: int, success: bool) -> EpisodeEnd:
+    def finish(
+        self, participant_id: int, session_id: int, trajectory_id: int, success: bool
+    ) -> EpisodeEnd:
         with unit_of_work(self.session_factory) as s:
+            require_live_session(s, session_id)
             owned_trajectory(s, participant_id, trajectory_id)
             result = finish_trajectory(s, trajectory_id, success=success)
             return EpisodeEnd(success=bool(result.success), can_redo=result.awaiting_decision)
+
+    def record_pause(
+        self,
+        participant_id: int,
+        session_id: int,
+        trajectory_id: int,
+        t: int,
+        paused_at: dt.datetime,
+        resumed_at: dt.datetime,
+    ) -> None:
+        with unit_of_work(self.session_factory) as s:
+            require_live_session(s, session_id)
+            owned_trajectory(s, participant_id, trajectory_id)
+            record_pause(s, trajectory_id, t, paused_at=paused_at, resumed_at=resumed_at)

@@ -1,0 +1,63 @@
+# The pilot with 30-second demonstrations (tests that need a demonstration to outlast
+# several page loads and take-overs under load). A five-minute pilot of the singulation protocol, for trying the platform end to end:
+# short episodes, one practice of each kind, 2 initial demos, counterbalanced blocks of
+# 2 HC demos and 1 × 2 RC rollouts, a short questionnaire, evaluation at 2 and 4 demos.
+name: pilot_long_demos
+version: "1"
+title: "Pilot: HC vs RC in five minutes"
+settings:
+  control_hz: 10
+  horizon: 300
+  control_bounds: {rotation_deg: 1.5, extension_cm: 1.0}
+  playback_speed: 1.0
+  allow_hc_redo: true
+  max_hc_attempts: 2
+  # Synthetic participants (`lfd-study simulate`) are the planning supervisor
+  # (supervisors/scripted.py) seen through noise models. It re-plans in every state, so it
+  # solves every benchmark pile and labels any state a robot reaches, "back off and go
+  # around" included, as an attentive labeller could; the committed supervisor that never
+  # retreats (`learn-curve --supervisor committed`) strands a robot that overshot the pile.
+  # What each does to RC, without noise: docs/ablation.md.
+  policy_preset: fast
+  labelling: {min_fraction: 0.5}
+  seed: 7
+phases:
+  - kind: consent
+    id: consent
+    version: "pilot-1"
+    text: "This is a pilot session. Your inputs are stored under a pseudonymous code only."
+  - kind: instructions
+    id: instructions
+    text: "Push one object 10 cm away from the others. Rotate the base and extend the arm."
+  - kind: watch_robot
+    id: watch_robot
+    n: 1
+  - kind: practice_hc
+    id: practice_hc
+    n: 1
+  - kind: practice_rc
+    id: practice_rc
+    n: 1
+  - kind: hc_demos
+    id: initial_hc
+    n: 2
+  - kind: counterbalanced
+    id: main
+    blocks:
+      - id: hc_block
+        condition: hc
+        phases:
+          - {kind: hc_demos, id: hc_demos, n: 2}
+      - id: rc_block
+        condition: rc
+        phases:
+          - {kind: rc_iterations, id: rc_iterations, iterations: 1, n: 2}
+  - kind: questionnaire
+    id: short_questionnaire
+    questionnaire: pilot
+    items:
+      - {type: likert, id: ease, text: "The robot was easy to control.", anchors: ["strongly disagree", "strongly agree"]}
+      - {type: likert, id: labelling_ease, text: "Labelling the robot's rollouts was easy.", anchors: ["strongly disagree", "strongly agree"]}
+  - kind: train_evaluate
+    id: train_evaluate
+    at_demos: [2, 4]
