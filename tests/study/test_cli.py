@@ -53,3 +53,31 @@ def test_db_study_enrol_status_export(tmp_path: Path) -> None:
     assert (out / "participants.csv").read_text().count("\n") == 4
     for token in links:  # the tokens themselves are never stored, so never exported
         assert token not in (out / "participants.csv").read_text()
+
+
+def test_recruit_opens_closes_and_writes_the_payment_csv(sqlite_url: str, tmp_path: Path) -> None:
+    from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
+    from lfd_study.study import recruitment
+
+    protocol = str(PROTOCOLS / "online_pilot.yaml")
+    assert (
+        runner.invoke(
+            app, ["study", "create", "--protocol", protocol, "--db", sqlite_url]
+        ).exit_code
+        == 0
+    )
+    opened = runner.invoke(app, ["recruit", "--study", "1", "--cap", "5", "--db", sqlite_url])
+    assert opened.exit_code == 0, opened.output
+    token = re.search(r"/r/([A-Za-z0-9_-]+)\?PROLIFIC_PID=\{PROLIFIC_PID\}", opened.output)
+    assert token is not None
+    assert "state\topen\t0 of 5" in opened.output
+    factory = make_session_factory(make_engine(sqlite_url))
+    with unit_of_work(factory) as s:
+        recruitment.visit(s, token.group(1), {"PROLIFIC_PID": "abc123", "STUDY_ID": "s1"})
+    pay = tmp_path / "pay.csv"
+    closed = runner.invoke(
+        app, ["recruit", "--study", "1", "--close", "--payments", str(pay), "--db", sqlite_url]
+    )
+    assert closed.exit_code == 0, closed.output
+    assert "state\tclosed\t1 of 5" in closed.output
+    assert pay.read_text().splitlines()[1] == "abc123,s1,,P001,active,"

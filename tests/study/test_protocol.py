@@ -12,7 +12,13 @@ from lfd_study.study.protocol import ProtocolError, load_protocol, parse_protoco
 
 
 @pytest.mark.parametrize(
-    "name", ["laskey2017_singulation.yaml", "laskey2017_consistency.yaml", "pilot.yaml"]
+    "name",
+    [
+        "laskey2017_singulation.yaml",
+        "laskey2017_consistency.yaml",
+        "pilot.yaml",
+        "online_pilot.yaml",
+    ],
 )
 def test_shipped_protocols_validate(name: str) -> None:
     protocol, _ = load_protocol(PROTOCOLS / name)

@@ -23,6 +23,7 @@ from lfd_study.cli import (
     export_cmd,
     learn_cmd,
     power_cmd,
+    recruit_cmd,
     serve_cmd,
     sim_cmd,
     store_cmd,
@@ -48,6 +49,7 @@ COMMAND_MODULES = (
     power_cmd,
     ablate_cmd,
     calibrate_cmd,
+    recruit_cmd,
 )
 for _module in COMMAND_MODULES:
     _module.register(app)
