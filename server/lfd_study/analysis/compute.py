@@ -91,6 +91,7 @@ class OverlayChoice:
     initial_state: str | None
     n_hc: int
     n_rc: int
+    n_hg: int = 0
 
 
 @dataclass(frozen=True)
@@ -288,18 +289,21 @@ def choose_overlay_key(trajectories: Iterable[tuple[str, Condition]]) -> Overlay
 
     Fig. 1 contrasts where HC and RC take the robot from the *same* start, so a state with
     both conditions beats a state with many paths of one. Takes (state, condition) pairs
-    so the loader can choose before it reads any steps.
+    so the loader can choose before it reads any steps. A three-arm study's HG paths
+    count as a third condition: the rarest of the conditions the study has decides.
     """
-    counts: dict[str, dict[Condition, int]] = defaultdict(lambda: {"HC": 0, "RC": 0})
+    counts: dict[str, dict[Condition, int]] = defaultdict(lambda: {"HC": 0, "RC": 0, "HG": 0})
+    present: set[Condition] = {"HC", "RC"}
     for state, condition in trajectories:
         counts[state][condition] += 1
+        present.add(condition)
     if not counts:
         return OverlayChoice(None, 0, 0)
     best = min(
         counts,
-        key=lambda s: (-min(counts[s].values()), -sum(counts[s].values()), s),
+        key=lambda s: (-min(counts[s][c] for c in present), -sum(counts[s].values()), s),
     )
-    return OverlayChoice(best, counts[best]["HC"], counts[best]["RC"])
+    return OverlayChoice(best, counts[best]["HC"], counts[best]["RC"], counts[best]["HG"])
 
 
 def questionnaire_items(data: AnalysisInput) -> tuple[QuestionnaireItem, ...]:

@@ -30,7 +30,7 @@ from lfd_study.analysis.inputs import CONDITIONS, AnalysisInput, Condition
 from lfd_study.analysis.statistics import PearsonResult
 
 #: The paper's colours for the two conditions: teleoperation dark, retroactive teal.
-COLOURS: dict[Condition, str] = {"HC": "#1f3b73", "RC": "#1a9c8f"}
+COLOURS: dict[Condition, str] = {"HC": "#1f3b73", "RC": "#1a9c8f", "HG": "#c05a1c"}
 FORMATS = ("png", "svg")
 DPI = 150
 
@@ -187,7 +187,7 @@ def consistency_figure(data: AnalysisInput, result: AnalysisResult) -> Figure:
 
 
 def overlay_figure(data: AnalysisInput, result: AnalysisResult) -> Figure:
-    """Fig. 1: every HC and RC gripper path that started from one initial state."""
+    """Fig. 1: every HC and RC (and HG) gripper path that started from one initial state."""
     figure = _new_figure(4.6, 4.6)
     ax = figure.add_subplot()
     state = result.overlay.initial_state
@@ -195,7 +195,8 @@ def overlay_figure(data: AnalysisInput, result: AnalysisResult) -> Figure:
     if state is None or not paths:
         _empty(ax, "no trajectories")
         return figure
-    counts: dict[Condition, int] = {"HC": result.overlay.n_hc, "RC": result.overlay.n_rc}
+    o = result.overlay
+    counts: dict[Condition, int] = {"HC": o.n_hc, "RC": o.n_rc, "HG": o.n_hg}
     labelled: set[Condition] = set()
     for path in sorted(paths, key=lambda p: (p.condition, p.participant, p.trajectory)):
         xy = path.xy_cm

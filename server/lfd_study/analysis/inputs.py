@@ -17,20 +17,29 @@ from typing import Any, Literal, Union
 import numpy as np
 import numpy.typing as npt
 
-Condition = Literal["HC", "RC"]
+Condition = Literal["HC", "RC", "HG"]
+#: The paper's pair, which every HC-vs-RC table and test compares.
 CONDITIONS: tuple[Condition, Condition] = ("HC", "RC")
+#: Every condition a study may run (HG: human-gated interventions, `three_conditions.py`).
+ALL_CONDITIONS: tuple[Condition, ...] = ("HC", "RC", "HG")
 
 FloatArray = npt.NDArray[np.float64]
 
 
 _HasParticipant = Union[
-    "SuccessRecord", "TrialOutcome", "SurrogateLossRecord", "GripperPath", "QuestionnaireAnswer"
+    "SuccessRecord",
+    "TrialOutcome",
+    "SurrogateLossRecord",
+    "GripperPath",
+    "QuestionnaireAnswer",
+    "InterventionRecord",
+    "LatencySample",
 ]
 
 
 def _check_condition(condition: str) -> None:
-    if condition not in CONDITIONS:
-        raise ValueError(f"condition must be one of {CONDITIONS}, got {condition!r}")
+    if condition not in ALL_CONDITIONS:
+        raise ValueError(f"condition must be one of {ALL_CONDITIONS}, got {condition!r}")
 
 
 def _check_finite(name: str, value: float) -> None:
@@ -167,10 +176,46 @@ class ConsistencyFrame:
     teleop_extension: float
     retro_rotation: float
     retro_extension: float
+    #: How long after the frame was shown the retroactive label was given (ms), if known.
+    delay_ms: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("teleop_rotation", "teleop_extension", "retro_rotation", "retro_extension"):
             _check_finite(name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class InterventionRecord:
+    """One HG rollout: how many of its steps the participant drove, in which take-overs."""
+
+    participant: str
+    iteration: int
+    trajectory: str
+    steps: int
+    human_steps: int
+    #: Lengths (steps) of its maximal runs of participant-driven steps, in order.
+    takeovers: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.steps < 0 or not 0 <= self.human_steps <= self.steps:
+            raise ValueError("need 0 ≤ human_steps ≤ steps")
+        if sum(self.takeovers) != self.human_steps:
+            raise ValueError("take-over lengths must add up to the human-driven steps")
+
+
+@dataclass(frozen=True)
+class LatencySample:
+    """The round trip (ms) the browser measured for one human-driven step."""
+
+    participant: str
+    condition: Condition
+    round_trip_ms: float
+
+    def __post_init__(self) -> None:
+        _check_condition(self.condition)
+        _check_finite("round_trip_ms", self.round_trip_ms)
+        if self.round_trip_ms < 0:
+            raise ValueError("round_trip_ms must be non-negative")
 
 
 @dataclass(frozen=True)
@@ -251,6 +296,11 @@ class AnalysisInput:
     #: Supervisor / best constant / random success on the same held-out states
     #: (`learning.baselines.Baselines.summary()`), when they have been computed.
     baselines: Mapping[str, Any] | None = None
+    #: HG rollouts' take-overs, and human steps' round trips (latency as a covariate).
+    interventions: tuple[InterventionRecord, ...] = ()
+    latency: tuple[LatencySample, ...] = ()
+    #: A participant whose round-trip p95 exceeds this is flagged (the protocol's).
+    latency_flag_ms: float = 250.0
 
     def __post_init__(self) -> None:
         known = set(self.participants)
@@ -264,6 +314,8 @@ class AnalysisInput:
             *self.surrogate_loss,
             *self.gripper_paths,
             *self.questionnaire,
+            *self.interventions,
+            *self.latency,
         ]
         for record in records:
             if record.participant not in known:

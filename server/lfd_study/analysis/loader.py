@@ -27,6 +27,11 @@ from sqlalchemy import Integer, func, select
 from sqlalchemy.orm import Session
 
 from lfd_study.analysis.compute import choose_overlay_key
+from lfd_study.analysis.covariates_loader import (
+    intervention_records,
+    label_delays,
+    latency_samples,
+)
 from lfd_study.analysis.exclusions import participants_with_reasons
 from lfd_study.analysis.inputs import (
     AnalysisInput,
@@ -56,12 +61,18 @@ class StudyNotFoundError(LookupError):
 
 
 def _condition(text: str) -> Condition | None:
+    """HC or RC: the paper's pair, which the HC-vs-RC measures (trials, Table I) read."""
     upper = text.upper()
     if upper == "HC":
         return "HC"
     if upper == "RC":
         return "RC"
     return None
+
+
+def _any_condition(text: str) -> Condition | None:
+    """HC, RC or HG (what success curves and paths are drawn for)."""
+    return "HG" if text.upper() == "HG" else _condition(text)
 
 
 def _protocol_facts(
@@ -131,7 +142,7 @@ def _success(
         query = query.where(m.Evaluation.evaluation_set == evaluation_set)
     records = []
     for pid, condition_text, n_demos, _set, n, successes in session.execute(query).all():
-        condition = _condition(condition_text)
+        condition = _any_condition(condition_text)
         if condition is None or not n:
             continue
         records.append(
@@ -246,6 +257,7 @@ def _consistency(session: Session, codes: Mapping[int, str]) -> list[Consistency
     source_of = {tid: (source or tid) for tid, _, source in trajectories}
     owner = {tid: pid for tid, pid, _ in trajectories}
     labels = latest_labels(session, list(source_of))
+    delays = label_delays(session, list(source_of))
     steps = {
         (tid, t): (rotation, extension)
         for tid, t, rotation, extension in session.execute(
@@ -271,6 +283,7 @@ def _consistency(session: Session, codes: Mapping[int, str]) -> list[Consistency
                 float(teleop[1]),
                 float(rotation),
                 float(extension),
+                delays.get((tid, t)),
             )
         )
     return sorted(frames, key=lambda f: (f.participant, f.trajectory, f.t))
@@ -282,7 +295,11 @@ def _state_key(seed: int, initial_state: str) -> str:
 
 
 def _gripper_paths(session: Session, codes: Mapping[int, str]) -> list[GripperPath]:
-    kinds = {m.TrajectoryKind.HC_DEMO: "HC", m.TrajectoryKind.RC_ROLLOUT: "RC"}
+    kinds: dict[m.TrajectoryKind, Condition] = {
+        m.TrajectoryKind.HC_DEMO: "HC",
+        m.TrajectoryKind.RC_ROLLOUT: "RC",
+        m.TrajectoryKind.HG_ROLLOUT: "HG",
+    }
     rows = session.execute(
         select(
             m.Trajectory.id,
@@ -299,7 +316,7 @@ def _gripper_paths(session: Session, codes: Mapping[int, str]) -> list[GripperPa
     ).all()
     described: list[tuple[int, int, Condition, str, bool | None]] = []
     for tid, pid, kind, seed, initial_state, success in rows:
-        condition: Condition = "HC" if kinds[kind] == "HC" else "RC"
+        condition = kinds[kind]
         described.append((tid, pid, condition, _state_key(seed, initial_state), success))
     choice = choose_overlay_key((key, condition) for _, _, condition, key, _ in described)
     chosen = [d for d in described if d[3] == choice.initial_state]
@@ -416,7 +433,20 @@ def load_analysis_input(
         consistency_participants=tuple(c for c in consistency_codes if c not in participants),
         control_scale=scale,
         baselines=_baselines(study),
+        interventions=tuple(intervention_records(session, codes)),
+        latency=tuple(latency_samples(session, codes)),
+        latency_flag_ms=_latency_flag(study.protocol_snapshot),
     )
+
+
+def _latency_flag(snapshot: Mapping[str, Any]) -> float:
+    """The protocol's round-trip p95 threshold (its default when unset or unreadable)."""
+    from lfd_study.study.protocol import DEFAULT_LATENCY_FLAG_MS, protocol_from_snapshot
+
+    try:
+        return protocol_from_snapshot(dict(snapshot)).settings.latency_flag_ms
+    except ValueError:
+        return DEFAULT_LATENCY_FLAG_MS
 
 
 def _baselines(study: m.Study) -> dict[str, Any] | None:

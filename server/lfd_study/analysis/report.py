@@ -33,6 +33,7 @@ from lfd_study.analysis.report_format import (
     write_csv,
     write_text,
 )
+from lfd_study.analysis.report_three_conditions import three_condition_files, three_condition_html
 from lfd_study.analysis.statistics import PearsonResult, Summary
 
 #: Why these tests — printed in the report next to the numbers they qualify.
@@ -291,10 +292,12 @@ def render_html(
     result: AnalysisResult,
     questionnaire_stems: Sequence[str],
     null_section: str = "",
+    three_section: str = "",
 ) -> str:
     """The report page (figures and CSVs referenced as sibling files)."""
     parts: list[str] = []
-    title = f"Study {result.study}: HC vs RC sampling"
+    arms = "HC vs RC vs HG" if any(r.condition == "HG" for r in data.success) else "HC vs RC"
+    title = f"Study {result.study}: {arms} sampling"
     parts.append(f"<h1>{html.escape(title)}</h1>")
     why = result.exclusion_reasons
     excluded = (
@@ -345,6 +348,8 @@ def render_html(
     parts.append(effects_html(result))
     if null_section:
         parts.append(null_section)
+    if three_section:
+        parts.append(three_section)
 
     parts.append("<h2>Surrogate loss on held-out demonstrations (Table I)</h2>")
     table = result.surrogate_loss
@@ -392,9 +397,12 @@ def render_html(
     o = result.overlay
     parts.append(
         f"<p>Initial state {html.escape(o.initial_state or 'n/a')}: {o.n_hc} HC demonstrations "
-        f"and {o.n_rc} RC rollouts (the state with the most paths of the rarer condition).</p>"
+        f"and {o.n_rc} RC rollouts"
+        + (f" and {o.n_hg} HG rollouts" if o.n_hg else "")
+        + " (the state with the most paths of the rarer condition).</p>"
     )
-    parts.append(figure_html("fig1_trajectory_overlay", "Gripper paths, HC and RC"))
+    caption = "Gripper paths, HC, RC and HG" if o.n_hg else "Gripper paths, HC and RC"
+    parts.append(figure_html("fig1_trajectory_overlay", caption))
 
     parts.append("<h2>Questionnaires per condition</h2>")
     for stem in questionnaire_stems:
@@ -440,6 +448,12 @@ def write_report(
     result = result if result is not None else compute_analysis(data)
     figure_paths = _figures(data, result, out_dir)
     table_paths = _tables(data, result, out_dir) + effects_tables(result, out_dir)
+    three_section = ""
+    if any(r.condition == "HG" for r in data.success) or data.latency:
+        three, drawn, tables = three_condition_files(data, out_dir)
+        figure_paths += drawn
+        table_paths += tables
+        three_section = three_condition_html(data, three)
     null_section = ""
     if null is not None:
         rows = null_rows(result.success, null[1].success)
@@ -451,5 +465,5 @@ def write_report(
     )
     stems = sorted({p.stem for p in figure_paths if p.stem.startswith("questionnaire_")})
     page = out_dir / "index.html"
-    write_text(page, render_html(data, result, stems, null_section))
+    write_text(page, render_html(data, result, stems, null_section, three_section))
     return ReportFiles(page, tuple(figure_paths), tuple(table_paths), summary)
