@@ -367,7 +367,7 @@ async function participantView(pid: number): Promise<HTMLElement> {
     " ",
     p.status === "paused" ? button("Resume", () => setStatus("active")) : button("Pause", () => setStatus("paused"), { disabled: p.status !== "active" }),
     " ",
-    button("Withdraw", () => setStatus("withdrawn"), { disabled: p.status === "withdrawn" || p.status === "completed", class: "danger" }),
+    button("Withdraw", () => setStatus("withdrawn"), { disabled: p.status !== "active" && p.status !== "paused", class: "danger" }),
     msg,
   );
   if (p.status === "withdrawn") {

@@ -106,6 +106,14 @@ class ParticipantStatus(enum.StrEnum):
     SCREENED_OUT = "screened_out"
 
 
+#: Statuses nobody leaves: the protocol is over for them.
+FINAL_STATUSES = (
+    ParticipantStatus.COMPLETED,
+    ParticipantStatus.WITHDRAWN,
+    ParticipantStatus.SCREENED_OUT,
+)
+
+
 class TrajectoryKind(enum.StrEnum):
     WATCH_ROBOT = "watch_robot"
     PRACTICE_HC = "practice_hc"

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
+    FINAL_STATUSES,
     OrderAssignment,
     Participant,
     ParticipantStatus,
@@ -50,13 +51,6 @@ from lfd_study.study.protocol import (
     Protocol,
 )
 from lfd_study.study.sim_setup import sampled_state_set
-
-#: Statuses nobody leaves: the protocol is over for them.
-FINAL_STATUSES = (
-    ParticipantStatus.COMPLETED,
-    ParticipantStatus.WITHDRAWN,
-    ParticipantStatus.SCREENED_OUT,
-)
 
 
 @dataclass(frozen=True)

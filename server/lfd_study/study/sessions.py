@@ -25,6 +25,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
+    FINAL_STATUSES,
     Participant,
     ParticipantSession,
     ParticipantStatus,
@@ -151,7 +152,7 @@ def claim_live_session(
     is paused and when it resumes); a withdrawn or finished one may not.
     """
     participant = get_participant(session, participant_id)
-    if participant.status in (ParticipantStatus.WITHDRAWN, ParticipantStatus.COMPLETED):
+    if participant.status in FINAL_STATUSES:
         raise Conflict(f"participant {participant.code} is {participant.status.value}")
     return _open(session, participant, client_info, takeover=True)
 

@@ -31,7 +31,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
-from lfd_study.db.models import Evaluation, Job, JobStatus, Participant, Policy
+from lfd_study.db.models import FINAL_STATUSES, Evaluation, Job, JobStatus, Participant, Policy
 from lfd_study.sim.rollout import label_episode, rollout
 from lfd_study.sim.state import SceneState
 from lfd_study.study.checks import answer_key, answer_quiz
@@ -411,7 +411,7 @@ def _run_in_processes(
                 ).all()
             for pid, phase_index, status in rows:
                 p = ids[pid]
-                done = status.value in ("completed", "withdrawn")
+                done = status in FINAL_STATUSES
                 if progress:
                     progress(p.code, phase_index, "done" if done else f"phase {phase_index}")
             report_jobs(factory, jobs_progress)
