@@ -9,16 +9,26 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session, sessionmaker
 
 from api.live import REPO_ROOT
+from lfd_study.db import unit_of_work
+from lfd_study.db.models import Study
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import world_polygons
 from lfd_study.sim.reach import is_reachable, pile_gap_cm
 from lfd_study.sim.state import ObjectState, SceneState
 from lfd_study.sim.world import home_robot_state
+from lfd_study.study.enrolment import create_study
 from lfd_study.study.errors import InvalidInput
-from lfd_study.study.kernel.streams import RESAMPLE_STRIDE, reachable_state_json
-from lfd_study.study.protocol import load_protocol
+from lfd_study.study.kernel.streams import (
+    REACH_SAMPLE,
+    RESAMPLE_STRIDE,
+    check_protocol_reach,
+    reachable_state_json,
+)
+from lfd_study.study.protocol import load_protocol, parse_protocol
 from lfd_study.study.sim_setup import initial_state_json, world_config
 
 SQUARE = ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0))
@@ -100,3 +110,21 @@ def test_a_horizon_that_reaches_no_pile_is_refused() -> None:
     config = replace(pilot_config(), horizon=1)
     with pytest.raises(InvalidInput, match="no pile within reach in 1 steps"):
         reachable_state_json(config, 7 * 10_000 + 1, 3001)
+
+
+def test_a_protocol_whose_horizon_reaches_too_few_piles_is_refused_at_upload(
+    factory: sessionmaker[Session],
+) -> None:
+    """Upload-time validation: the pilot's 40 steps reach most sample piles (the rest are
+    resampled per slot); 4 steps reach almost none, so the study is refused, nothing
+    stored, with the numbers and what to change."""
+    text = (REPO_ROOT / "study_protocols" / "pilot.yaml").read_text()
+    reachable, _ = check_protocol_reach(pilot_config())
+    assert reachable >= REACH_SAMPLE // 2
+    short = text.replace("horizon: 40", "horizon: 4")
+    protocol = parse_protocol(short, "short.yaml")
+    refused = pytest.raises(InvalidInput, match=r"horizon of 4 steps reaches only \d+ of 32")
+    with refused, unit_of_work(factory) as s:
+        create_study(s, protocol, short)
+    with unit_of_work(factory) as s:
+        assert s.scalar(select(func.count()).select_from(Study)) == 0

@@ -44,13 +44,14 @@ from lfd_study.study.kernel.context import (
     get_study,
 )
 from lfd_study.study.kernel.plans import study_protocol
+from lfd_study.study.kernel.streams import check_protocol_reach
 from lfd_study.study.kernel.trajectories import (
     mark_incomplete,
 )
 from lfd_study.study.protocol import (
     Protocol,
 )
-from lfd_study.study.sim_setup import sampled_state_set
+from lfd_study.study.sim_setup import sampled_state_set, world_config
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,11 @@ def create_study(
     name: str | None = None,
     actor: str = SYSTEM,
 ) -> Study:
-    """Freeze `protocol` (validated snapshot + SHA-256 + source text) into a new study."""
+    """Freeze `protocol` (validated snapshot + SHA-256 + source text) into a new study.
+
+    A protocol whose horizon reaches too few piles is refused here, before anything is
+    stored (`kernel.streams.check_protocol_reach`; the rest are resampled per slot)."""
+    check_protocol_reach(world_config(protocol.settings))
     study = Study(
         name=name or protocol.title,
         protocol_name=protocol.name,

@@ -10,6 +10,14 @@ piles lie further) is **resampled**, deterministically, from the same stream at 
 `RESAMPLE_STRIDE` offset, so the slot still draws the same pile every time and HC and RC
 slots sharing a pile still share the resampled one. A protocol whose horizon reaches no
 pile in `MAX_DRAWS` draws is refused with a problem naming the horizon and bounds.
+
+At upload (`check_protocol_reach`, called by `enrolment.create_study`) a protocol is
+**refused** when its horizon reaches fewer than one in eight of `REACH_SAMPLE` piles of its
+state set: nearly every pile would be a redraw, no longer the set's distribution, so the
+experimenter is told to raise the horizon or the control bounds instead. Above that, the
+piles out of reach are resampled per slot as above (the short test protocols, 12 steps,
+reach about a quarter). (Every slot's pile cannot be
+checked at upload: the streams depend on participants not yet enrolled.)
 """
 
 from __future__ import annotations
@@ -41,6 +49,41 @@ BLOCK_SLOT_BASE = 900_000
 RESAMPLE_STRIDE = 10_000_000
 #: Draws before a slot's pile is declared out of the protocol's reach.
 MAX_DRAWS = 50
+
+
+#: Piles drawn at upload to check a protocol's reach, and the share that must be reachable.
+REACH_SAMPLE = 32
+MIN_REACHABLE_SHARE = 1 / 8
+#: A stream no participant draws from (participants' streams end in their enrolment number).
+REACH_CHECK_STREAM = 99_999
+_reach_checked: dict[WorldConfig, tuple[int, float]] = {}
+
+
+def check_protocol_reach(config: WorldConfig) -> tuple[int, float]:
+    """Refuse a protocol whose horizon reaches too few of its state set's piles.
+
+    Returns (reachable piles of `REACH_SAMPLE`, the largest gap in cm); cached per world.
+    """
+    if config not in _reach_checked:
+        gaps = [
+            pile_gap_cm(
+                config,
+                SceneState.from_json(initial_state_json(config, REACH_CHECK_STREAM, i)),
+                config.horizon,
+            )
+            for i in range(REACH_SAMPLE)
+        ]
+        _reach_checked[config] = (sum(1 for g in gaps if g == 0.0), max(gaps))
+    reachable, worst = _reach_checked[config]
+    if reachable < MIN_REACHABLE_SHARE * REACH_SAMPLE:
+        raise InvalidInput(
+            f"the horizon of {config.horizon} steps reaches only {reachable} of {REACH_SAMPLE} "
+            f"sample piles (the farthest {worst:.1f} cm out of reach): every pile a "
+            "participant is handed must be reachable, and redrawing nearly all of them would "
+            "no longer draw from the state set; raise the protocol's horizon or control "
+            "bounds"
+        )
+    return reachable, worst
 
 
 def reachable_state_json(config: WorldConfig, stream: int, index: int) -> tuple[str, int]:
