@@ -23,10 +23,12 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.ws.connection import StepRecord
 from lfd_study.db.engine import unit_of_work
+from lfd_study.db.models import Participant, Study, Trajectory
 from lfd_study.study.errors import AppError
 from lfd_study.study.kernel.steps import StepIn, record_steps
 from lfd_study.study.kernel.trajectories import owned_trajectory
@@ -51,7 +53,7 @@ class _Batch:
 def _step_in(r: StepRecord) -> StepIn:
     return StepIn(
         t=r.t,
-        state=r.state.to_json(),
+        state=r.state.to_dict(),  # a dict: serialised once, canonically, by the kernel
         control=r.control,
         raw_input=r.raw_input,
         server_time=r.server_time,
@@ -73,6 +75,9 @@ def commit_group(
     outcomes: list[int | AppError] = []
     stored = 0
     with unit_of_work(factory) as s:
+        # Load the group's trajectories and participants in two queries and hold them: the
+        # session's identity map is weak, and each batch would otherwise fetch them anew.
+        held = _load_group(s, [b[2] for b in prepared])
         for participant_id, session_id, trajectory_id, steps in prepared:
             try:
                 with s.begin_nested():
@@ -84,7 +89,17 @@ def commit_group(
                 continue
             outcomes.append(ack.highest_t)
             stored += ack.inserted
+        del held
     return outcomes, stored
+
+
+def _load_group(s: Session, trajectory_ids: Sequence[int]) -> list[object]:
+    trajectories = list(s.scalars(select(Trajectory).where(Trajectory.id.in_(trajectory_ids))))
+    participant_ids = {t.participant_id for t in trajectories}
+    participants = list(s.scalars(select(Participant).where(Participant.id.in_(participant_ids))))
+    study_ids = {p.study_id for p in participants}
+    studies = list(s.scalars(select(Study).where(Study.id.in_(study_ids))))
+    return [*trajectories, *participants, *studies]
 
 
 class GroupCommitter:

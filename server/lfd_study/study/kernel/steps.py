@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from sqlalchemy import insert
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -225,32 +226,33 @@ def record_steps(session: Session, trajectory_id: int, steps: Sequence[StepIn]) 
         if traj.kind in HUMAN_DRIVEN and any(c.driver != Driver.HUMAN for c in new):
             raise InvalidInput(f"a {traj.kind.value} trajectory is driven by the human")
         now = utcnow()
-        session.add_all(
-            [
-                Step(
-                    trajectory_id=trajectory_id,
-                    t=c.t,
-                    state=c.state,
-                    control_rotation=c.control[0],
-                    control_extension=c.control[1],
-                    raw_input=c.raw_input,
-                    driver=c.driver,
-                    client_time=c.client_time,
-                    server_time=c.server_time or now,
-                    client_frame_t=c.timing.client_frame_t,
-                    server_received_at=c.timing.server_received_at,
-                    server_step_ms=c.timing.server_step_ms,
-                    server_sent_at=c.timing.server_sent_at,
-                    round_trip_ms=c.timing.round_trip_ms,
-                    frame_displayed_ms=c.timing.frame_displayed_ms,
-                    recorded_at=now,
-                    payload_sha256=c.digest,
-                )
-                for c in new
-            ]
-        )
+        # One bulk INSERT (executemany), not the unit of work's per-object bookkeeping: at
+        # forty sessions a group commit stores ~240 steps, and the ORM's flush of as many
+        # objects cost more than the commit's fsync (issue 14).
+        rows = [
+            {
+                "trajectory_id": trajectory_id,
+                "t": c.t,
+                "state": c.state,
+                "control_rotation": c.control[0],
+                "control_extension": c.control[1],
+                "raw_input": c.raw_input,
+                "driver": c.driver,
+                "client_time": c.client_time,
+                "server_time": c.server_time or now,
+                "client_frame_t": c.timing.client_frame_t,
+                "server_received_at": c.timing.server_received_at,
+                "server_step_ms": c.timing.server_step_ms,
+                "server_sent_at": c.timing.server_sent_at,
+                "round_trip_ms": c.timing.round_trip_ms,
+                "frame_displayed_ms": c.timing.frame_displayed_ms,
+                "recorded_at": now,
+                "payload_sha256": c.digest,
+            }
+            for c in new
+        ]
         try:
-            session.flush()
+            session.execute(insert(Step), rows)
         except IntegrityError as exc:
             raise Conflict(
                 "a concurrent write stored these steps first; resend to compare"
