@@ -129,7 +129,7 @@ def product_run(
             t += batch
 
     async def main() -> float:
-        committer = GroupCommitter(factory, lanes.bulk, 0.0, observe)
+        committer = GroupCommitter(factory, lanes.bulk, lanes.prepare, 0.0, observe)
         committer.start()
         began = time.perf_counter()
         await asyncio.gather(*(one(committer, p, t, s) for p, t, s in sessions))

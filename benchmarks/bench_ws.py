@@ -17,7 +17,12 @@ concurrency is the same-run baseline the ratios are taken against.
 Targets (issue 5, this 2-core machine): p99 server time <= 5 ms, p99 round trip <= 20 ms with
 10 sessions, p99 server time <= 10 ms while training runs.
 
+`--scaling` runs the scaling mode instead (1-40 sessions at 10 and 30 Hz against a
+same-stack echo, interleaved; start/end latency and the server's RSS; `ws_scaling.py`
+says what and why); `--scaling --quick` a short version of it (1 and 40 sessions, 30 Hz).
+
     python benchmarks/bench_ws.py [--seconds S] [--json]
+    python benchmarks/bench_ws.py --scaling [--quick] [--repeats R] [--seconds S] [--json]
 """
 
 from __future__ import annotations
@@ -48,11 +53,11 @@ from lfd_study.api.ws.protocol import SUBPROTOCOL, decode_frame
 from lfd_study.cli.workers import worker_processes
 
 PROTOCOL_YAML = """
-name: bench
+name: bench{hz}
 version: "1"
 title: "WebSocket benchmark"
 settings:
-  control_hz: 10
+  control_hz: {hz}
   horizon: 100
   allow_hc_redo: false
   max_hc_attempts: 1
@@ -103,8 +108,10 @@ def free_port() -> int:
 # ------------------------------------------------------------------------------- set-up
 
 
-def make_study(db_url: str, participants: int) -> tuple[list[str], int]:
-    """A study with `participants` links, and one more participant with demos to train on."""
+def make_study(
+    db_url: str, participants: int, *, control_hz: int = 10, demos: int = TRAINING_DEMOS
+) -> tuple[list[str], int]:
+    """A study with `participants` links, and one more participant with `demos` to train on."""
     from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
     from lfd_study.db.migrate import upgrade
     from lfd_study.sim.rollout import rollout
@@ -119,9 +126,10 @@ def make_study(db_url: str, participants: int) -> tuple[list[str], int]:
 
     upgrade(db_url)
     factory = make_session_factory(make_engine(db_url))
-    protocol = parse_protocol(PROTOCOL_YAML, "bench.yaml")
+    text = PROTOCOL_YAML.replace("{hz}", str(control_hz))
+    protocol = parse_protocol(text, "bench.yaml")
     with unit_of_work(factory) as s:
-        study = create_study(s, protocol, PROTOCOL_YAML, name="bench")
+        study = create_study(s, protocol, text, name=f"bench {control_hz} Hz")
         s.flush()
         enrolled = enrol(s, study.id, participants + 1)
     trainee = enrolled[-1].participant_id
@@ -129,7 +137,7 @@ def make_study(db_url: str, participants: int) -> tuple[list[str], int]:
     supervisor = ScriptedSupervisor(config)
     with unit_of_work(factory) as s:
         give_consent(s, trainee, 0, "b1")
-    for _ in range(TRAINING_DEMOS):
+    for _ in range(demos):
         with unit_of_work(factory) as s:
             info = start_trajectory(s, trainee, 1)
         demo = rollout(supervisor, config, SceneState.from_json(info.initial_state))
@@ -381,9 +389,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--seconds", type=float, default=15.0, help="measured seconds per run")
+    parser.add_argument("--seconds", type=float, default=None, help="measured seconds per run")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument("--scaling", action="store_true", help="the scaling mode (ws_scaling.py)")
+    parser.add_argument("--quick", action="store_true", help="with --scaling: a short run")
+    parser.add_argument("--repeats", type=int, default=None, help="with --scaling")
     args = parser.parse_args()
+    if args.scaling:
+        import ws_scaling
+
+        ws_scaling.run(args)
+        return
+    args.seconds = args.seconds or 15.0
     results: list[Result] = []
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)

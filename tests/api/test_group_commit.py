@@ -69,7 +69,11 @@ def test_one_transaction_per_tick_and_a_refused_batch_fails_alone(
 
     async def run() -> tuple[list[object], int]:
         committer = GroupCommitter(
-            factory, lanes.bulk, 0.2, lambda _s, stored, batches: commits.append((stored, batches))
+            factory,
+            lanes.bulk,
+            lanes.prepare,
+            0.2,
+            lambda _s, stored, batches: commits.append((stored, batches)),
         )
         committer.start()
         outcomes = await asyncio.gather(

@@ -205,6 +205,14 @@ def test_experimenter_runs_a_study_from_the_dashboard(
 
         page.click("[data-tab=audit]")
         expect(page.get_by_test_id("audit").first).to_contain_text("export.csv")
+
+        # The Server panel: this web process's own figures, as /metrics has them.
+        page.get_by_role("link", name="Server").click()
+        expect(page.get_by_test_id("server-figures")).to_contain_text("live sessions")
+        expect(page.get_by_test_id("server-latency")).to_contain_text("Group commit")
+        expect(page.get_by_test_id("server-jobs")).to_contain_text("queued")
+        expect(page.get_by_text("Updated")).to_be_visible()
+        assert_accessible(page, "dashboard: server")
         assert errors == []
         assert refused == []
     finally:

@@ -12,6 +12,7 @@ export type ParticipantProgress = Schemas["ParticipantProgressOut"];
 export type Progress = Schemas["ProgressOut"];
 export type AuditEvent = Schemas["AuditEventOut"];
 export type ReplayFrame = Schemas["ReplayFrameOut"];
+export type ServerMetrics = Schemas["ServerMetricsOut"];
 
 let csrfToken = "";
 
@@ -70,6 +71,7 @@ export const adminApi = {
     if (!res.ok) throw new Error(`the payment CSV was refused (${res.status})`);
     return res.blob();
   },
+  server: () => call<"adminServerMetrics">("GET", `${A}/server`),
 };
 
 export const exportUrls = {

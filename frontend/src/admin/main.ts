@@ -1,7 +1,7 @@
 /**
  * The experimenter dashboard: a hash-routed single page over `/api/admin`.
  *
- * Routes: `#/studies`, `#/study/<id>/<tab>`, `#/participant/<id>`, `#/audit`. Every view
+ * Routes: `#/studies`, `#/study/<id>/<tab>`, `#/participant/<id>`, `#/audit`, `#/server`. Every view
  * returns a disposer so that polling (progress, live view) stops when the experimenter
  * navigates away. The server decides who may see what: a 401 anywhere shows the login.
  */
@@ -22,6 +22,7 @@ import {
 import { ago, fmtTime, phaseText, svgImage } from "./format.js";
 import { liveView, replayPlayer } from "./player.js";
 import { interactionSection, recruitmentPanel } from "./recruitment.js";
+import { serverPanel } from "./server-panel.js";
 
 const root = document.getElementById("admin") as HTMLElement;
 const userBox = document.getElementById("user") as HTMLElement;
@@ -91,6 +92,8 @@ function header(): void {
     h("a", { href: "#/studies" }, "Studies"),
     " · ",
     h("a", { href: "#/audit" }, "Audit log"),
+    " · ",
+    h("a", { href: "#/server" }, "Server"),
     " · ",
     h("span", { "data-testid": "username" }, username ?? ""),
     " ",
@@ -490,6 +493,11 @@ async function route(): Promise<void> {
       view = await studyView(Number(id), tab);
     } else if (kind === "participant" && id !== undefined) view = await participantView(Number(id));
     else if (kind === "audit") view = h("div", {}, h("h1", {}, "Audit log"), await auditPanel(null));
+    else if (kind === "server") {
+      const panel = serverPanel();
+      disposers.push(panel.dispose);
+      view = panel.el;
+    }
     else view = await studiesView();
     root.replaceChildren(view);
   } catch (e) {

@@ -241,6 +241,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/admin/server": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Server Metrics
+         * @description This web process's live figures (the same instruments as `/metrics`).
+         */
+        get: operations["adminServerMetrics"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/admin/session": {
         parameters: {
             query?: never;
@@ -1540,6 +1560,18 @@ export interface components {
             trajectory_id: number;
         };
         /**
+         * LatencyOut
+         * @description Milliseconds over about the last minute (since start when younger), from histograms.
+         */
+        LatencyOut: {
+            /** Count */
+            count: number;
+            /** P50 Ms */
+            p50_ms: number | null;
+            /** P99 Ms */
+            p99_ms: number | null;
+        };
+        /**
          * LiveOut
          * @description The participant's open trajectory, as committed so far (the read-only live view).
          */
@@ -2062,6 +2094,30 @@ export interface components {
             success_distance: number;
             /** Table Color */
             table_color: string;
+        };
+        /**
+         * ServerMetricsOut
+         * @description The web process's own figures, as `/metrics` has them (the dashboard's Server panel).
+         */
+        ServerMetricsOut: {
+            /** Episodes Live */
+            episodes_live: number;
+            /** Jobs */
+            jobs: {
+                [key: string]: number;
+            };
+            /** Latency */
+            latency: {
+                [key: string]: components["schemas"]["LatencyOut"];
+            };
+            /** Rss Mb */
+            rss_mb: number | null;
+            /** Sessions Live */
+            sessions_live: number;
+            /** Steps Per Second */
+            steps_per_second: number;
+            /** Steps Stored */
+            steps_stored: number;
         };
         /** SessionOut */
         SessionOut: {
@@ -3242,6 +3298,80 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ProtocolFileOut"][];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Too Many Requests */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    adminServerMetrics: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ServerMetricsOut"];
                 };
             };
             /** @description Unauthorized */

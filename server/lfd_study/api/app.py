@@ -48,7 +48,11 @@ def create_app(settings: ApiSettings) -> FastAPI:
         hub = Hub()
         metrics = Metrics(session_factory, lambda: len(hub.connections), lambda: len(hub.episodes))
         committer = GroupCommitter(
-            session_factory, lanes.bulk, settings.commit_interval_s, metrics.observe_commit
+            session_factory,
+            lanes.bulk,
+            lanes.prepare,
+            settings.commit_interval_s,
+            metrics.observe_commit,
         )
         hub.observer = metrics
         # Trajectories still recording were cut off by a crash: the engine marks them

@@ -25,10 +25,13 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 from prometheus_client import (
     CollectorRegistry,
@@ -93,8 +96,7 @@ class JobCollector(Collector):
 
     def collect(self) -> Iterator[Metric]:
         with unit_of_work(self._factory) as s:
-            rows = s.execute(select(Job.status, func.count()).group_by(Job.status))
-            counts = {status: n for status, n in rows}
+            counts = job_counts(s)
             finished = s.execute(
                 select(Job.kind, Job.started_at, Job.finished_at).where(
                     Job.status.in_((JobStatus.DONE, JobStatus.FAILED)),
@@ -104,7 +106,7 @@ class JobCollector(Collector):
             ).all()
         depth = GaugeMetricFamily("lfd_jobs", "Jobs in the queue by status", labels=["status"])
         for status in JobStatus:
-            depth.add_metric([status.value], float(counts.get(status, 0)))
+            depth.add_metric([status.value], float(counts[status.value]))
         yield depth
         durations: dict[str, list[float]] = collections.defaultdict(list)
         for job_kind, started, ended in finished:
@@ -127,32 +129,64 @@ class Quantiles:
     p99: float | None
 
 
-def histogram_quantiles(hist: Histogram) -> Quantiles:
-    """p50/p99 estimated from a histogram's buckets (linear within a bucket), seconds."""
-    bounds: list[float] = []
-    cumulative: list[float] = []
-    for metric in hist.collect():
-        for sample in metric.samples:
-            if sample.name.endswith("_bucket"):
-                bounds.append(float(sample.labels["le"]))
-                cumulative.append(sample.value)
-    total = int(cumulative[-1]) if cumulative else 0
+def bucket_counts(hist: Histogram) -> list[tuple[float, float]]:
+    """A histogram's (upper bound, cumulative count) pairs, +Inf last."""
+    return [
+        (float(sample.labels["le"]), sample.value)
+        for metric in hist.collect()
+        for sample in metric.samples
+        if sample.name.endswith("_bucket")
+    ]
+
+
+def quantiles_from_buckets(buckets: list[tuple[float, float]]) -> Quantiles:
+    """p50/p99 estimated from cumulative buckets (linear within a bucket, Prometheus's
+    `histogram_quantile`); beyond the last finite bound the bound is all that is known."""
+    total = int(buckets[-1][1]) if buckets else 0
     if total == 0:
         return Quantiles(0, None, None)
 
     def quantile(q: float) -> float:
         rank = q * total
         lower, below = 0.0, 0.0
-        for bound, count in zip(bounds, cumulative, strict=True):
+        for bound, count in buckets:
             if count >= rank:
                 if math.isinf(bound):
-                    return lower  # beyond the last finite bucket: its bound is all we know
+                    return lower
                 inside = count - below
                 return lower + (bound - lower) * ((rank - below) / inside if inside else 1.0)
             lower, below = bound, count
         return lower
 
     return Quantiles(total, quantile(0.5), quantile(0.99))
+
+
+class RecentQuantiles:
+    """A histogram's quantiles over about the last `window_s` (since start when younger):
+    the difference between its buckets now and a snapshot taken at least that long ago."""
+
+    def __init__(self, hist: Histogram, window_s: float = 60.0, every_s: float = 5.0) -> None:
+        self.hist = hist
+        self.window_s = window_s
+        self.every_s = every_s
+        self._snapshots: collections.deque[tuple[float, list[tuple[float, float]]]]
+        self._snapshots = collections.deque()
+        self._lock = threading.Lock()
+
+    def quantiles(self, now: float) -> Quantiles:
+        current = bucket_counts(self.hist)
+        with self._lock:
+            snaps = self._snapshots
+            if not snaps or now - snaps[-1][0] >= self.every_s:
+                snaps.append((now, current))
+            while len(snaps) > 1 and now - snaps[1][0] >= self.window_s:
+                snaps.popleft()
+            base = snaps[0][1] if now - snaps[0][0] >= self.window_s else None
+        if base is None:
+            return quantiles_from_buckets(current)
+        return quantiles_from_buckets(
+            [(b, c - c0) for (b, c), (_, c0) in zip(current, base, strict=True)]
+        )
 
 
 class Metrics:
@@ -188,6 +222,7 @@ class Metrics:
         )  # fmt: skip
         self.stored = Counter("lfd_steps_stored", "Steps committed", registry=r)
         self._steps = RateWindow()
+        self._stored_total = 0
         live = Gauge("lfd_teleop_sessions_live", "Open teleop sockets", registry=r)
         live.set_function(lambda: float(sessions_live()))
         episodes = Gauge("lfd_teleop_episodes_live", "Episodes with a live world", registry=r)
@@ -202,6 +237,16 @@ class Metrics:
         self.episodes_live = episodes_live
         r.register(JobCollector(factory))
         ProcessCollector(registry=r)
+        self.recent = {
+            name: RecentQuantiles(hist)
+            for name, hist in (
+                ("step", self.step),
+                ("turnaround", self.turnaround),
+                ("start", self.start),
+                ("end", self.end),
+                ("commit", self.commit),
+            )
+        }
 
     def observe_step(self, step_s: float, turnaround_s: float) -> None:
         self.step.observe(step_s)
@@ -218,9 +263,40 @@ class Metrics:
         del batches  # one transaction whatever the number of sessions in it
         self.commit.observe(seconds)
         self.stored.inc(steps)
+        self._stored_total += steps
 
     def steps_per_second(self) -> float:
         return self._steps.rate()
 
     def exposition(self) -> bytes:
         return generate_latest(self.registry)
+
+    def summary(self, session: Session) -> dict[str, Any]:
+        """The dashboard's figures: the same instruments, latencies over the last minute
+        (`session`: the request's own unit of work, which already holds SQLite's lock)."""
+        now = time.monotonic()
+        jobs = job_counts(session)
+        return {
+            "sessions_live": self.sessions_live(),
+            "episodes_live": self.episodes_live(),
+            "steps_per_second": self._steps.rate(),
+            "steps_stored": self._stored_total,
+            "latency": {name: r.quantiles(now) for name, r in self.recent.items()},
+            "jobs": jobs,
+            "rss_mb": resident_mb(),
+        }
+
+
+def job_counts(s: Session) -> dict[str, int]:
+    rows = s.execute(select(Job.status, func.count()).group_by(Job.status))
+    counts = {status.value: int(n) for status, n in rows}
+    return {status.value: counts.get(status.value, 0) for status in JobStatus}
+
+
+def resident_mb() -> float | None:
+    """This process's resident set size (Linux), or None where /proc does not exist."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20

@@ -14,6 +14,9 @@ p50 520 ms from `start` to the first frame at 40 sessions with one shared queue)
 - **PostgreSQL** locks rows: interactive work runs on a small pool of threads beside the
   one bulk thread (within SQLAlchemy's default connection pool of five).
 
+A third, *prepare*, thread does the CPU work a bulk job can do before it touches the
+database (serialising a group's states), so that it does not hold the writer either.
+
 The threads run at a lower CPU priority than the event loop (the per-step path), best
 effort: see :func:`_yield_to_the_event_loop`.
 """
@@ -94,6 +97,9 @@ class DatabaseLanes:
     def __init__(self, *, single_writer: bool) -> None:
         self.single_writer = single_writer
         self._writer = _PriorityThread("lfd-db")
+        self._prepare = ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="lfd-db-prepare", initializer=_yield_to_the_event_loop
+        )
         self._pool: ThreadPoolExecutor | None = None
         if not single_writer:
             self._pool = ThreadPoolExecutor(
@@ -113,7 +119,12 @@ class DatabaseLanes:
         """Run a batch job (a group commit); interactive work goes first."""
         return await asyncio.wrap_future(self._writer.submit(_BULK, functools.partial(fn, *args)))
 
+    async def prepare(self, fn: Callable[..., T], *args: Any) -> T:
+        """Run a bulk job's CPU-only part (no database) off the writer thread."""
+        return await asyncio.wrap_future(self._prepare.submit(functools.partial(fn, *args)))
+
     def shutdown(self) -> None:
+        self._prepare.shutdown(wait=True)
         if self._pool is not None:
             self._pool.shutdown(wait=True)
         self._writer.shutdown()

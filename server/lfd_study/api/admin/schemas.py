@@ -282,3 +282,28 @@ class AnalysisOut(BaseModel):
     study_id: int
     result: dict[str, Any]
     figures: list[str]
+
+
+# ------------------------------------------------------------------------ the server itself
+
+
+class LatencyOut(BaseModel):
+    """Milliseconds over about the last minute (since start when younger), from histograms."""
+
+    count: int
+    p50_ms: float | None
+    p99_ms: float | None
+
+
+class ServerMetricsOut(BaseModel):
+    """The web process's own figures, as `/metrics` has them (the dashboard's Server panel)."""
+
+    sessions_live: int
+    episodes_live: int
+    steps_per_second: float
+    steps_stored: int
+    #: step, turnaround, start, end, commit (see docs/operations.md).
+    latency: dict[str, LatencyOut]
+    #: Jobs by status: queued, running, done, failed.
+    jobs: dict[str, int]
+    rss_mb: float | None

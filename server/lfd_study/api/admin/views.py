@@ -26,6 +26,7 @@ from lfd_study.api.admin.schemas import (
     EnrolIn,
     EnrolOut,
     EvaluateOut,
+    LatencyOut,
     LiveOut,
     LoginIn,
     OkOut,
@@ -35,6 +36,7 @@ from lfd_study.api.admin.schemas import (
     ProtocolErrorOut,
     ProtocolFileOut,
     ReplayOut,
+    ServerMetricsOut,
     SessionOut,
     StatusIn,
     StudyDetailOut,
@@ -209,6 +211,21 @@ def all_audit(
 ) -> AuditPageOut:
     """The whole audit log, newest first (logins, exports, every study)."""
     return service.audit_page(session, None, before_id, limit)
+
+
+@api_router.get("/server", operation_id="adminServerMetrics")
+def server_metrics(request: Request, session: AdminSessionDep) -> ServerMetricsOut:
+    """This web process's live figures (the same instruments as `/metrics`)."""
+    summary = services_of(request.app).metrics.summary(session)
+    latency = {
+        name: LatencyOut(
+            count=q.count,
+            p50_ms=None if q.p50 is None else round(q.p50 * 1e3, 2),
+            p99_ms=None if q.p99 is None else round(q.p99 * 1e3, 2),
+        )
+        for name, q in summary.pop("latency").items()
+    }
+    return ServerMetricsOut(latency=latency, **summary)
 
 
 # --------------------------------------------------------------------------- participants

@@ -30,7 +30,7 @@ from lfd_study.api.ws.connection import StepRecord
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant, Study, Trajectory
 from lfd_study.study.errors import AppError
-from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.kernel.steps import CleanStep, StepIn, clean_steps, store_clean_steps
 from lfd_study.study.kernel.trajectories import owned_trajectory
 from lfd_study.study.sessions import require_live_session
 
@@ -60,30 +60,49 @@ def _step_in(r: StepRecord) -> StepIn:
     )
 
 
-def commit_group(
-    factory: sessionmaker[Session], batches: Sequence[tuple[int, int, int, Sequence[StepRecord]]]
-) -> tuple[list[int | AppError], int]:
-    """Store every batch in one transaction; per batch its highest stored t or its error.
+#: (participant, the socket's session row, trajectory, steps)
+Batch = tuple[int, int, int, Sequence[StepRecord]]
+Prepared = tuple[int, int, int, list[CleanStep] | AppError]
 
-    A batch is (participant, the socket's session row, trajectory, steps). Returns the
-    outcomes and the number of steps stored. A batch the study refuses — one from a socket
-    whose session was taken over (`require_live_session`) among them — rolls back to its
-    savepoint; any other error aborts the whole transaction (nothing of it is acknowledged,
-    and the sockets retry).
+
+def prepare_group(batches: Sequence[Batch]) -> list[Prepared]:
+    """Check and serialise every batch (no database: runs beside the writer thread, so that
+    episodes' starts and finishes do not wait for the states' JSON)."""
+    out: list[Prepared] = []
+    for participant_id, session_id, trajectory_id, steps in batches:
+        try:
+            cleaned: list[CleanStep] | AppError = clean_steps([_step_in(r) for r in steps])
+        except AppError as exc:
+            cleaned = exc
+        out.append((participant_id, session_id, trajectory_id, cleaned))
+    return out
+
+
+def store_group(
+    factory: sessionmaker[Session], prepared: Sequence[Prepared]
+) -> tuple[list[int | AppError], int]:
+    """Store every prepared batch in one transaction; per batch its highest stored t or its
+    error, and the number of steps stored.
+
+    A batch the study refuses — one from a socket whose session was taken over
+    (`require_live_session`) among them — rolls back to its savepoint; any other error
+    aborts the whole transaction (nothing of it is acknowledged, and the sockets retry).
     """
-    prepared = [(pid, sid, tid, [_step_in(r) for r in steps]) for pid, sid, tid, steps in batches]
     outcomes: list[int | AppError] = []
     stored = 0
     with unit_of_work(factory) as s:
         # Load the group's trajectories and participants in two queries and hold them: the
         # session's identity map is weak, and each batch would otherwise fetch them anew.
         held = _load_group(s, [b[2] for b in prepared])
-        for participant_id, session_id, trajectory_id, steps in prepared:
+        for participant_id, session_id, trajectory_id, cleaned in prepared:
+            if isinstance(cleaned, AppError):
+                outcomes.append(cleaned)
+                continue
             try:
                 with s.begin_nested():
                     require_live_session(s, session_id)
                     owned_trajectory(s, participant_id, trajectory_id)
-                    ack = record_steps(s, trajectory_id, steps)
+                    ack = store_clean_steps(s, trajectory_id, cleaned)
             except AppError as exc:
                 outcomes.append(exc)
                 continue
@@ -91,6 +110,13 @@ def commit_group(
             stored += ack.inserted
         del held
     return outcomes, stored
+
+
+def commit_group(
+    factory: sessionmaker[Session], batches: Sequence[Batch]
+) -> tuple[list[int | AppError], int]:
+    """:func:`prepare_group` then :func:`store_group`, on the caller's thread."""
+    return store_group(factory, prepare_group(batches))
 
 
 def _load_group(s: Session, trajectory_ids: Sequence[int]) -> list[object]:
@@ -109,11 +135,13 @@ class GroupCommitter:
         self,
         factory: sessionmaker[Session],
         run_bulk: RunBulk,
+        run_prepare: RunBulk,
         interval_s: float,
         observe: CommitObserver | None = None,
     ) -> None:
         self._factory = factory
         self._run_bulk = run_bulk
+        self._run_prepare = run_prepare
         self.interval_s = interval_s
         self._observe = observe
         self._pending: list[_Batch] = []
@@ -177,11 +205,11 @@ class GroupCommitter:
             return
         started = time.perf_counter()
         try:
-            outcomes, stored = await self._run_bulk(
-                commit_group,
-                self._factory,
+            prepared = await self._run_prepare(
+                prepare_group,
                 [(b.participant_id, b.session_id, b.trajectory_id, b.steps) for b in batches],
             )
+            outcomes, stored = await self._run_bulk(store_group, self._factory, prepared)
         except Exception as exc:
             # Nothing of the group is durable: every socket keeps its steps and retries.
             log.warning("group commit of %d batches failed: %s", len(batches), exc)

@@ -137,7 +137,9 @@ def _parse_state(value: str | Mapping[str, Any]) -> str:
 
 
 @dataclass(frozen=True)
-class _CleanStep:
+class CleanStep:
+    """A step checked and serialised (:func:`clean_steps`), ready for :func:`store_clean_steps`."""
+
     t: int
     state: str
     control: tuple[float, float]
@@ -149,11 +151,11 @@ class _CleanStep:
     digest: str
 
 
-def _clean_step(step: StepIn, horizon: int) -> _CleanStep:
+def _clean_step(step: StepIn) -> CleanStep:
     if isinstance(step.t, bool) or not isinstance(step.t, int):
         raise InvalidInput("t must be an integer")
-    if step.t < 0 or step.t > horizon:
-        raise InvalidInput(f"t={step.t} is outside [0, {horizon}]")
+    if step.t < 0:
+        raise InvalidInput(f"t={step.t} is outside [0, horizon]")
     state = _parse_state(step.state)
     control = control_pair(step.control, f"step {step.t} control")
     try:
@@ -169,7 +171,7 @@ def _clean_step(step: StepIn, horizon: int) -> _CleanStep:
     ):
         raise InvalidInput("client_time must be a finite number")
     digest = sha256_hex(canonical_json([state, control[0], control[1], driver.value, raw]))
-    return _CleanStep(
+    return CleanStep(
         step.t,
         state,
         control,
@@ -182,12 +184,31 @@ def _clean_step(step: StepIn, horizon: int) -> _CleanStep:
     )
 
 
+def clean_steps(steps: Sequence[StepIn]) -> list[CleanStep]:
+    """Check and serialise a batch (no database: a caller may run it off the writer thread).
+
+    Steps within a batch must have consecutive t.
+    """
+    cleaned = [_clean_step(s) for s in steps]
+    for a, b in itertools.pairwise(cleaned):
+        if b.t != a.t + 1:
+            raise InvalidInput("steps in a batch must have consecutive t")
+    return cleaned
+
+
 def record_steps(session: Session, trajectory_id: int, steps: Sequence[StepIn]) -> StepsAck:
     """Store a batch of steps in the caller's transaction; returns the highest stored t.
 
     Steps must continue the trajectory without gaps. Steps already stored with the same
     payload are counted as duplicates; the same t with a different payload is refused.
     """
+    return store_clean_steps(session, trajectory_id, clean_steps(steps))
+
+
+def store_clean_steps(
+    session: Session, trajectory_id: int, cleaned: Sequence[CleanStep]
+) -> StepsAck:
+    """:func:`record_steps` for a batch already through :func:`clean_steps`."""
     traj = repo.get_trajectory(session, trajectory_id)
     if traj is None:
         raise NotFound(f"trajectory {trajectory_id} does not exist")
@@ -195,10 +216,9 @@ def record_steps(session: Session, trajectory_id: int, steps: Sequence[StepIn]) 
     study = repo.get_study(session, participant.study_id)
     assert study is not None  # the foreign key guarantees it
     horizon = study_protocol(study).settings.horizon
-    cleaned = [_clean_step(s, horizon) for s in steps]
-    for a, b in itertools.pairwise(cleaned):
-        if b.t != a.t + 1:
-            raise InvalidInput("steps in a batch must have consecutive t")
+    for c in cleaned:
+        if c.t > horizon:
+            raise InvalidInput(f"t={c.t} is outside [0, {horizon}]")
     top = repo.max_step_t(session, trajectory_id)
     top = -1 if top is None else top
     old = [c for c in cleaned if c.t <= top]

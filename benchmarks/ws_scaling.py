@@ -1,0 +1,364 @@
+"""`bench_ws.py --scaling`: teleoperation at 1-40 sessions and 10/30 Hz against an echo.
+
+For each control rate (10 and 30 Hz) and session count (1, 10, 20, 40; `--quick`: 1 and
+40 at 30 Hz), interleaved `--repeats` times:
+
+1. **echo** — the same stack (FastAPI + uvicorn with the product's configuration, in its
+   own process) answering each command with a binary message of a frame's size, driven
+   by the same clients at the same rate and concurrency: what the network stack, the
+   interpreter and this machine cost before any teleoperation;
+2. **teleop** — `lfd-study serve` (its own process, SQLite WAL+FULL, group commit)
+   driven through the real protocol: links, consent, `start`, one command per tick,
+   episodes of 100 steps back to back.
+
+Reported per configuration (medians over repeats): round trip p50/p99 of both and the
+ratio of the p99s; the slowest session's rate (its steps over the time it spent inside
+episodes); `start` -> first frame and last frame -> `end` p50/p99. The server's RSS is
+read from /proc: idle (started, no session yet), after each run, and after every session
+has ended and its abandoned episode was evicted (the server runs with
+LFD_LIVE_EPISODE_TTL_S=5 so the eviction falls inside the benchmark; the default is 600 s).
+
+Targets (issue 14): at 40 sessions and 30 Hz p99 round trip <= 2x the echo's p99 and every
+session >= 29 Hz; start -> first frame p99 <= 100 ms; RSS after sessions within 20 MB of
+idle; idle RSS <= 200 MB. The load average is printed: a verdict at load > 3 is not one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+from fastapi import FastAPI, WebSocket, WebSocketDisconnect
+from websockets.asyncio.client import connect as ws_connect
+
+from bench_ws import KEYBOARD, free_port, make_study, pct, to_teleop
+from lfd_study.api.ws.protocol import SUBPROTOCOL, decode_frame
+
+FRAME_BYTES = 420  # about a frame of the bench protocol's scene (checked against teleop)
+EVICTION_TTL_S = 5
+
+
+@dataclass
+class Samples:
+    rtt: list[float] = field(default_factory=list)
+    start: list[float] = field(default_factory=list)
+    end: list[float] = field(default_factory=list)
+    rates: list[float] = field(default_factory=list)
+
+
+@dataclass
+class Row:
+    hz: int
+    sessions: int
+    echo_p50: float
+    echo_p99: float
+    teleop_p50: float
+    teleop_p99: float
+    ratio_p99: float
+    slowest_hz: float
+    start_p50: float
+    start_p99: float
+    end_p50: float
+    end_p99: float
+    rss_mb_after: float
+    steps: int
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+# ------------------------------------------------------------------------ the echo server
+
+
+def serve_echo(port: int) -> None:
+    """The same-stack echo: FastAPI + uvicorn under the product's configuration."""
+    import uvicorn
+
+    from lfd_study.api.serving import uvicorn_config
+    from lfd_study.api.settings import ApiSettings
+
+    app = FastAPI()
+    reply = bytes(FRAME_BYTES)
+
+    @app.websocket("/ws/echo")
+    async def echo(ws: WebSocket) -> None:
+        await ws.accept()
+        try:
+            while True:
+                await ws.receive_text()
+                await ws.send_bytes(reply)
+        except WebSocketDisconnect:
+            return
+
+    settings = ApiSettings()
+    config = uvicorn_config(app, settings, "127.0.0.1", port, log_level="warning")
+    uvicorn.Server(config).run()
+
+
+def start_process(
+    args: list[str], env: dict[str, str], log: Path, probe: str
+) -> subprocess.Popen[bytes]:
+    out = log.open("wb")
+    proc = subprocess.Popen(args, env=env, stdout=out, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            if httpx.get(probe, timeout=1).status_code < 500:
+                return proc
+        except httpx.HTTPError:
+            pass
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"{args} did not start:\n{log.read_text()[-3000:]}")
+        time.sleep(0.1)
+
+
+# ------------------------------------------------------------------------------- clients
+
+
+async def echo_session(port: int, hz: int, seconds: float, out: Samples) -> None:
+    period = 1.0 / hz
+    async with ws_connect(f"ws://127.0.0.1:{port}/ws/echo", max_size=2**20) as ws:
+        warm_until = time.perf_counter() + 1.0
+        stop = warm_until + seconds
+        tick = time.perf_counter()
+        steps = 0
+        first = last = 0.0
+        while time.perf_counter() < stop:
+            tick += period
+            await asyncio.sleep(max(0.0, tick - time.perf_counter()))
+            sent = time.perf_counter()
+            await ws.send(
+                '{"op":"command","episode":1,"trajectory_id":1,"t":0,"u":[0.1,1.0],"raw":[0.1,1.0]}'
+            )
+            await ws.recv()
+            now = time.perf_counter()
+            if sent >= warm_until:
+                out.rtt.append((now - sent) * 1e3)
+                first = first or now
+                last = now
+                steps += 1
+        if steps > 1:
+            out.rates.append((steps - 1) / (last - first))
+
+
+async def teleop_session(base: str, token: str, seconds: float, out: Samples) -> None:
+    async with httpx.AsyncClient(base_url=base, timeout=30) as client:
+        await to_teleop(client, token)
+    async with ws_connect(
+        base.replace("http", "ws") + "/ws/teleop",
+        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
+        additional_headers={"Cookie": f"lfd_participant={token}"},
+        max_size=2**20,
+    ) as ws:
+        warm_until = time.perf_counter() + 1.0
+        stop = warm_until + seconds
+        steps, active = 0, 0.0
+        while time.perf_counter() < stop:
+            asked = time.perf_counter()
+            await ws.send(json.dumps({"op": "start", "v": 1, "input": KEYBOARD}))
+            episode: dict[str, Any] = {}
+            while True:
+                msg = await ws.recv()
+                if isinstance(msg, bytes):
+                    t = decode_frame(msg).t
+                    break
+                data = json.loads(msg)
+                if data["op"] == "episode":
+                    episode = data
+            began = tick = time.perf_counter()
+            if asked >= warm_until:
+                out.start.append((began - asked) * 1e3)
+            period = 1.0 / episode["rate_hz"]
+            done = t >= episode["horizon"]
+            n = 0
+            while not done and time.perf_counter() < stop:
+                tick += period
+                await asyncio.sleep(max(0.0, tick - time.perf_counter()))
+                u = [float(np.sin(t / 5.0)) * 0.8, 1.0]
+                sent = time.perf_counter()
+                await ws.send(json.dumps({
+                    "op": "command", "episode": episode["episode"],
+                    "trajectory_id": episode["trajectory_id"], "t": t, "u": u, "raw": u,
+                }))  # fmt: skip
+                while True:
+                    msg = await ws.recv()
+                    if isinstance(msg, bytes):
+                        frame = decode_frame(msg)
+                        if frame.t == t + 1:
+                            break
+                    elif json.loads(msg)["op"] == "error":
+                        raise RuntimeError(msg)
+                got = time.perf_counter()
+                if sent >= warm_until:
+                    out.rtt.append((got - sent) * 1e3)
+                t, done, n = frame.t, frame.done, n + 1
+            last_frame = time.perf_counter()
+            if n > 1 and began >= warm_until:
+                steps += n - 1
+                active += last_frame - began - period  # n frames span n-1 periods after the first
+            if done:
+                while True:  # `end`: the episode's last steps committed, the trajectory closed
+                    msg = await ws.recv()
+                    if isinstance(msg, str) and json.loads(msg)["op"] == "end":
+                        break
+                if last_frame >= warm_until:
+                    out.end.append((time.perf_counter() - last_frame) * 1e3)
+        if active > 0:
+            out.rates.append(steps / active)
+
+
+# ---------------------------------------------------------------------------------- main
+
+
+def run(args: Any) -> None:
+    rates = [30] if args.quick else [10, 30]
+    counts = [1, 40] if args.quick else [1, 10, 20, 40]
+    seconds = args.seconds if args.seconds is not None else (4.0 if args.quick else 10.0)
+    repeats = args.repeats if args.repeats is not None else (1 if args.quick else 3)
+    load_before = os.getloadavg()[0]
+    rows: list[Row] = []
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        print("setting up the studies...", file=sys.stderr)
+        tokens: dict[int, list[str]] = {}
+        db_url = f"sqlite:///{tmp / 'bench.sqlite3'}"
+        for hz in rates:
+            tokens[hz], _ = make_study(db_url, max(counts), control_hz=hz, demos=0)
+        port, echo_port = free_port(), free_port()
+        env = {
+            **os.environ,
+            "LFD_DATABASE_URL": db_url,
+            "LFD_LOG_LEVEL": "warning",
+            "LFD_POLICY_DIR": str(tmp / "policies"),
+            "LFD_LIVE_EPISODE_TTL_S": str(EVICTION_TTL_S),
+        }
+        serve = ["serve", "--port", str(port), "--no-worker"]
+        server = start_process(
+            [sys.executable, "-m", "lfd_study.cli.main", *serve],
+            env, tmp / "server.log", f"http://127.0.0.1:{port}/healthz",
+        )  # fmt: skip
+        echo = start_process(
+            [sys.executable, str(Path(__file__).resolve()), "--echo-server", str(echo_port)],
+            env, tmp / "echo.log", f"http://127.0.0.1:{echo_port}/docs",
+        )  # fmt: skip
+        base = f"http://127.0.0.1:{port}"
+        try:
+            time.sleep(1.0)
+            idle = rss_mb(server.pid)
+            for hz in rates:
+                for n in counts:
+                    echoes: list[Samples] = []
+                    teleops: list[Samples] = []
+                    for r in range(repeats):
+                        print(f"{hz} Hz, {n} sessions, repeat {r + 1}: echo...", file=sys.stderr)
+                        e = Samples()
+                        asyncio.run(
+                            _gather(echo_session(echo_port, hz, seconds, e) for _ in range(n))
+                        )
+                        echoes.append(e)
+                        print(f"{hz} Hz, {n} sessions, repeat {r + 1}: teleop...", file=sys.stderr)
+                        s = Samples()
+                        toks = tokens[hz][:n]
+                        asyncio.run(_gather(teleop_session(base, tok, seconds, s) for tok in toks))
+                        teleops.append(s)
+                    rows.append(_row(hz, n, echoes, teleops, rss_mb(server.pid)))
+            time.sleep(EVICTION_TTL_S + 3.0)
+            after = rss_mb(server.pid)
+        finally:
+            for proc in (server, echo):
+                proc.terminate()
+                proc.wait(timeout=20)
+    load_after = os.getloadavg()[0]
+    report(rows, idle, after, load_before, load_after, repeats, seconds, args.json)
+
+
+async def _gather(coros: Any) -> None:
+    await asyncio.gather(*coros)
+
+
+def _row(hz: int, n: int, echoes: list[Samples], teleops: list[Samples], rss: float) -> Row:
+    def med(runs: list[Samples], key: str, q: float) -> float:
+        return statistics.median(pct(getattr(s, key), q) for s in runs)
+
+    return Row(
+        hz=hz,
+        sessions=n,
+        echo_p50=med(echoes, "rtt", 50),
+        echo_p99=med(echoes, "rtt", 99),
+        teleop_p50=med(teleops, "rtt", 50),
+        teleop_p99=med(teleops, "rtt", 99),
+        ratio_p99=statistics.median(
+            pct(t.rtt, 99) / pct(e.rtt, 99) for t, e in zip(teleops, echoes, strict=True)
+        ),
+        slowest_hz=statistics.median(min(s.rates) if s.rates else float("nan") for s in teleops),
+        start_p50=med(teleops, "start", 50),
+        start_p99=med(teleops, "start", 99),
+        end_p50=med(teleops, "end", 50),
+        end_p99=med(teleops, "end", 99),
+        rss_mb_after=rss,
+        steps=sum(len(s.rtt) for s in teleops),
+    )
+
+
+def report(
+    rows: list[Row], idle: float, after: float, load_before: float, load_after: float,
+    repeats: int, seconds: float, as_json: bool,
+) -> None:  # fmt: skip
+    if as_json:
+        print(json.dumps({
+            "rows": [asdict(r) for r in rows], "rss_idle_mb": idle, "rss_after_mb": after,
+            "load_before": load_before, "load_after": load_after, "cpus": os.cpu_count(),
+            "repeats": repeats, "seconds": seconds,
+        }, indent=1))  # fmt: skip
+        return
+    print(
+        f"teleop scaling vs a same-stack echo; {repeats} interleaved repeat(s) of {seconds:.0f} s "
+        f"per configuration, medians; milliseconds"
+    )
+    print(f"load average (1 min): {load_before:.2f} before, {load_after:.2f} after; "
+          f"{os.cpu_count()} CPUs")  # fmt: skip
+    print(
+        f"{'Hz':>3}{'n':>4}{'echo p50':>9}{'p99':>7}{'teleop p50':>11}{'p99':>7}{'p99 x':>7}"
+        f"{'slowest Hz':>11}{'start p50':>10}{'p99':>7}{'end p50':>8}{'p99':>7}{'RSS MB':>8}"
+    )
+    for r in rows:
+        print(
+            f"{r.hz:>3}{r.sessions:>4}{r.echo_p50:>9.1f}{r.echo_p99:>7.1f}{r.teleop_p50:>11.1f}"
+            f"{r.teleop_p99:>7.1f}{r.ratio_p99:>7.2f}{r.slowest_hz:>11.1f}{r.start_p50:>10.1f}"
+            f"{r.start_p99:>7.1f}{r.end_p50:>8.1f}{r.end_p99:>7.1f}{r.rss_mb_after:>8.0f}"
+        )
+    print(f"RSS: idle {idle:.0f} MB; after every session ended and its episode was evicted "
+          f"{after:.0f} MB")  # fmt: skip
+    verdict = {True: "OK", False: "MISSED"}
+    note = "" if max(load_before, load_after) <= 3 else "  (load > 3: not a verdict)"
+    top = [r for r in rows if r.hz == 30 and r.sessions == 40]
+    if top:
+        t = top[0]
+        print(f"target 40 x 30 Hz p99 RTT <= 2x echo p99: {t.ratio_p99:.2f}x "
+              f"{verdict[t.ratio_p99 <= 2]}{note}")  # fmt: skip
+        print(f"target 40 x 30 Hz every session >= 29 Hz: slowest {t.slowest_hz:.1f} Hz "
+              f"{verdict[t.slowest_hz >= 29]}{note}")  # fmt: skip
+        print(f"target start -> first frame p99 <= 100 ms (40 x 30 Hz): {t.start_p99:.1f} ms "
+              f"{verdict[t.start_p99 <= 100]}{note}")  # fmt: skip
+    print(f"target RSS after within 20 MB of idle: {after - idle:+.0f} MB "
+          f"{verdict[abs(after - idle) <= 20]}")  # fmt: skip
+    print(f"target idle RSS <= 200 MB: {idle:.0f} MB {verdict[idle <= 200]}")
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["--echo-server"]:
+    serve_echo(int(sys.argv[2]))
