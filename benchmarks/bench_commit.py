@@ -50,6 +50,7 @@ from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.kernel.audit import canonical_json, sha256_hex
 from lfd_study.study.protocol import parse_protocol
+from lfd_study.study.sessions import claim_live_session
 from lfd_study.study.teleop import start_trajectory
 
 PROTOCOL = """
@@ -91,7 +92,7 @@ def loadavg() -> float:
 
 def recording_trajectories(
     factory: sessionmaker[Session], study_id: int, n: int
-) -> list[tuple[int, int, SceneState]]:
+) -> list[tuple[int, int, int, SceneState]]:
     """`n` fresh participants, each with a trajectory recording (2000 steps of room)."""
     with unit_of_work(factory) as s:
         ids = [e.participant_id for e in enrol(s, study_id, n)]
@@ -100,13 +101,14 @@ def recording_trajectories(
         with unit_of_work(factory) as s:
             give_consent(s, pid, 0, "c1")
             info = start_trajectory(s, pid, 1)
-        out.append((pid, info.trajectory_id, SceneState.from_json(info.initial_state)))
+            sid = claim_live_session(s, pid).session_id
+        out.append((pid, sid, info.trajectory_id, SceneState.from_json(info.initial_state)))
     return out
 
 
 def product_run(
     factory: sessionmaker[Session],
-    sessions: list[tuple[int, int, SceneState]],
+    sessions: list[tuple[int, int, int, SceneState]],
     batch: int,
     seconds: float,
 ) -> Run:
@@ -119,20 +121,22 @@ def product_run(
         commits += 1
         stored += steps
 
-    async def one(committer: GroupCommitter, pid: int, tid: int, state: SceneState) -> None:
+    async def one(
+        committer: GroupCommitter, pid: int, sid: int, tid: int, state: SceneState
+    ) -> None:
         t = 0
         stop = time.perf_counter() + seconds
         while time.perf_counter() < stop and t + batch <= 2000:
             now = dt.datetime.now(dt.UTC)
             steps = [StepRecord(t + i, state, (0.4, 1.0), RAW_INPUT, now) for i in range(batch)]
-            await committer.record(pid, tid, steps)
+            await committer.record(pid, sid, tid, steps)
             t += batch
 
     async def main() -> float:
         committer = GroupCommitter(factory, lanes.bulk, lanes.prepare, 0.0, observe)
         committer.start()
         began = time.perf_counter()
-        await asyncio.gather(*(one(committer, p, t, s) for p, t, s in sessions))
+        await asyncio.gather(*(one(committer, p, sid, t, s) for p, sid, t, s in sessions))
         took = time.perf_counter() - began
         await committer.stop()
         return took
@@ -145,13 +149,13 @@ def product_run(
 
 
 def raw_rows(
-    sessions: list[tuple[int, int, SceneState]], batch: int, per_session: int
+    sessions: list[tuple[int, int, int, SceneState]], batch: int, per_session: int
 ) -> list[list[tuple[object, ...]]]:
     """Per session, its rows already serialised as the product would store them."""
     now = dt.datetime.now(dt.UTC).replace(tzinfo=None).isoformat(sep=" ")
     raw = canonical_json(RAW_INPUT)
     out = []
-    for _, tid, state in sessions:
+    for _, _, tid, state in sessions:
         text = canonical_json(state.to_dict())
         digest = sha256_hex(canonical_json([text, 0.4, 1.0, "human", RAW_INPUT]))
         out.append(
@@ -165,7 +169,7 @@ def raw_rows(
 
 def raw_run(
     db_path: Path,
-    sessions: list[tuple[int, int, SceneState]],
+    sessions: list[tuple[int, int, int, SceneState]],
     batch: int,
     per_session: int,
     group_size: int,
