@@ -177,8 +177,12 @@ def _dictionary(out: Path) -> dict[str, dict[str, dict[str, str]]]:
 
 def test_parquet_tables_round_trip_with_the_dictionarys_dtypes(pilot: Pilot) -> None:
     out = pilot.out / "parquet"
-    export_study(pilot.factory, pilot.study_id, out, fmt="parquet", sqlite_copy=False)
+    export_study(
+        pilot.factory, pilot.study_id, out, fmt="parquet", sqlite_copy=False,
+        opt_in=["interaction_events"],
+    )  # fmt: skip
     dictionary = _dictionary(out)
+    assert "interaction_events" in dictionary
     assert all(d["description"] for t in dictionary.values() for d in t.values())
     for table, columns in dictionary.items():
         frame = read_parquet_frame(out / f"{table}.parquet")
@@ -208,9 +212,10 @@ def test_csvs_load_with_the_dictionarys_dtypes_and_describe_themselves(pilot: Pi
     dictionary = _dictionary(out)
     for table, columns in dictionary.items():
         dtypes = {n: d["pandas_dtype"] for n, d in columns.items() if d["type"] != "datetime"}
-        dtypes = {n: ("Int64" if t == "boolean" else t) for n, t in dtypes.items()}
         stamps = [n for n, d in columns.items() if d["type"] == "datetime"]
-        frame = pd.read_csv(out / f"{table}.csv", dtype=dtypes, keep_default_na=True)
+        frame = pd.read_csv(out / f"{table}.csv", dtype=dtypes)
+        for name, dtype in dtypes.items():
+            assert str(frame[name].dtype) == dtype, (table, name)
         for name in stamps:
             parsed = pd.to_datetime(frame[name], utc=True, format="ISO8601")
             assert parsed.notna().sum() == frame[name].notna().sum(), (table, name)
@@ -224,6 +229,7 @@ def test_csvs_load_with_the_dictionarys_dtypes_and_describe_themselves(pilot: Pi
             if doc["type"] == "datetime":
                 cells = [r[name] for r in csv.DictReader(text.splitlines()) if r[name]]
                 assert all(c.endswith("+00:00") for c in cells), (table, name)
+    assert not (out / "interaction_events.csv").exists()  # only when asked for
     participants = pd.read_csv(out / "participants.csv")
     assert "code" not in participants.columns
     assert "participant_code" in participants.columns

@@ -44,7 +44,7 @@ from lfd_study.analysis.data_dictionary import (
     frictionless_field,
     table_description,
 )
-from lfd_study.analysis.export_snapshot import store_snapshot, write_sqlite_copy
+from lfd_study.analysis.export_snapshot import PacedFile, store_snapshot, write_sqlite_copy
 from lfd_study.db.models import (
     AuditEvent,
     ConsentRecord,
@@ -101,6 +101,9 @@ class TableExport:
     name: str
     model: Any
     query: Callable[[int], Select[Any]]
+    #: Exported only when asked for (`export_study(..., opt_in=...)`): the interaction log
+    #: is behaviour beside the task, not what the study set out to measure.
+    opt_in: bool = False
 
 
 def _participant_ids(study_id: int) -> Any:
@@ -185,13 +188,15 @@ TABLES: list[TableExport] = [
     TableExport("teleop_pauses", TeleopPause, _by_trajectory(TeleopPause)),
     TableExport("questionnaire_answers", QuestionnaireAnswer, _by_participant(QuestionnaireAnswer)),
     TableExport("check_results", CheckResult, _by_participant(CheckResult)),
-    TableExport("interaction_events", InteractionEvent, _by_participant(InteractionEvent)),
+    TableExport(
+        "interaction_events", InteractionEvent, _by_participant(InteractionEvent), opt_in=True
+    ),
     TableExport("policies", Policy, _by_participant(Policy)),
     TableExport("evaluations", Evaluation, _evaluations),
     TableExport("jobs", Job, _jobs),
     TableExport("audit_events", AuditEvent, _audit),
 ]
-MODELS = {t.name: t.model for t in TABLES}
+OPT_IN_TABLES = tuple(t.name for t in TABLES if t.opt_in)
 WITHOUT_CODE = ("studies", "audit_events")
 RESULTS_COLUMNS = (
     "participant_code", "policy_id", "condition", "n_demos", "successes", "n_states",
@@ -298,25 +303,31 @@ def export_study(
     *,
     fmt: ExportFormat = "csv",
     sqlite_copy: bool = True,
+    opt_in: Sequence[str] = (),
 ) -> list[Path]:
     """Write the export of `study_id` into `out_dir` from one snapshot; the files written.
 
     `fmt`: one CSV per table (the default) or one typed Parquet file per table. Both come
     with ``data_dictionary.csv``, ``datapackage.json`` and (`sqlite_copy`) ``study.sqlite3``.
+    `opt_in` names the `OPT_IN_TABLES` to include (the interaction log); others never are.
     """
     if fmt not in ("csv", "parquet"):
         raise InvalidInput(f"unknown export format {fmt!r} (csv or parquet)")
+    unknown = set(opt_in) - set(OPT_IN_TABLES)
+    if unknown:
+        raise InvalidInput(f"no optional table {sorted(unknown)} (one of {list(OPT_IN_TABLES)})")
+    tables = [t for t in TABLES if not t.opt_in or t.name in opt_in]
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     resources: list[tuple[str, Path, list[ColumnDoc]]] = []
-    with store_snapshot(factory, out_dir) as snapshot:
+    with store_snapshot(factory) as snapshot:
         session = snapshot.session
         study = session.get(Study, study_id)
         if study is None:
             raise NotFound(f"study {study_id} does not exist")
         n_objects = _n_objects(study)
         dictionary: list[ColumnDoc] = []
-        for table in TABLES:
+        for table in tables:
             header = table_columns(table, n_objects)
             docs = document(table.name, header, table.model)
             path = out_dir / f"{table.name}.{fmt}"
@@ -335,7 +346,9 @@ def export_study(
         if sqlite_copy:
             path = out_dir / SQLITE_NAME
             write_sqlite_copy(
-                snapshot, MODELS, study_id, path, lambda name: model_rows(session, name, study_id)
+                {t.name: t.model for t in tables},
+                path,
+                lambda name: model_rows(session, name, study_id),
             )
             written.append(path)
         written.append(write_datapackage(out_dir, study, resources, written))
@@ -356,7 +369,7 @@ def _write_table(
 def write_csv(path: Path, header: Sequence[str], rows: Iterable[dict[str, Any]]) -> None:
     """One CSV, streamed row by row, every cell through :func:`guard_cell`, atomically."""
     with atomic_open(path) as fh:
-        writer = csv.writer(fh)
+        writer = csv.writer(PacedFile(fh))
         writer.writerow(header)
         for record in rows:
             writer.writerow([guard_cell(record.get(k)) for k in header])

@@ -36,7 +36,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.analysis.atomic import atomic_open, atomic_path
-from lfd_study.analysis.export_snapshot import store_snapshot
+from lfd_study.analysis.export_snapshot import PacedFile, store_snapshot
 from lfd_study.analysis.loader import latest_labels
 from lfd_study.db import models as m
 from lfd_study.sim.config import WorldConfig
@@ -259,7 +259,7 @@ def export_lerobot(
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in ("data", "meta"):
         shutil.rmtree(out_dir / stale, ignore_errors=True)
-    with store_snapshot(factory, out_dir) as snapshot:
+    with store_snapshot(factory) as snapshot:
         session = snapshot.session
         study = session.get(m.Study, study_id)
         if study is None:
@@ -292,7 +292,11 @@ def _write(
     data_path = out / DATA_PATH.format(chunk_index=0, file_index=0)
     data_path.parent.mkdir(parents=True, exist_ok=True)
     index = 0
-    with atomic_path(data_path) as tmp, pq.ParquetWriter(tmp, schema) as writer:
+    with (
+        atomic_path(data_path) as tmp,
+        open(tmp, "wb") as raw,
+        pq.ParquetWriter(PacedFile(raw), schema) as writer,
+    ):
         for episode_index, episode in enumerate(episodes):
             stats = _Stats()
             rows: list[dict[str, Any]] = []

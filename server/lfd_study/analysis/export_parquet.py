@@ -22,6 +22,7 @@ import pyarrow.parquet as pq
 
 from lfd_study.analysis.atomic import atomic_path
 from lfd_study.analysis.data_dictionary import ColumnDoc
+from lfd_study.analysis.export_snapshot import PacedFile
 
 BATCH_ROWS = 5000
 
@@ -66,7 +67,11 @@ def write_parquet(path: Path, docs: Sequence[ColumnDoc], rows: Iterator[dict[str
     """Write one table to `path` (atomically), streaming `rows` in batches."""
     schema = arrow_schema(docs)
     kinds = [(d.column, d.type) for d in docs]
-    with atomic_path(path) as tmp, pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
+    with (
+        atomic_path(path) as tmp,
+        open(tmp, "wb") as raw,
+        pq.ParquetWriter(PacedFile(raw), schema, compression="zstd") as writer,
+    ):
         batch: list[dict[str, Any]] = []
         for record in rows:
             batch.append({c: _cell(record.get(c), k) for c, k in kinds})

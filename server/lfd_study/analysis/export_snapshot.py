@@ -3,184 +3,200 @@
 The store's sessions begin every SQLite transaction ``IMMEDIATE`` (they must, to write
 safely), so an export through them held the write lock for its whole run and every
 participant's step commit queued behind it. Here an export reads one consistent snapshot
-instead, and takes no write lock at all:
+and takes no write lock at all:
 
-- SQLite: the backup API copies the store (one step, under a WAL read transaction, which
-  writers do not wait for) into a private file beside the export; the export then reads
-  that copy, and the copy itself — scrubbed down to the study and its secrets removed —
-  becomes ``study.sqlite3``. One read of the live store, one instant for every file.
-- PostgreSQL: one ``REPEATABLE READ READ ONLY`` transaction; the SQLite copy is rebuilt
-  from the same snapshot's rows.
+- SQLite: one deferred read transaction on its own connection (``query_only``). Under WAL
+  a reader sees the database as of its first read and writers never wait for it; nothing
+  is copied, so the export adds no burst of disk writes to the live store's fsyncs.
+- PostgreSQL: one ``REPEATABLE READ READ ONLY`` transaction.
+
+The SQLite copy in the bundle is built from the same snapshot's rows of the one study
+(never a copy of the whole store, so no other study's pages, free or not, can leak), with
+private columns dropped or blanked and timestamps carrying their UTC offset.
+Large files are written paced (`PACE_BYTES`): flushed to disk every few MiB rather than in
+one burst at the end. On ext4 one process's fsync waits for every file's dirty data in the
+same journal commit, so a 40 MB export flushed at once stalls every participant's commit.
 """
 
 from __future__ import annotations
 
 import contextlib
-import shutil
+import datetime as dt
+import enum
+import json
+import os
 import sqlite3
-import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
-from sqlalchemy import DateTime, Engine, TypeDecorator, create_engine
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.pool import NullPool
 
 from lfd_study.analysis.atomic import atomic_path
 from lfd_study.analysis.data_dictionary import private_columns
 from lfd_study.db.models import Base
 
+#: Bytes an export writes between two flushes to disk.
+PACE_BYTES = 2 << 20
+BATCH_ROWS = 1000
+
 
 @dataclass
 class Snapshot:
-    """A read-only session on one instant of the store; `sqlite_file` when it is a copy."""
+    """A read-only session on one instant of the store."""
 
     session: Session
-    sqlite_file: Path | None
+
+
+def _sqlite_reader(database: str) -> Engine:
+    """An engine whose transactions are plain (deferred) reads, refused any write."""
+    engine = create_engine(
+        f"sqlite:///{database}", poolclass=NullPool, connect_args={"timeout": 15}
+    )
+
+    @event.listens_for(engine, "connect")
+    def on_connect(dbapi_connection: Any, record: Any) -> None:
+        dbapi_connection.isolation_level = None  # we emit BEGIN ourselves
+        dbapi_connection.execute("PRAGMA query_only = ON")
+
+    @event.listens_for(engine, "begin")
+    def on_begin(conn: Any) -> None:
+        conn.exec_driver_sql("BEGIN")
+
+    return engine
 
 
 @contextlib.contextmanager
-def store_snapshot(factory: sessionmaker[Session], workdir: Path) -> Iterator[Snapshot]:
-    """A :class:`Snapshot` of the store behind `factory`; private files go in `workdir`."""
-    bind = factory.kw["bind"]
-    engine: Engine = bind.engine
+def store_snapshot(factory: sessionmaker[Session]) -> Iterator[Snapshot]:
+    """A :class:`Snapshot` of the store behind `factory`, open for the block's duration."""
+    engine: Engine = factory.kw["bind"].engine
     url = engine.url
     if url.get_backend_name() == "sqlite" and url.database:
-        copy = Path(tempfile.mkdtemp(prefix=".snapshot-", dir=workdir)) / "store.sqlite3"
-        _backup(Path(url.database), copy)
-        reader = create_engine(f"sqlite:///{copy}")
+        reader = _sqlite_reader(url.database)
         session = Session(bind=reader)
         try:
-            yield Snapshot(session, copy)
+            session.execute(text("SELECT count(*) FROM studies"))  # the snapshot starts here
+            yield Snapshot(session)
         finally:
+            session.rollback()
             session.close()
             reader.dispose()
-            shutil.rmtree(copy.parent, ignore_errors=True)
         return
     with factory() as session:
         session.connection(
             execution_options={"isolation_level": "REPEATABLE READ", "postgresql_readonly": True}
         )
         try:
-            yield Snapshot(session, None)
+            yield Snapshot(session)
         finally:
             session.rollback()
 
 
-def _backup(source: Path, dest: Path) -> None:
-    """Copy the live store with SQLite's backup API in one step (a plain WAL reader)."""
-    src = sqlite3.connect(source)
-    dst = sqlite3.connect(dest)
-    try:
-        src.backup(dst)  # pages=-1: all at once, so concurrent writers cannot restart it
-        dst.execute("PRAGMA journal_mode = DELETE")
-    finally:
-        dst.close()
-        src.close()
+class PacedFile:
+    """Wraps a file being written: flushes it to disk every `PACE_BYTES` written."""
+
+    def __init__(self, fh: IO[Any]) -> None:
+        self._fh = fh
+        self._pending = 0
+
+    def write(self, data: Any) -> int:
+        n: int = self._fh.write(data)
+        self._pending += len(data)
+        if self._pending >= PACE_BYTES:
+            self.sync()
+        return n
+
+    def sync(self) -> None:
+        self._fh.flush()
+        os.fdatasync(self._fh.fileno())
+        self._pending = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._fh, name)
 
 
 def write_sqlite_copy(
-    snapshot: Snapshot, tables: dict[str, Any], study_id: int, dest: Path, rows: Any
+    tables: dict[str, Any], dest: Path, rows: Callable[[str], Iterable[Any]]
 ) -> None:
-    """Write ``study.sqlite3``: the snapshot reduced to `study_id`, secrets removed.
-
-    `tables` maps the exported table names to their models; `rows(name)` yields the model
-    instances of one table (used when the snapshot is not already a SQLite file).
-    """
+    """Write ``study.sqlite3`` from `rows(name)` (one study's model instances per table)."""
     with atomic_path(dest) as tmp:
-        if snapshot.sqlite_file is not None:
-            snapshot.session.close()
-            shutil.copyfile(snapshot.sqlite_file, tmp)
-        else:
-            _rebuild(tables, rows, Path(tmp))
+        schema = create_engine(f"sqlite:///{tmp}", poolclass=NullPool)
+        try:
+            Base.metadata.create_all(schema, tables=[m.__table__ for m in tables.values()])
+        finally:
+            schema.dispose()
         conn = sqlite3.connect(tmp)
         try:
-            _scrub(conn, tables, study_id)
+            for name, model in tables.items():
+                _copy_rows(conn, name, model, rows(name))
+            _drop_private(conn, tables)
         finally:
             conn.close()
 
 
-def _rebuild(tables: dict[str, Any], rows: Any, dest: Path) -> None:
-    target = create_engine(f"sqlite:///{dest}")
-    try:
-        Base.metadata.create_all(target, tables=[m.__table__ for m in tables.values()])
-        with target.begin() as conn:
-            for name, model in tables.items():
-                columns = [c.name for c in model.__table__.columns]
-                batch: list[dict[str, Any]] = []
-                for obj in rows(name):
-                    batch.append({c: getattr(obj, c) for c in columns})
-                    if len(batch) >= 2000:
-                        conn.execute(model.__table__.insert(), batch)
-                        batch = []
-                if batch:
-                    conn.execute(model.__table__.insert(), batch)
-    finally:
-        target.dispose()
+def _sqlite_value(value: Any) -> Any:
+    """A stored value as the copy keeps it: timestamps ISO 8601 with their UTC offset."""
+    if isinstance(value, dt.datetime):
+        if value.tzinfo is None:
+            value = value.replace(tzinfo=dt.UTC)
+        return value.astimezone(dt.UTC).isoformat(sep=" ")
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, dict | list):
+        return json.dumps(value, sort_keys=True, separators=(",", ":"))
+    if isinstance(value, bool):
+        return int(value)
+    return value
 
 
-def _is_timestamp(column: Any) -> bool:
-    kind = column.type
-    return isinstance(kind, DateTime) or (
-        isinstance(kind, TypeDecorator) and isinstance(kind.impl_instance, DateTime)
-    )
-
-
-def _scrub(conn: sqlite3.Connection, tables: dict[str, Any], study_id: int) -> None:
-    """Reduce a copy to one study: other studies' rows, unknown tables (the dashboard's
-    accounts, anything newer than the dictionary) and private columns go; timestamps get
-    their UTC offset written out, as the CSVs carry it."""
-    s = int(study_id)
-    conn.execute("PRAGMA foreign_keys = OFF")
-    for (name,) in conn.execute("SELECT name FROM sqlite_master WHERE type = 'trigger'").fetchall():
-        conn.execute(f'DROP TRIGGER "{name}"')
-    known = set(tables) | {"alembic_version"}
-    for (name,) in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'").fetchall():
-        if name not in known and not name.startswith("sqlite_"):
-            conn.execute(f'DROP TABLE "{name}"')
-    people = f"(SELECT id FROM participants WHERE study_id = {s})"
-    owned = [
-        n for n, m in tables.items() if "participant_id" in m.__table__.columns and n != "jobs"
-    ]
-    owned = [n for n in owned if n != "audit_events"]
-    statements = [
-        f"DELETE FROM studies WHERE id != {s}",
-        f"DELETE FROM participants WHERE study_id != {s}",
-        *[f"DELETE FROM {t} WHERE participant_id NOT IN {people}" for t in owned],
-        "DELETE FROM steps WHERE trajectory_id NOT IN (SELECT id FROM trajectories)",
-        "DELETE FROM labels WHERE trajectory_id NOT IN (SELECT id FROM trajectories)",
-        "DELETE FROM evaluations WHERE policy_id NOT IN (SELECT id FROM policies)",
-        f"DELETE FROM jobs WHERE participant_id IS NULL OR participant_id NOT IN {people}",
-        f"DELETE FROM audit_events WHERE study_id IS NULL OR study_id != {s}",
-    ]
-    for statement in statements:
-        conn.execute(statement)
-    for name, model in tables.items():
-        columns = model.__table__.columns
-        for col in sorted(private_columns(name, model)):
-            _remove_column(conn, name, columns[col])
-        for col in columns:
-            if _is_timestamp(col):
-                conn.execute(
-                    f'UPDATE "{name}" SET "{col.name}" = "{col.name}" || \'+00:00\' '
-                    f'WHERE "{col.name}" IS NOT NULL AND "{col.name}" NOT LIKE \'%+00:00\''
-                )
-    conn.commit()
-    conn.execute("VACUUM")
-
-
-def _remove_column(conn: sqlite3.Connection, table: str, column: Any) -> None:
-    """Drop a private column; one SQLite cannot drop (unique, indexed) is overwritten."""
-    try:
-        conn.execute(f'ALTER TABLE "{table}" DROP COLUMN "{column.name}"')
-        return
-    except sqlite3.OperationalError:
-        pass
+def _private_value(column: Any, row_id: Any) -> Any:
     if column.nullable:
-        value = "NULL"
-    elif column.type.__class__.__name__ == "JSON":
-        value = "'{}'"
-    else:
-        value = "'redacted-' || id"
-    conn.execute(f'UPDATE "{table}" SET "{column.name}" = {value}')
+        return None
+    if column.type.__class__.__name__ == "JSON":
+        return "{}"
+    return f"redacted-{row_id}"
+
+
+def _copy_rows(conn: sqlite3.Connection, name: str, model: Any, objs: Iterable[Any]) -> None:
+    """Insert in batches, each committed and flushed to disk (paced, see the module)."""
+    columns = list(model.__table__.columns)
+    hidden = private_columns(name, model)
+    names = ", ".join(f'"{c.name}"' for c in columns)
+    marks = ", ".join("?" for _ in columns)
+    sql = f'INSERT INTO "{name}" ({names}) VALUES ({marks})'
+    batch: list[tuple[Any, ...]] = []
+    path = conn.execute("PRAGMA database_list").fetchone()[2]
+
+    def flush() -> None:
+        conn.executemany(sql, batch)
+        conn.commit()
+        with open(path, "rb+") as fh:
+            os.fdatasync(fh.fileno())
+        batch.clear()
+
+    for obj in objs:
+        row_id = getattr(obj, "id", None)
+        batch.append(
+            tuple(
+                _private_value(c, row_id)
+                if c.name in hidden
+                else _sqlite_value(getattr(obj, c.name))
+                for c in columns
+            )
+        )
+        if len(batch) >= BATCH_ROWS:
+            flush()
+    if batch:
+        flush()
+
+
+def _drop_private(conn: sqlite3.Connection, tables: dict[str, Any]) -> None:
+    """Drop the private columns SQLite can drop; unique ones stay, blanked at insert."""
+    for name, model in tables.items():
+        for col in sorted(private_columns(name, model)):
+            with contextlib.suppress(sqlite3.OperationalError):
+                conn.execute(f'ALTER TABLE "{name}" DROP COLUMN "{col}"')
+    conn.commit()

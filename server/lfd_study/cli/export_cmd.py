@@ -46,6 +46,10 @@ def register(app: typer.Typer) -> None:
         sqlite_copy: Annotated[
             bool, typer.Option("--sqlite/--no-sqlite", help="csv/parquet: add study.sqlite3")
         ] = True,
+        interaction_log: Annotated[
+            bool,
+            typer.Option("--with-interaction-log", help="csv/parquet: include interaction_events"),
+        ] = False,
     ) -> None:
         """Export a study: one CSV or typed Parquet file per table with a data dictionary,
         datapackage.json and a SQLite copy, or a LeRobot v3 dataset of its demonstrations."""
