@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from sqlalchemy import func, select, text
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 from tests.conftest import PROTOCOLS
 
 from lfd_study.analysis.export import export_study
 from lfd_study.analysis.export_snapshot import store_snapshot
-from lfd_study.db import unit_of_work
 from lfd_study.db import models as m
+from lfd_study.db import unit_of_work
 from lfd_study.study import enrolment
 from lfd_study.study.protocol import load_protocol
 
@@ -44,13 +46,10 @@ def test_a_snapshot_cannot_write_and_an_export_still_completes(
     factory: sessionmaker[Session], tmp_path: Path
 ) -> None:
     study_id = _study(factory)
-    with store_snapshot(factory) as snapshot:
-        try:
-            snapshot.session.execute(text("DELETE FROM audit_events"))
-            snapshot.session.flush()
-        except Exception as exc:  # read-only: SQLite query_only, PostgreSQL READ ONLY
-            assert "read" in str(exc).lower()
-        else:
-            raise AssertionError("a snapshot session could write")
+    with (
+        store_snapshot(factory) as snapshot,
+        pytest.raises(DBAPIError, match=r"(?i)read"),  # SQLite query_only, PostgreSQL READ ONLY
+    ):
+        snapshot.session.execute(text("DELETE FROM audit_events"))
     written = {p.name for p in export_study(factory, study_id, tmp_path / "out")}
     assert {"participants.csv", "datapackage.json", "study.sqlite3"} <= written
