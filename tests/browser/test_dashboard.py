@@ -177,6 +177,24 @@ def test_experimenter_runs_a_study_from_the_dashboard(
         expect(page.get_by_test_id("replay-info")).to_contain_text("t = 0")
         page.get_by_test_id("replay").get_by_role("button", name="Play", exact=True).click()
         expect(page.get_by_test_id("replay-info")).not_to_contain_text("t = 0 ")
+        # At 800×600 the player opens in view: its canvas, controls and legend all visible.
+        page.set_viewport_size({"width": 800, "height": 600})
+        demo_row.locator("[data-replay]").click()
+        expect(page.get_by_test_id("replay-info")).to_contain_text("t = ")
+        replay = page.get_by_test_id("replay")
+        for part in (
+            replay.locator("canvas"),
+            replay.get_by_role("button", name="Play", exact=True),
+            replay.locator("input[type=range]"),
+            page.get_by_test_id("replay-legend"),
+        ):
+            box = part.bounding_box()
+            assert box is not None
+            assert box["y"] >= 0
+            assert box["y"] + box["height"] <= 600, box
+            assert box["x"] + box["width"] <= 800, box
+        expect(page.get_by_test_id("replay-legend")).to_contain_text("retroactive label")
+        page.set_viewport_size({"width": 1366, "height": 900})
 
         driver.join(timeout=120)
         assert not driver.is_alive()

@@ -141,6 +141,17 @@ def gamepad_check(page: Page) -> None:
     for axes in ([-1, 0, 0, 0], [1, 0, 0, 0], [0, -1, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0]):
         set_pad(page, axes=axes)
         page.wait_for_timeout(80)
+    # The gamepad panel at 800×600: the prompt, the directions and both choices in view.
+    size = page.viewport_size
+    page.set_viewport_size({"width": 800, "height": 600})
+    for sel in ("#pad-prompt", "#checks", "#pad-done", "#use-keyboard"):
+        box = page.locator(sel).bounding_box()
+        assert box is not None, sel
+        assert box["y"] >= 0, (sel, box)
+        assert box["y"] + box["height"] <= 600, (sel, box)
+        assert box["x"] + box["width"] <= 800, (sel, box)
+    if size is not None:
+        page.set_viewport_size(size)
     page.locator("#pad-done").click()
 
 

@@ -418,6 +418,8 @@ async function participantView(pid: number): Promise<HTMLElement> {
         const r = replayPlayer(t.id);
         replay = r;
         replayBox.replaceChildren(r.el);
+        // On a small screen the player opens below the table: bring it (and its controls) into view.
+        r.el.scrollIntoView({ block: "nearest" });
       }, { "data-replay": t.id }),
     ]),
     { "data-testid": "trajectories" },

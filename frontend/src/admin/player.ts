@@ -11,7 +11,20 @@ import { throttleRAF } from "../render/raf.js";
 import { drawScene, fitCanvas } from "../render/scene.js";
 import { adminApi, type ReplayFrame } from "./api.js";
 
-const CANVAS_PX = 360;
+/** The player's canvas: 360 px, less on a short window (800×600: the controls stay in view). */
+const CANVAS_PX = Math.max(220, Math.min(360, window.innerHeight - 260));
+
+/** Every mark the player draws, named (the same colours as `drawFrame`). */
+function playerLegend(): HTMLElement {
+  return h(
+    "ul",
+    { class: "legend", "data-testid": "replay-legend" },
+    h("li", {}, h("span", { class: "sw hc", "aria-hidden": "true" }), " dark blue arrow: the control executed at this step (the participant's command, or the robot's)"),
+    h("li", {}, h("span", { class: "sw rc", "aria-hidden": "true" }), " teal arrow: the participant's retroactive label for this step"),
+    h("li", {}, h("span", { class: "sw obj", "aria-hidden": "true" }), " red shapes: the objects; a green circle marks one singulated (10 cm from every other)"),
+    h("li", {}, h("span", { class: "sw arm", "aria-hidden": "true" }), " grey bar and dark disc: the arm and its gripper"),
+  );
+}
 
 function drawFrame(canvas: HTMLCanvasElement, scene: SceneSpec, frame: ReplayFrame): void {
   const ctx = canvas.getContext("2d");
@@ -35,7 +48,7 @@ export function replayPlayer(trajectoryId: number): { el: HTMLElement } & Dispos
     canvas,
     h("div", { class: "controls" }, play, scrub),
     info,
-    h("p", { class: "legend" }, h("span", { class: "sw hc" }), " executed control  ", h("span", { class: "sw rc" }), " retroactive label"),
+    playerLegend(),
   );
   let frames: ReplayFrame[] = [];
   let scene: SceneSpec | null = null;

@@ -172,14 +172,15 @@ export function deviceCheck(
     else stop();
   });
   useKeys.addEventListener("click", () => choose(keyboard));
+  // The buttons right under the prompt and the directions still to reach, the raw axes
+  // and the mapping folded away below: on an 800×600 screen the choice stays in view.
   panel.replaceChildren(
     heading,
     h("h2", {}, "Check your controller"),
     status,
-    axes,
     checks,
-    mappingBox,
     h("div", { class: "actions" }, done, useKeys),
+    h("details", { class: "mapping-details", id: "pad-details" }, h("summary", {}, "The stick's readings and which stick does what"), axes, mappingBox),
     h("p", { class: "muted" }, KEYBOARD_HINT),
   );
   useKeys.focus();
