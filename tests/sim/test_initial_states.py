@@ -8,6 +8,7 @@ import pytest
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import (
+    inverse_kinematics,
     is_strictly_convex,
     penetration_depth,
     point_polygon_distance,
@@ -21,9 +22,18 @@ from lfd_study.sim.initial_states import (
     sample_initial_state,
     training_states,
 )
+from lfd_study.sim.reach import is_reachable
 from lfd_study.sim.spread import realised_spread
 from lfd_study.sim.state import SceneState
-from lfd_study.sim.state_sets import STATE_SETS, V2, V3, GaussianPlacement, ReachPlacement
+from lfd_study.sim.state_sets import (
+    STATE_SETS,
+    V2,
+    V3,
+    V4,
+    GaussianPlacement,
+    JointSpacePlacement,
+    ReachPlacement,
+)
 from lfd_study.sim.success import is_singulated
 
 TOUCHING_CM = 0.05
@@ -40,7 +50,7 @@ def _connected(polygons: list[np.ndarray]) -> bool:
     return len(reached) == len(polygons)
 
 
-@pytest.mark.parametrize(("spec", "n"), [(V2, 1000), (V3, 300)], ids=["v2", "v3"])
+@pytest.mark.parametrize(("spec", "n"), [(V2, 1000), (V3, 300), (V4, 60)], ids=["v2", "v3", "v4"])
 def test_initial_piles_are_connected_unsingulated_and_valid(
     config: WorldConfig, spec: object, n: int
 ) -> None:
@@ -127,6 +137,55 @@ def test_v3_realised_spread_fills_its_configured_ranges(config: WorldConfig) -> 
     assert report["nearest_object_cm"]["min"] > 20.0
 
 
+def test_v4_spreads_directions_evenly_and_keeps_piles_off_the_limits(config: WorldConfig) -> None:
+    """v4's held-out piles: one joint-space direction in each 12° of the circle, at the
+    configured offsets, of the smaller objects, clear of the workspace's boundary, and
+    every one reachable with time left to push."""
+    placement = V4.placement
+    assert isinstance(placement, JointSpacePlacement)
+    states = held_out_states(config, version=V4.version)
+    report = realised_spread(config, states, V4)
+    assert report["configured"]["placement"]["kind"] == "JointSpacePlacement"
+    cells = np.floor(np.array(_directions(config, states)) / (360.0 / len(states)))
+    assert sorted(cells.astype(int).tolist()) == list(range(len(states)))
+    assert report["largest_direction_gap_deg"] < 2 * 360.0 / len(states)
+    low, high = placement.steps
+    assert low - 1e-6 <= report["pile_offset_steps"]["min"]
+    assert report["pile_offset_steps"]["max"] <= high + 1e-6
+    radius = placement.object_radius_cm
+    jitter = config.object_radius_jitter
+    assert radius * (1 - jitter) <= report["object_radius_cm"]["min"]
+    assert report["object_radius_cm"]["max"] <= radius * (1 + jitter)
+    base = np.asarray(config.base_position_cm)
+    r_low, r_high = config.rotation_limits_rad
+    for state in states:
+        assert is_reachable(config, state, config.horizon - 40)
+        for obj in state.objects:
+            rel = world_vertices(obj) - base
+            rho = np.hypot(rel[:, 0], rel[:, 1])
+            angle = np.arctan2(-rel[:, 0], rel[:, 1])
+            clear = placement.boundary_clearance_cm + config.gripper_radius_cm
+            assert rho.max() <= config.extension_limits_cm[1] - clear
+            assert np.all(rho * np.sin(angle - r_low) >= clear - 1e-9)
+            assert np.all(rho * np.sin(r_high - angle) >= clear - 1e-9)
+    # Training streams draw the direction independently: not one per cell.
+    training = training_states(config, 0, 30, version=V4.version)
+    cells = np.floor(np.array(_directions(config, training)) / 12.0).astype(int)
+    assert len(set(cells.tolist())) < 30
+
+
+def _directions(config: WorldConfig, states: list[SceneState]) -> list[float]:
+    """Each pile centre's joint-space direction from the start, degrees in [0, 360)."""
+    out = []
+    for state in states:
+        centre = np.mean(state.centers, axis=0)
+        rotation, extension = inverse_kinematics(config, (float(centre[0]), float(centre[1])))
+        d_rot = (rotation - state.robot.rotation) / math.radians(config.bounds.rotation_deg)
+        d_ext = (extension - state.robot.extension) / config.bounds.extension_cm
+        out.append(math.degrees(math.atan2(d_ext, d_rot)) % 360.0)
+    return out
+
+
 def test_object_sizes_are_about_ten_centimetres(config: WorldConfig) -> None:
     state = sample_initial_state(config, np.random.default_rng(0))
     for obj in state.objects:
@@ -153,7 +212,8 @@ def test_state_sets_are_fixed_sized_and_disjoint(config: WorldConfig) -> None:
 
 
 def test_older_sets_are_drawn_bit_for_bit_as_they_were(config: WorldConfig) -> None:
-    """v1 and v2 states, as the builds that sampled them drew them (SHA-256 of the JSON)."""
+    """v1, v2 and v3 states, as the builds that sampled them drew them (SHA-256 of the
+    JSON), and v4 as it is drawn since it landed."""
 
     def digest(states: list[SceneState]) -> str:
         return hashlib.sha256("\n".join(s.to_json() for s in states).encode()).hexdigest()
@@ -165,7 +225,9 @@ def test_older_sets_are_drawn_bit_for_bit_as_they_were(config: WorldConfig) -> N
     assert digest(training_states(config, 0, 5, version="singulation-states-v2")).startswith(
         "3d972e9fd08bb618"
     )
-    assert held_out_states(config, version=V3.version) != v2
+    assert digest(held_out_states(config, version=V3.version)).startswith("88064b4878e5a245")
+    assert digest(held_out_states(config, version=V4.version)).startswith("d6174aad21e2e46f")
+    assert digest(training_states(config, 0, 5, version=V4.version)).startswith("bb6b6a6669fe9718")
 
 
 def test_unknown_state_sets_are_refused(config: WorldConfig) -> None:

@@ -18,6 +18,7 @@ stored studies can tell which states they saw, and redraw them.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 from functools import lru_cache
@@ -37,6 +38,7 @@ from lfd_study.sim.state import ObjectState, RobotState, SceneState
 from lfd_study.sim.state_sets import STATE_SET_VERSION as STATE_SET_VERSION
 from lfd_study.sim.state_sets import (
     GaussianPlacement,
+    JointSpacePlacement,
     ReachPlacement,
     StateSetSpec,
     state_set,
@@ -150,7 +152,9 @@ def _gaussian_offset(placement: GaussianPlacement, rng: np.random.Generator) -> 
 
 
 def _reach_start(
-    config: WorldConfig, placement: ReachPlacement, rng: np.random.Generator
+    config: WorldConfig,
+    placement: ReachPlacement | JointSpacePlacement,
+    rng: np.random.Generator,
 ) -> RobotState:
     margin = math.radians(placement.start_rotation_margin_deg)
     low, high = config.rotation_limits_rad
@@ -194,12 +198,89 @@ def _fits(config: WorldConfig, state: SceneState) -> bool:
     return not is_singulated(state, config)
 
 
-def sample_initial_state(
-    config: WorldConfig, rng: np.random.Generator, spec: StateSetSpec | None = None
+def _boundary_clearance(config: WorldConfig, state: SceneState) -> float:
+    """How far (cm) the objects stay, at the least, from the boundary of the tip's
+    workspace (the two rotation-limit rays, the two extension-limit arcs), less the
+    gripper's radius. A polygon's farthest point from the base and its nearest point to a
+    straight ray are vertices; its nearest point to the base may lie on an edge, so that
+    one is measured exactly."""
+    base = np.asarray(config.base_position_cm, dtype=np.float64)
+    low, high = config.rotation_limits_rad
+    near, far = config.extension_limits_cm
+    polygons = [world_vertices(o) for o in state.objects]
+    vertices = np.concatenate(polygons) - base
+    rho = np.hypot(vertices[:, 0], vertices[:, 1])
+    angle = np.arctan2(-vertices[:, 0], vertices[:, 1])
+    nearest = min(point_polygon_distance(base, polygon) for polygon in polygons)
+    gaps = np.concatenate([far - rho, rho * np.sin(angle - low), rho * np.sin(high - angle)])
+    return min(float(gaps.min()), nearest - near) - config.gripper_radius_cm
+
+
+def _joint_space_state(
+    config: WorldConfig,
+    spec: StateSetSpec,
+    placement: JointSpacePlacement,
+    rng: np.random.Generator,
+    stratum: tuple[int, int] | None,
 ) -> SceneState:
-    """Draw one initial state of `spec` (default: the current set)."""
+    """One v4 state: α first (never redrawn), then start, pile and offset until they fit."""
+    cell = rng.uniform()
+    index, count = (0, 1) if stratum is None else stratum
+    alpha = 2.0 * math.pi * (index + cell) / count
+    shapes_config = dataclasses.replace(config, object_radius_cm=placement.object_radius_cm)
+    low, high = config.rotation_limits_rad
+    margin = math.radians(placement.pile_rotation_margin_deg)
+    step_rotation = math.radians(config.bounds.rotation_deg)
+    max_turn = math.radians(spec.pile_rotation_deg)
+    while True:
+        robot = _reach_start(config, placement, rng)
+        shapes, centers, angles = _sample_pile(shapes_config, rng)
+        turn = float(rng.uniform(-max_turn, max_turn))
+        steps = float(rng.uniform(*placement.steps))
+        rotation = robot.rotation + steps * math.cos(alpha) * step_rotation
+        extension = robot.extension + steps * math.sin(alpha) * config.bounds.extension_cm
+        if not low + margin <= rotation <= high - margin:
+            continue
+        if not placement.pile_extension_cm[0] <= extension <= placement.pile_extension_cm[1]:
+            continue
+        centre = np.asarray(forward_kinematics(config, rotation, extension))
+        positions = _rotated(centers, turn) + centre
+        state = SceneState(step=0, robot=robot, objects=_objects(shapes, positions, angles, turn))
+        if _fits(config, state) and (
+            _boundary_clearance(config, state) >= placement.boundary_clearance_cm
+        ):
+            return state
+
+
+def _objects(
+    shapes: list[FloatArray], positions: FloatArray, angles: FloatArray, turn: float
+) -> tuple[ObjectState, ...]:
+    return tuple(
+        ObjectState(
+            vertices=tuple((float(x), float(y)) for x, y in shape),
+            position=(float(p[0]), float(p[1])),
+            angle=float(angle + turn),
+        )
+        for shape, p, angle in zip(shapes, positions, angles, strict=True)
+    )
+
+
+def sample_initial_state(
+    config: WorldConfig,
+    rng: np.random.Generator,
+    spec: StateSetSpec | None = None,
+    *,
+    stratum: tuple[int, int] | None = None,
+) -> SceneState:
+    """Draw one initial state of `spec` (default: the current set).
+
+    `stratum` = (i, N): member i of a fixed set of N, for placements that spread a fixed
+    set evenly over a drawn quantity (v4's direction); the others ignore it.
+    """
     spec = state_set() if spec is None else spec
     placement = spec.placement
+    if isinstance(placement, JointSpacePlacement):
+        return _joint_space_state(config, spec, placement, rng, stratum)
     max_rotation = math.radians(spec.pile_rotation_deg)
     while True:
         if isinstance(placement, ReachPlacement):
@@ -218,15 +299,7 @@ def sample_initial_state(
             # Added in this order, as v1/v2 always were: their states stay bit for bit.
             offset = _gaussian_offset(placement, rng)
             positions = positions + np.asarray(placement.centre_cm) + offset
-        objects = tuple(
-            ObjectState(
-                vertices=tuple((float(x), float(y)) for x, y in shape),
-                position=(float(p[0]), float(p[1])),
-                angle=float(angle + turn),
-            )
-            for shape, p, angle in zip(shapes, positions, angles, strict=True)
-        )
-        state = SceneState(step=0, robot=robot, objects=objects)
+        state = SceneState(step=0, robot=robot, objects=_objects(shapes, positions, angles, turn))
         if _fits(config, state):
             return state
 
@@ -262,7 +335,8 @@ def training_states(
 def _fixed_set(config: WorldConfig, key: int, size: int, version: str) -> tuple[SceneState, ...]:
     spec = state_set(version)
     return tuple(
-        sample_initial_state(config, state_rng(key, i, version=version), spec) for i in range(size)
+        sample_initial_state(config, state_rng(key, i, version=version), spec, stratum=(i, size))
+        for i in range(size)
     )
 
 

@@ -10,7 +10,12 @@ so what a state set *is* is reported from its states, not quoted from its spec:
 - the nearest object: its distance from the gripper, and the fewest control steps that
   bring the gripper to its centre (each joint moves at most its bound per step, so it is
   max(|Δrotation| / bound, |Δextension| / bound)), which must leave time within the
-  horizon to push.
+  horizon to push;
+- the pile's offset from the start in joint space, in control steps (rotation steps,
+  extension steps): its direction α and length. A constant control moves the joints
+  along one ray of that plane, so how evenly α covers the circle (the largest gap between
+  neighbouring directions) bounds how many piles one constant can meet (v4 spreads it);
+- the objects' size (mean distance of a vertex from the object's centre).
 """
 
 from __future__ import annotations
@@ -76,6 +81,10 @@ def realised_spread(
         k = int(np.argmin(gaps))
         nearest_cm.append(gaps[k] - config.gripper_radius_cm)
         nearest_steps.append(steps_to_reach(config, state, state.objects[k].position))
+    direction, offset_steps = _joint_offsets(config, states, centroids)
+    radii = np.array(
+        [np.mean(np.hypot(*np.asarray(o.vertices).T)) for s in states for o in s.objects]
+    )
     configured: dict[str, Any] = spec.to_dict()
     placement = spec.placement
     if isinstance(placement, GaussianPlacement):
@@ -99,4 +108,34 @@ def realised_spread(
         "start_extension_cm": _summary(np.array([s.robot.extension for s in states])),
         "nearest_object_cm": _summary(np.array(nearest_cm)),
         "steps_to_nearest_object": _summary(np.array(nearest_steps, dtype=np.float64)),
+        "pile_direction_deg": _summary(direction),
+        "largest_direction_gap_deg": _largest_gap(direction),
+        "pile_offset_steps": _summary(offset_steps),
+        "object_radius_cm": _summary(radii),
     }
+
+
+def _joint_offsets(
+    config: WorldConfig, states: Sequence[SceneState], centroids: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Direction (degrees in [0, 360)) and length of each pile centre's offset from the
+    start in the plane of (rotation steps, extension steps)."""
+    step_rotation = math.radians(config.bounds.rotation_deg)
+    offsets = []
+    for state, centre in zip(states, centroids, strict=True):
+        rotation, extension = inverse_kinematics(config, (float(centre[0]), float(centre[1])))
+        offsets.append(
+            (
+                (rotation - state.robot.rotation) / step_rotation,
+                (extension - state.robot.extension) / config.bounds.extension_cm,
+            )
+        )
+    d = np.array(offsets)
+    return np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360.0, np.hypot(d[:, 0], d[:, 1])
+
+
+def _largest_gap(directions: FloatArray) -> float:
+    """The widest arc of the circle that holds no direction, in degrees."""
+    ordered = np.sort(directions)
+    gaps = np.diff(np.concatenate([ordered, ordered[:1] + 360.0]))
+    return float(gaps.max())

@@ -17,6 +17,16 @@ Changing how states are drawn means adding a version, never editing one.
   constant control can do is bounded by how many piles its one path touches; from a
   random start to a far pile that is about a fifth (`lfd-study sim --baselines`,
   DEVELOPERS.md).
+- v4: the pile is placed in the robot's joint space, relative to a random start: its
+  centre lies a random number of control steps away in a direction of the (rotation,
+  extension) plane drawn uniformly over the circle, every object keeps clear of the
+  workspace's boundary, and the objects are smaller relative to the reach (radius 3.5
+  against the world's 5 cm: the task change). A constant control moves the joints along
+  one ray of that plane (until a limit stops it), so it meets only the piles whose
+  direction lies near its own; the fixed sets (held-out, benchmark) spread the
+  directions evenly (one per 1/N of the circle, jittered), the training streams draw
+  them independently from the same uniform law. Objects of radius 5 still let the best
+  of 121 constants singulate 5–7 of 30 piles: the pile covers ±15–20° of directions.
 """
 
 from __future__ import annotations
@@ -63,11 +73,36 @@ class ReachPlacement:
 
 
 @dataclass(frozen=True)
+class JointSpacePlacement:
+    """The pile at a random joint-space offset from a random start (v4).
+
+    Start: as `ReachPlacement`'s. Direction α of the offset in the plane of (rotation
+    steps, extension steps): uniform on the circle, drawn once per state before any
+    rejection (so its law stays uniform; a fixed set of N states takes α_i in the i-th
+    N-th of the circle). Offset length: uniform in `steps` control steps (Euclidean in
+    that plane: a diagonal needs the fewest, max(|Δθ|, |Δℓ|) steps). The pile's centre
+    must lie within the rotation limits less `pile_rotation_margin_deg` and at an
+    extension in `pile_extension_cm`; every object keeps `boundary_clearance_cm` (beyond
+    the gripper's radius) from the boundary of the tip's workspace, so a control that
+    drives a joint into its limit and slides along it meets nothing. Objects are drawn
+    with radius `object_radius_cm` instead of the world's.
+    """
+
+    start_rotation_margin_deg: float
+    start_extension_cm: tuple[float, float]
+    pile_rotation_margin_deg: float
+    pile_extension_cm: tuple[float, float]
+    steps: tuple[float, float]
+    boundary_clearance_cm: float
+    object_radius_cm: float
+
+
+@dataclass(frozen=True)
 class StateSetSpec:
     """One versioned initial-state distribution (the pile turns in ±`pile_rotation_deg`)."""
 
     version: str
-    placement: GaussianPlacement | ReachPlacement
+    placement: GaussianPlacement | ReachPlacement | JointSpacePlacement
     pile_rotation_deg: float
 
     def to_dict(self) -> dict[str, Any]:
@@ -99,10 +134,28 @@ V3 = StateSetSpec(
     pile_rotation_deg=180.0,
 )
 
-STATE_SETS: dict[str, StateSetSpec] = {spec.version: spec for spec in (V1, V2, V3)}
-#: The set new studies draw from. Still v2: v3 misses issue 11's bar for the best constant
-#: control (0.20 > 0.15), the `fast` CNN clears that constant by little on it, and the
-#: calibrated synthetic participants were fitted on v2; switching is the lead's call.
+V4 = StateSetSpec(
+    "singulation-states-v4",
+    JointSpacePlacement(
+        start_rotation_margin_deg=3.0,
+        start_extension_cm=(20.0, 85.0),
+        pile_rotation_margin_deg=3.0,
+        pile_extension_cm=(25.0, 82.0),
+        steps=(25.0, 45.0),
+        boundary_clearance_cm=3.0,
+        object_radius_cm=3.5,
+    ),
+    pile_rotation_deg=180.0,
+)
+
+STATE_SETS: dict[str, StateSetSpec] = {spec.version: spec for spec in (V1, V2, V3, V4)}
+#: The set new studies draw from. Still v2. v4 holds issue 11's bars for the baselines
+#: (supervisor 1.00, best constant 0.13, random 0.00 on its held-out 30), but the product's
+#: learner cannot learn it: the `fast` CNN (32 px) on 60 supervisor demonstrations
+#: singulates 0.10 of its held-out piles, below the best constant (one stream, measured;
+#: its 7 cm objects are 2 px wide there, and the start pose varies). v3 misses the constant
+#: bar (0.20), and the calibrated synthetic participants were fitted on v2; switching is
+#: one line here plus the tests named in DEVELOPERS.md.
 STATE_SET_VERSION = V2.version
 
 
