@@ -79,12 +79,17 @@ export class TeleopClient {
         if (code === CLOSE_SUPERSEDED && !this.superseded) {
           this.superseded = true;
           this.events.superseded(reason);
+        } else if (!willRetry && code !== CLOSE_SUPERSEDED && !this.errored && code !== 1000) {
+          // A close with no error message before it: the page still finds its way on.
+          this.events.error(`The connection closed (${code}).`, true);
         }
       },
     });
   }
 
   private superseded = false;
+  /** The server said why it closes (an `error` message): its close needs no second word. */
+  private errored = false;
 
   connect(): void {
     this.events.connection("connecting", "");
@@ -184,6 +189,7 @@ export class TeleopClient {
         break;
       case "error":
         this.running = false;
+        this.errored = true;
         if (msg.code === CLOSE_SUPERSEDED) {
           this.superseded = true;
           this.events.superseded(msg.message);

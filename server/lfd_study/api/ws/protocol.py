@@ -69,20 +69,8 @@ class CloseCode(IntEnum):
     VERSION = 4011
     #: The participant was withdrawn (or finished): the page shows where they are now.
     ENDED = 4012
-
-
-#: Close codes after which the page asks the server where the participant is and carries
-#: on from there; SUPERSEDED waits for the participant to take the study back instead.
-#: None of them leaves a page without a way on.
-RECOVERABLE = frozenset(
-    {
-        CloseCode.NO_TELEOP_TASK,
-        CloseCode.WRONG_EPISODE,
-        CloseCode.STUDY_ERROR,
-        CloseCode.OUT_OF_ORDER,
-        CloseCode.ENDED,
-    }
-)
+    # The page answers SUPERSEDED with "Take it back here" and every other code by asking
+    # the server where the participant is (a demonstration resumes, held): none is final.
 
 
 class ProtocolError(Exception):
