@@ -17,6 +17,7 @@ from lfd_study.study.protocol import load_protocol
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import simulate_study
 from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors.participants import ParticipantParams, RelabelParams, TeleopParams
 
 KNOWN = ParticipantParams(
@@ -31,8 +32,9 @@ def test_calibrate_recovers_a_stored_consistency_study(
     factory: sessionmaker[Session], db_url: str, tmp_path: Path
 ) -> None:
     protocol, source = load_protocol(PROTOCOLS / "laskey2017_consistency.yaml")
+    runtime = SimRuntime(FeatureRidgeBackend(), LocalWeights(factory))
     report = simulate_study(
-        factory, protocol, source, n_participants=4, runtime=SimRuntime(FeatureRidgeBackend()),
+        factory, protocol, source, n_participants=4, runtime=runtime,
         seed=5, timeout_s=300, population=KNOWN,
     )  # fmt: skip
     out = tmp_path / "participants.json"
@@ -78,7 +80,7 @@ def test_null_run_gives_each_participant_their_teleop_noise_for_labels(
     """`simulate_study(null=True)`: the same participants (same seed, same teleoperation
     draw) relabel with their own teleoperation noise and timing."""
     protocol, source = load_protocol(PROTOCOLS / "laskey2017_consistency.yaml")
-    runtime = SimRuntime(FeatureRidgeBackend())
+    runtime = SimRuntime(FeatureRidgeBackend(), LocalWeights(factory))
     kwargs = {"n_participants": 2, "runtime": runtime, "seed": 3, "timeout_s": 300}
     study = simulate_study(factory, protocol, source, **kwargs)  # type: ignore[arg-type]
     null = simulate_study(factory, protocol, source, null=True, **kwargs)  # type: ignore[arg-type]

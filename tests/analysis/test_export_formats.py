@@ -39,6 +39,7 @@ from lfd_study.study.protocol import load_protocol
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import simulate_study
 from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.study.worker import WorkerContext, background_worker
 
 
@@ -61,9 +62,10 @@ def pilot(sqlite_template: Path, tmp_path_factory: pytest.TempPathFactory) -> It
     protocol, source = load_protocol(PROTOCOLS / "pilot.yaml")
     backend = FeatureRidgeBackend()
     (root / "policies").mkdir()
+    runtime = SimRuntime(backend, LocalWeights(factory))
     with background_worker(WorkerContext(factory, backend, root / "policies", lease_s=10)):
         report = simulate_study(
-            factory, protocol, source, n_participants=2, runtime=SimRuntime(backend),
+            factory, protocol, source, n_participants=2, runtime=runtime,
             seed=3, timeout_s=300,
         )  # fmt: skip
     yield Pilot(f"sqlite:///{path}", factory, report.study_id, root)

@@ -23,6 +23,7 @@ from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.training.registry import load_backend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors.participants import ParticipantParams
 
 __all__ = ["admin_env", "fast_hasher"]  # fixtures shared with the security tests
@@ -44,7 +45,9 @@ def _drive(env: AdminEnv, tasks: int) -> None:
     """The enrolled participant does `tasks` tasks through the engine (synthetic)."""
     with env.factory() as s:
         settings = study_protocol(get_study(s, env.study_id)).settings
-    sim = Simulation(env.factory, SimRuntime(load_backend("feature_ridge")), settings)
+    sim = Simulation(
+        env.factory, SimRuntime(load_backend("feature_ridge"), LocalWeights(env.factory)), settings
+    )
     rng = np.random.default_rng(0)
     p = SyntheticParticipant(env.participant_id, "P001", [], ParticipantParams().draw(rng), rng)
     for _ in range(tasks):

@@ -36,6 +36,7 @@ from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.training.registry import load_backend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors.participants import ParticipantParams
 
 pytestmark = pytest.mark.browser
@@ -79,7 +80,9 @@ def _drive(factory: sessionmaker[Session], study_id: int, stop: threading.Event)
             (p.id, p.code, study_repo.current_order(s, p.id))
             for p in s.query(Participant).filter_by(study_id=study_id).order_by(Participant.id)
         ]
-    sim = Simulation(factory, SimRuntime(load_backend("feature_ridge")), settings)
+    sim = Simulation(
+        factory, SimRuntime(load_backend("feature_ridge"), LocalWeights(factory)), settings
+    )
     synthetic = []
     for i, (pid, code, order) in enumerate(people):
         rng = np.random.default_rng(i)

@@ -62,3 +62,53 @@ def test_check_detects_a_model_the_migrations_lack(tmp_path: Path) -> None:
     finally:
         Base.metadata.remove(extra)
     migrate.check(url)
+
+
+def test_0400_moves_readable_weights_files_into_the_database(tmp_path: Path) -> None:
+    """Policies trained before weights were content-addressed: a file this host can read
+    (and whose content matches the row's hash) moves into `policy_weights`; one elsewhere
+    keeps its path; a downgrade puts the bytes back into `weights_blob`."""
+    import hashlib
+
+    url = f"sqlite:///{tmp_path / 'w.sqlite3'}"
+    migrate.upgrade(url, "0300")
+    here = tmp_path / "here.policy"
+    here.write_bytes(b"weights on this host")
+    sha = hashlib.sha256(here.read_bytes()).hexdigest()
+    eng = create_engine(url)
+    insert = text(
+        "INSERT INTO policies (id, participant_id, condition, iteration, n_demos, "
+        "dataset_sha256, trajectory_ids, preset, weights_path, weights_sha256, "
+        "training_metrics, code_version, created_at) VALUES (:id, :id, 'hc', 0, 2, 'd', '[]', "
+        "'fast', :path, :sha, '{}', 'v', '2026-01-01')"
+    )
+    from sqlalchemy.orm import Session
+
+    from lfd_study.db.models import Participant, Study
+
+    with Session(eng) as orm, orm.begin():  # these two tables are the same at 0300
+        study = Study(
+            name="s", protocol_name="p", protocol_version="1", protocol_snapshot={},
+            protocol_sha256="h", protocol_source="", seed=0,
+        )  # fmt: skip
+        orm.add(study)
+        orm.flush()
+        for pid in (1, 2):
+            orm.add(
+                Participant(id=pid, study_id=study.id, code=f"P{pid}", enrol_seq=pid,
+                            token_sha256=f"t{pid}")
+            )  # fmt: skip
+    with eng.begin() as conn:
+        conn.execute(insert, {"id": 1, "path": str(here), "sha": sha})
+        conn.execute(insert, {"id": 2, "path": "/elsewhere/x.policy", "sha": "e" * 64})
+    migrate.upgrade(url)
+    with eng.connect() as conn:
+        paths = dict(conn.execute(text("SELECT id, weights_path FROM policies")).all())
+        stored = conn.execute(text("SELECT sha256, data FROM policy_weights")).all()
+    assert paths == {1: None, 2: "/elsewhere/x.policy"}
+    assert [(s, bytes(d)) for s, d in stored] == [(sha, b"weights on this host")]
+    migrate.downgrade(url, "0300")
+    with eng.connect() as conn:
+        blob = conn.execute(text("SELECT weights_blob FROM policies WHERE id = 1")).scalar()
+    assert bytes(blob) == b"weights on this host"
+    eng.dispose()

@@ -18,6 +18,7 @@ from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.tasks import Task, get_current_task
 from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors.participants import ParticipantParams
 
 TEST_PROTOCOLS = Path(__file__).with_name("protocols")
@@ -71,7 +72,9 @@ def synthetic(enrolment: Enrolment, seed: int = 0) -> SyntheticParticipant:
 
 def simulation(factory: sessionmaker[Session], protocol_file: str = "pilot.yaml") -> Simulation:
     protocol, _ = load_protocol(protocol_path(protocol_file))
-    return Simulation(factory, SimRuntime(FeatureRidgeBackend()), protocol.settings)
+    return Simulation(
+        factory, SimRuntime(FeatureRidgeBackend(), LocalWeights(factory)), protocol.settings
+    )
 
 
 def walk_to(

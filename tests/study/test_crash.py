@@ -18,7 +18,16 @@ from tests.conftest import REPO_ROOT
 from tests.study.helpers import make_study, simulation, synthetic, walk_to
 
 from lfd_study.db import unit_of_work
-from lfd_study.db.models import Job, JobKind, JobStatus, Policy, Step, Trajectory, TrajectoryStatus
+from lfd_study.db.models import (
+    Job,
+    JobKind,
+    JobStatus,
+    Policy,
+    PolicyWeights,
+    Step,
+    Trajectory,
+    TrajectoryStatus,
+)
 from lfd_study.study.errors import Conflict
 from lfd_study.study.kernel.steps import StepIn, record_steps
 from lfd_study.study.tasks import TeleopTask, get_current_task
@@ -168,9 +177,9 @@ def test_sigkill_worker_mid_training_retries_and_never_reports_done(
         policies = s.scalars(select(Policy).where(Policy.job_id == job_id)).all()
         assert sorted((p.condition, p.n_demos) for p in policies) == [("hc", 2), ("rc", 2)]
         assert len({p.weights_sha256 for p in policies}) == 1
-        path = Path(policies[0].weights_path or "")
-        assert path.is_file()
-        assert path.name.startswith(policies[0].weights_sha256)
+        stored = s.get(PolicyWeights, policies[0].weights_sha256)
+        assert stored is not None
+        assert stored.size_bytes == len(stored.data) > 0
     # The dead worker's claim can never report the job done.
     stale = ClaimedJob(job_id, JobKind.TRAIN_POLICY, {}, 1, dead_owner or "", None)
     with pytest.raises(LeaseLostError), unit_of_work(factory) as s:

@@ -19,6 +19,7 @@ from lfd_study.study.protocol import ProtocolError, load_protocol, parse_protoco
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import simulate_study
 from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.study.worker import WorkerContext, background_worker, load_demos
 from lfd_study.supervisors.intervention import InterventionParams
 
@@ -50,9 +51,10 @@ def test_three_arm_simulation_uses_every_order_and_stores_who_drove(
     backend = FeatureRidgeBackend()
     ctx = WorkerContext(factory, backend, policy_dir, lease_s=10)
     eager = InterventionParams(threshold=0.2, delay_steps=1, recover_steps=3)
+    runtime = SimRuntime(backend, LocalWeights(factory))
     with background_worker(ctx):
         report = simulate_study(
-            factory, protocol, source, n_participants=3, runtime=SimRuntime(backend),
+            factory, protocol, source, n_participants=3, runtime=runtime,
             seed=3, timeout_s=300, intervention=eager,
         )  # fmt: skip
     assert report.order_counts == {

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from tests.study.helpers import make_study, simulation, synthetic
 
 from lfd_study.db import unit_of_work
-from lfd_study.db.models import Job, JobKind, JobStatus, Policy
+from lfd_study.db.models import Job, JobKind, JobStatus, Policy, PolicyWeights
 from lfd_study.sim.initial_states import HELD_OUT_SIZE
 from lfd_study.study import repository as repo
 from lfd_study.study.errors import InvalidInput, NotFound
@@ -99,13 +99,27 @@ def test_claim_heartbeat_complete_are_fenced(factory: sessionmaker[Session]) -> 
 
 
 def test_failures_retry_then_give_up(factory: sessionmaker[Session]) -> None:
+    """Retries wait out a doubling back-off (the protocol's `jobs.backoff_s`: 4 s in
+    tiny.yaml) and stop at its `jobs.max_attempts`; then only an experimenter retries."""
     _, job_id = _two_demos(factory)
     for attempt in (1, 2, 3):
         with unit_of_work(factory) as s:
             claim = claim_next(s, "w")
             assert claim is not None
             assert claim.attempt == attempt
+            before = dt.datetime.now(dt.UTC)
             assert fail(s, claim, f"boom {attempt}")
+        with unit_of_work(factory) as s:
+            job = s.get(Job, job_id)
+            assert job is not None
+            if attempt == 3:
+                break
+            assert job.max_attempts == 3
+            assert job.not_before is not None
+            wait = (job.not_before.replace(tzinfo=dt.UTC) - before).total_seconds()
+            assert 4.0 * 2 ** (attempt - 1) - 1 < wait <= 4.0 * 2 ** (attempt - 1) + 1
+            assert claim_next(s, "w") is None  # backing off
+            job.not_before = before - dt.timedelta(seconds=1)
     with unit_of_work(factory) as s:
         job = s.get(Job, job_id)
         assert job is not None
@@ -134,14 +148,18 @@ def test_worker_trains_writes_weights_atomically_and_evaluates(
             ("hc", 2, 0),
             ("rc", 2, 0),
         ]
-        path = Path(policies[0].weights_path or "")
+        sha = policies[0].weights_sha256
+        assert policies[0].weights_path is None  # the weights are in the database
+        stored = s.get(PolicyWeights, sha)
+        assert stored is not None
         eval_job = s.scalars(select(Job).where(Job.kind == JobKind.EVALUATE_POLICY)).one()
         assert sorted(eval_job.payload["policy_ids"]) == sorted(p.id for p in policies)
-    assert path.parent == policy_dir
-    assert not list(policy_dir.glob(".tmp-*"))
     import hashlib
 
-    assert hashlib.sha256(path.read_bytes()).hexdigest() == policies[0].weights_sha256
+    assert hashlib.sha256(stored.data).hexdigest() == sha
+    # The worker's cache copy is named by the hash; no temporary file is left.
+    assert (policy_dir / f"{sha}.policy").read_bytes() == stored.data
+    assert not list(policy_dir.glob(".tmp-*"))
     assert run_one(ctx, "w") == eval_job.id
     with unit_of_work(factory) as s:
         for p in policies:

@@ -27,6 +27,7 @@ from lfd_study.study.protocol import load_protocol
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import simulate_study
 from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.study.worker import WorkerContext, background_worker
 
 
@@ -61,9 +62,10 @@ def test_pilot_simulation_and_export(
     protocol, source = load_protocol(PROTOCOLS / "pilot.yaml")
     backend = FeatureRidgeBackend()
     ctx = WorkerContext(factory, backend, policy_dir, lease_s=10)
+    runtime = SimRuntime(backend, LocalWeights(factory))
     with background_worker(ctx):
         report = simulate_study(
-            factory, protocol, source, n_participants=2, runtime=SimRuntime(backend),
+            factory, protocol, source, n_participants=2, runtime=runtime,
             seed=1, timeout_s=300,
         )  # fmt: skip
     assert report.order_counts == {"hc_block → rc_block": 1, "rc_block → hc_block": 1}

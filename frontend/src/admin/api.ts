@@ -13,6 +13,7 @@ export type Progress = Schemas["ProgressOut"];
 export type AuditEvent = Schemas["AuditEventOut"];
 export type ReplayFrame = Schemas["ReplayFrameOut"];
 export type ServerMetrics = Schemas["ServerMetricsOut"];
+export type FailedJob = Schemas["FailedJobOut"];
 
 let csrfToken = "";
 
@@ -56,6 +57,7 @@ export const adminApi = {
   },
   replay: (trajectoryId: number) => call<"adminReplay">("GET", `${A}/trajectories/${trajectoryId}/replay`),
   evaluate: (policyId: number) => call<"adminEvaluatePolicy">("POST", `${A}/policies/${policyId}/evaluate`),
+  retryJob: (jobId: number, reason: string) => call<"adminRetryJob">("POST", `${A}/jobs/${jobId}/retry`, { reason }),
   analysis: (id: number) => call<"adminAnalysis">("GET", `${A}/studies/${id}/analysis`),
   recruitment: (id: number) => call<"adminGetRecruitment">("GET", `${A}/studies/${id}/recruitment`),
   setRecruitment: (id: number, body: Body<"adminSetRecruitment">) =>

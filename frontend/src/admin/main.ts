@@ -20,6 +20,7 @@ import {
   type Study,
 } from "./api.js";
 import { ago, fmtTime, phaseText, svgImage } from "./format.js";
+import { failedJobsPanel } from "./jobs.js";
 import { liveView, replayPlayer } from "./player.js";
 import { interactionSection, recruitmentPanel } from "./recruitment.js";
 import { serverPanel } from "./server-panel.js";
@@ -192,7 +193,9 @@ function progressPanel(studyId: number, setCount: (n: number) => void): HTMLElem
   const stamp = h("p", { class: "muted", "aria-live": "off" });
   let timer: number | null = null;
   let stopped = false;
+  const failed = failedJobsPanel(() => undefined);
   const render = (prog: Progress): void => {
+    failed.update(prog.failed_jobs);
     body.replaceChildren(
       prog.participants.length === 0
         ? h("p", { class: "muted" }, "No participants yet: enrol some.")
@@ -220,7 +223,7 @@ function progressPanel(studyId: number, setCount: (n: number) => void): HTMLElem
     stopped = true;
     if (timer !== null) clearTimeout(timer);
   });
-  return h("div", {}, body, stamp);
+  return h("div", {}, failed.el, body, stamp);
 }
 
 function enrolmentSheet(enrolled: Enrolment[]): HTMLElement {
@@ -447,13 +450,16 @@ async function participantView(pid: number): Promise<HTMLElement> {
       );
   const jobs = table(
     ["id", "kind", "status", "attempts", "progress", "error"],
-    d.jobs.map((j) => [String(j.id), j.kind, j.status, String(j.attempts), j.progress ? JSON.stringify(j.progress) : "", j.error ? h("details", {}, h("summary", {}, "error"), h("pre", {}, j.error)) : ""]),
+    d.jobs.map((j) => [String(j.id), j.kind, j.status, `${j.attempts}/${j.max_attempts}`, j.progress ? JSON.stringify(j.progress) : "", j.error ? h("details", {}, h("summary", {}, "error"), h("pre", {}, j.error)) : ""]),
   );
+  const failed = failedJobsPanel(() => go(`#/participant/${pid}`));
+  failed.update(d.jobs.filter((j) => j.status === "failed").map((j) => ({ job: j, participant_code: p.code })));
   return h(
     "div",
     {},
     h("p", {}, h("a", { href: "#/studies" }, "Studies"), " / participant"),
     h("h1", {}, `Participant ${p.code}`),
+    failed.el,
     table(["status", "phase", "block order", "demos kept", "last activity", "connection"], [[p.status, `${p.phase_index + 1}/${p.phases_total} ${p.phase_id ?? "done"}`, p.block_order.join(" → "), `HC ${p.demos["hc"] ?? 0} · RC ${p.demos["rc"] ?? 0}`, ago(p.last_activity_at), connectionBadge(p.connection)]]),
     actions,
     h("div", { class: "split" }, live.el, replayBox),

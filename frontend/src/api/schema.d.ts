@@ -24,6 +24,26 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/admin/jobs/{job_id}/retry": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Retry Job
+         * @description Queue a job that failed for good again (audited); 409 unless it failed for good.
+         */
+        post: operations["adminRetryJob"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/admin/login": {
         parameters: {
             query?: never;
@@ -1277,6 +1297,15 @@ export interface components {
             /** Queued */
             queued: boolean;
         };
+        /**
+         * FailedJobOut
+         * @description A job that failed for good: its participant waits until the experimenter retries.
+         */
+        FailedJobOut: {
+            job: components["schemas"]["JobOut"];
+            /** Participant Code */
+            participant_code: string | null;
+        };
         /** HTTPValidationError */
         HTTPValidationError: {
             /** Detail */
@@ -1431,6 +1460,12 @@ export interface components {
             id: number;
             /** Kind */
             kind: string;
+            /** Max Attempts */
+            max_attempts: number;
+            /** Not Before */
+            not_before: string | null;
+            /** Participant Id */
+            participant_id: number | null;
             /** Progress */
             progress: {
                 [key: string]: unknown;
@@ -1452,6 +1487,11 @@ export interface components {
             message: string;
             /** Status */
             status: string;
+        };
+        /** JobRetryIn */
+        JobRetryIn: {
+            /** Reason */
+            reason: string;
         };
         /**
          * LabelAck
@@ -1770,6 +1810,8 @@ export interface components {
              * Format: date-time
              */
             at: string;
+            /** Failed Jobs */
+            failed_jobs: components["schemas"]["FailedJobOut"][];
             /** Jobs */
             jobs: {
                 [key: string]: number;
@@ -2365,6 +2407,8 @@ export interface components {
         };
         /** WaitingTask */
         WaitingTask: {
+            /** Job Failed */
+            job_failed: boolean;
             /** Jobs */
             jobs: components["schemas"]["JobProgressOut"][];
             /**
@@ -2460,6 +2504,86 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["AuditPageOut"];
+                };
+            };
+            /** @description Unauthorized */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Forbidden */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Conflict */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Unprocessable Entity */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description Too Many Requests */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+        };
+    };
+    adminRetryJob: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                job_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["JobRetryIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["JobOut"];
                 };
             };
             /** @description Unauthorized */

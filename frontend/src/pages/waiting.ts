@@ -5,16 +5,23 @@ import type { AppContext } from "../context.js";
 /**
  * Real training progress, polled; the page changes by itself once the server moves on. In
  * the participant's words (how far, not the training loss), and announced to a screen
- * reader at each quarter, not at every poll.
+ * reader at each quarter, not at every poll. When a job failed for good the server's reason
+ * says that the experimenter has been told (their dashboard shows it with a Retry button),
+ * and the page keeps polling: it moves on by itself once the retried job finishes.
  */
 export function waitingPage(root: HTMLElement, t: TaskOf<"waiting">, ctx: AppContext): Disposable {
   const list = h("div", { class: "jobs" });
   const announce = h("p", { class: "visually-hidden", "aria-live": "polite", id: "waiting-status" });
+  const reason = h("p", { id: "waiting-reason" });
   let lastSaid = "";
   const render = (task: TaskOf<"waiting">): void => {
+    reason.textContent = task.reason;
+    reason.className = task.job_failed ? "notice warning" : "";
+    reason.setAttribute("role", task.job_failed ? "alert" : "status");
     const first = task.jobs[0];
     const quarter = first === undefined ? -1 : Math.floor(Math.max(0, Math.min(1, first.fraction)) * 4);
-    const said = first === undefined ? "Waiting to start." : `The robot is learning: ${quarter * 25}% done.`;
+    const learning = first === undefined ? "Waiting to start." : `The robot is learning: ${quarter * 25}% done.`;
+    const said = task.job_failed ? "Learning stopped; the experimenter has been told." : learning;
     if (said !== lastSaid) announce.textContent = lastSaid = said;
     list.replaceChildren(
       ...(task.jobs.length === 0
@@ -32,7 +39,7 @@ export function waitingPage(root: HTMLElement, t: TaskOf<"waiting">, ctx: AppCon
     );
   };
   root.append(
-    h("section", { class: "card" }, h("h1", {}, t.title || "Please wait"), h("p", {}, t.reason), list, announce),
+    h("section", { class: "card" }, h("h1", {}, t.title || "Please wait"), reason, list, announce),
   );
   render(t);
   let stopped = false;

@@ -262,8 +262,7 @@ tables:
       dataset_sha256: {description: "SHA-256 of the training set (trajectory ids and their data); equal hashes = same data."}
       trajectory_ids: {description: "The trajectories it was trained on (JSON list of trajectories.id)."}
       preset: {description: "The learner's preset (e.g. fast, paper, feature_ridge)."}
-      weights_path: {description: "Where the weights file lies on the server that trained it; empty when stored in the database."}
-      weights_blob: {private: "the weights themselves (binary); download them with the policy bundle instead"}
+      weights_path: {description: "Only for policies trained before weights were stored in the database (migration 0400) whose file was on another host: where it lies on the server that trained it; empty otherwise."}
       weights_sha256: {description: "SHA-256 of the weights file."}
       training_metrics: {description: "Training metrics (JSON: losses, epochs, timing)."}
       code_version: {description: "The lfd-study version (and git revision) that trained it."}
@@ -296,7 +295,9 @@ tables:
       payload: {description: "The job's parameters (JSON)."}
       priority: {description: "Queue priority; lower runs first."}
       attempts: {description: "How many times a worker claimed the job."}
-      max_attempts: {description: "Claims allowed before the job fails."}
+      max_attempts: {description: "Claims allowed before the job fails for good (the protocol's settings.jobs.max_attempts)."}
+      retry_backoff_s: {description: "Base back-off before a retry; the n-th retry waits this times 2^(n-1), at most 600 s (the protocol's settings.jobs.backoff_s).", unit: "s"}
+      not_before: {description: "A queued retry is not claimed before this; empty when it may run at once.", unit: "UTC timestamp"}
       lease_owner: {description: "The worker holding the job's lease; empty when none."}
       lease_expires_at: {description: "When the current lease runs out.", unit: "UTC timestamp"}
       heartbeat_at: {description: "The worker's last heartbeat.", unit: "UTC timestamp"}

@@ -78,7 +78,9 @@ def create_app(settings: ApiSettings) -> FastAPI:
             committer=committer,
             teleop_store=StudyTeleopStore(session_factory, committer),
             metrics=metrics,
-            runtime=make_rollout_runtime(settings.learning_backend),
+            runtime=make_rollout_runtime(
+                settings.learning_backend, session_factory, settings.policy_dir
+            ),
         )
         committer.start()
         watch.start()

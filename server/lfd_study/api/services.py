@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI
@@ -27,6 +28,7 @@ from lfd_study.db.lanes import DatabaseLanes
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.rollouts import RobotRolloutRuntime
 from lfd_study.study.training.registry import load_backend
+from lfd_study.study.training.weights import LocalWeights
 
 RunSync = Callable[..., Awaitable[Any]]
 
@@ -53,9 +55,15 @@ class AppServices:
         return participant_id_for_token(self.session_factory, token)
 
 
-def make_rollout_runtime(backend_spec: str) -> RobotRolloutRuntime:
-    """The study's own runtime over the named learning backend, loaded when first needed."""
-    return SimRuntime(functools.partial(load_backend, backend_spec))
+def make_rollout_runtime(
+    backend_spec: str, factory: sessionmaker[Session], weights_dir: Path
+) -> RobotRolloutRuntime:
+    """The study's own runtime over the named learning backend, loaded when first needed;
+    the policies' weights come from the database through this host's cache in
+    `weights_dir`."""
+    return SimRuntime(
+        functools.partial(load_backend, backend_spec), LocalWeights(factory, weights_dir)
+    )
 
 
 def services_of(app: FastAPI) -> AppServices:

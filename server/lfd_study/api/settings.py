@@ -53,6 +53,8 @@ class ApiSettings(BaseSettings):
     log_level: str = "info"
     #: Learner behind RC rollouts and training: "torch" (the paper's CNN) or "feature_ridge".
     learning_backend: str = "torch"
+    #: This host's cache of policy weights (they are stored in the database and fetched by
+    #: content hash, so hosts share no directory).
     policy_dir: Path = Path("data") / "policies"
 
     def participant_base_url(self) -> str:

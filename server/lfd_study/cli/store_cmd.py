@@ -1,7 +1,7 @@
 """Experimenter commands of the study store.
 
 ``lfd-study db upgrade|downgrade|check``, ``lfd-study study create|status``,
-``lfd-study enrol``, ``lfd-study worker``, ``lfd-study simulate`` (exports: ``export_cmd``).
+``lfd-study enrol``, ``lfd-study simulate`` (exports: ``export_cmd``; ``worker``: ``jobs_cmd``).
 The options are :mod:`lfd_study.cli.database`'s (``--db``, ``--study``).
 Heavy imports happen inside the commands so that ``--help`` stays instant.
 """
@@ -9,10 +9,6 @@ Heavy imports happen inside the commands so that ``--help`` stays instant.
 from __future__ import annotations
 
 import json
-import logging
-import os
-import signal
-import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -25,7 +21,7 @@ from lfd_study.cli.workers import worker_processes
 if TYPE_CHECKING:
     from sqlalchemy.orm import Session, sessionmaker
 
-DEFAULT_POLICY_DIR = Path("data") / "policies"
+from lfd_study.cli.jobs_cmd import DEFAULT_POLICY_DIR
 
 
 def register(app: typer.Typer) -> None:
@@ -164,50 +160,6 @@ def register(app: typer.Typer) -> None:
             typer.echo(
                 f"{e.code}\t{' → '.join(e.block_order) or '-'}\t{base_url.rstrip('/')}/p/{e.token}"
             )
-
-    @app.command("worker")
-    def worker(
-        db: DbOption = None,
-        backend: Annotated[
-            str, typer.Option(help="torch, feature_ridge or module:factory")
-        ] = "torch",
-        policy_dir: Annotated[
-            Path, typer.Option(help="where weights files go")
-        ] = DEFAULT_POLICY_DIR,
-        lease: Annotated[float, typer.Option(help="lease seconds (heartbeat every third)")] = 30.0,
-        exit_when_idle: Annotated[bool, typer.Option(help="stop when the queue is empty")] = False,
-        threads: Annotated[int, typer.Option(help="torch threads")] = 1,
-        exit_with_parent: Annotated[
-            bool, typer.Option(help="stop when the starting process dies (serve sets it)")
-        ] = False,
-    ) -> None:
-        """Claim and run training/evaluation jobs until stopped (SIGTERM finishes cleanly).
-
-        `serve` and `demo` start one of these in its own process: torch there cannot hold
-        the server's GIL, so live teleoperation keeps its latency while a policy trains.
-        """
-        os.environ.setdefault("OMP_NUM_THREADS", str(threads))
-        logging.basicConfig(
-            level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s"
-        )
-        from lfd_study.study.training.registry import load_backend
-        from lfd_study.study.worker import WorkerContext, run_worker
-
-        if backend == "torch":
-            import torch
-
-            torch.set_num_threads(threads)
-        stop = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        signal.signal(signal.SIGINT, lambda *_: stop.set())
-        if exit_with_parent:
-            from lfd_study.cli.parent_watch import exit_with_parent as watch
-
-            watch(stop)
-        policy_dir.mkdir(parents=True, exist_ok=True)
-        ctx = WorkerContext(session_factory(db), load_backend(backend), policy_dir, lease_s=lease)
-        done = run_worker(ctx, stop=stop, exit_when_idle=exit_when_idle, poll_s=0.5)
-        typer.echo(f"worker ran {done} job(s)")
 
     @app.command("simulate")
     def simulate(

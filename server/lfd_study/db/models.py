@@ -384,12 +384,27 @@ class Policy(Base):
     dataset_sha256: Mapped[str] = mapped_column(String(64))
     trajectory_ids: Mapped[list[Any]]
     preset: Mapped[str] = mapped_column(String(100))
+    #: Only rows from before revision 0400 whose file was not on the migrating host: a
+    #: path on the training host's disk. Newer weights live in `policy_weights`.
     weights_path: Mapped[str | None] = mapped_column(Text)
-    weights_blob: Mapped[bytes | None] = mapped_column(LargeBinary)
+    #: The weights' content hash: the key of `PolicyWeights` (and of any object store).
     weights_sha256: Mapped[str] = mapped_column(String(64))
     training_metrics: Mapped[dict[str, Any]]
     code_version: Mapped[str] = mapped_column(String(100))
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"))
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class PolicyWeights(Base):
+    """A policy's saved weights, named by their SHA-256: what a worker on one host hands to
+    the web servers on others without a shared filesystem. Policies that share a dataset
+    share one row; rows are never updated (the name is the content)."""
+
+    __tablename__ = "policy_weights"
+
+    sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
+    size_bytes: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
 
@@ -422,6 +437,10 @@ class Job(Base):
     priority: Mapped[int] = mapped_column(Integer, default=100)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     max_attempts: Mapped[int] = mapped_column(Integer, default=3)
+    #: Back-off before the n-th retry: `retry_backoff_s` · 2^(n-1), capped (the queue).
+    retry_backoff_s: Mapped[float] = mapped_column(Float, default=5.0, server_default=text("5"))
+    #: A queued job waiting out its back-off is not claimed before this.
+    not_before: Mapped[dt.datetime | None]
     lease_owner: Mapped[str | None] = mapped_column(String(200))
     lease_expires_at: Mapped[dt.datetime | None]
     heartbeat_at: Mapped[dt.datetime | None]

@@ -77,6 +77,28 @@ def default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+def resolve_device(name: str) -> torch.device:
+    """``"auto"`` (CUDA when present), ``"cpu"`` or ``"cuda"``; asking for CUDA without it
+    raises, naming what torch sees. On CUDA, cuDNN runs its deterministic kernels (no
+    autotuning), so a seed trains the same weights run after run on one GPU."""
+    if name == "auto":
+        device = default_device()
+    elif name in ("cpu", "cuda"):
+        device = torch.device(name)
+    else:
+        raise ValueError(f"unknown device {name!r}: auto, cpu or cuda")
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise RuntimeError(
+                f"CUDA was asked for but torch {torch.__version__} sees no CUDA device "
+                f"(built for CUDA {torch.version.cuda or 'none'}; check the driver and "
+                "CUDA_VISIBLE_DEVICES, or run with --device cpu)"
+            )
+        torch.backends.cudnn.deterministic = True
+        torch.backends.cudnn.benchmark = False
+    return device
+
+
 @dataclass(frozen=True)
 class Splits:
     """Trajectory-level splits of one policy's data set.

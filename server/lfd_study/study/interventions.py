@@ -53,7 +53,9 @@ class InterventionRun:
     trajectory: TrajectoryInfo
     iteration: int
     policy_id: int
-    policy_path: str
+    #: θ_iteration's weights by content hash (`training.weights`), a pre-0400 row's file.
+    policy_sha256: str
+    policy_legacy_path: str | None
     policy_preset: str
     #: Playback rate relative to the protocol's control rate (1.0: real time).
     speed: float
@@ -63,12 +65,11 @@ def _run(session: Session, traj: Trajectory, speed: float) -> InterventionRun:
     policy = session.get(Policy, traj.policy_id) if traj.policy_id is not None else None
     if policy is None or traj.iteration is None:  # pragma: no cover - set at creation
         raise NotFound(f"the policy of intervention rollout {traj.id} does not exist")
-    if policy.weights_path is None:  # pragma: no cover - policy rows come with weights
-        raise TrainingPending(f"the weights of policy {policy.id} are not written yet")
     return InterventionRun(
         trajectory_info(session, traj),
         traj.iteration,
         policy.id,
+        policy.weights_sha256,
         policy.weights_path,
         policy.preset,
         speed,

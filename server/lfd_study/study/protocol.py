@@ -65,6 +65,15 @@ class ControlBoundsSpec(_Model):
     extension_cm: float = Field(1.0, gt=0, le=20)
 
 
+class JobRetryRule(_Model):
+    """How often a training or evaluation job is tried before it fails for good, and the
+    back-off before each retry (`backoff_s` · 2^(retry-1), at most 10 minutes). A job that
+    failed for good waits for the experimenter (dashboard Retry, `lfd-study jobs retry`)."""
+
+    max_attempts: int = Field(3, ge=1, le=20)
+    backoff_s: float = Field(5.0, ge=0, le=600)
+
+
 class LabellingRule(_Model):
     """When an RC rollout counts as labelled: the fraction of its steps with a label."""
 
@@ -83,6 +92,7 @@ class Settings(_Model):
     evaluation_set: str = HELD_OUT_SET
     labelling: LabellingRule = LabellingRule()
     device_check: DeviceCheckSpec = DeviceCheckSpec()
+    jobs: JobRetryRule = JobRetryRule()
     seed: int = Field(2017, ge=0, lt=2**31)
     #: A participant whose round trip per step has a 95th percentile above this (ms) is
     #: flagged in the report (latency is a covariate of their data); unset: 250 ms.

@@ -229,6 +229,12 @@ def participant_jobs(session: Session, participant_id: int) -> Sequence[Job]:
     ).all()
 
 
+def failed_jobs(session: Session, participant_id: int) -> Sequence[Job]:
+    """The participant's jobs that failed for good (waiting for an experimenter's retry)."""
+    query = select(Job).where(Job.participant_id == participant_id, Job.status == JobStatus.FAILED)
+    return session.scalars(query.order_by(Job.id)).all()
+
+
 def open_jobs(session: Session, participant_id: int, kind: JobKind | None = None) -> Sequence[Job]:
     query = select(Job).where(
         Job.participant_id == participant_id,
@@ -250,7 +256,7 @@ def delete_participant_data(session: Session, participant_id: int) -> dict[str, 
     """
     from sqlalchemy import delete
 
-    from lfd_study.db.models import ConsentRecord
+    from lfd_study.db.models import ConsentRecord, PolicyWeights
 
     trajectories = select(Trajectory.id).where(Trajectory.participant_id == participant_id)
     policies = select(Policy.id).where(Policy.participant_id == participant_id)
@@ -261,6 +267,11 @@ def delete_participant_data(session: Session, participant_id: int) -> dict[str, 
         ("evaluations", delete(Evaluation).where(Evaluation.policy_id.in_(policies))),
         ("trajectories", delete(Trajectory).where(Trajectory.participant_id == participant_id)),
         ("policies", delete(Policy).where(Policy.participant_id == participant_id)),
+        # Weights are a function of the participant's data: none may outlive the policies.
+        (
+            "policy_weights",
+            delete(PolicyWeights).where(PolicyWeights.sha256.not_in(select(Policy.weights_sha256))),
+        ),
         ("jobs", delete(Job).where(Job.participant_id == participant_id)),
         (
             "questionnaire_answers",

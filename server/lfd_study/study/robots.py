@@ -5,7 +5,8 @@
   training converges to, and it needs no weights before anyone has demonstrated).
 - ``practice_rc``: the supervisor with strong Gaussian noise, so the rollout has mistakes
   worth correcting, and no learned policy is needed before the participant's first demo.
-- ``rc_rollout``: the participant's current policy θ_k, loaded from its weights file.
+- ``rc_rollout``: the participant's current policy θ_k, loaded from its stored weights
+  through this host's cache (:class:`~lfd_study.study.training.weights.LocalWeights`).
 
 Each is a `sim.rollout.Policy` run by the one rollout loop; the engine stores step `t` as
 (`states[t]`, `controls[t]`) of the `Rollout` — the frame a labeller sees at step `t`.
@@ -15,7 +16,6 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
@@ -25,6 +25,7 @@ from lfd_study.study.protocol import Settings
 from lfd_study.study.rollouts import RobotRolloutPlan
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import LearningBackend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors import GaussianLabelNoise, NoisyPolicy, ScriptedSupervisor
 
 PRACTICE_NOISE_STD = 0.6
@@ -34,24 +35,33 @@ class SimRuntime:
     """Runs the rollouts a :class:`RobotRolloutPlan` describes with the simulator."""
 
     def __init__(
-        self, backend: LearningBackend | Callable[[], LearningBackend], cache_size: int = 8
+        self,
+        backend: LearningBackend | Callable[[], LearningBackend],
+        weights: LocalWeights,
+        cache_size: int = 8,
     ) -> None:
         """`backend`, or a function that makes it when the first learned policy is needed:
         the web server passes one, so that torch is imported only by the first RC rollout
-        (the supervisor's rollouts need no learner; torch costs ~250 MB of RSS)."""
+        (the supervisor's rollouts need no learner; torch costs ~250 MB of RSS). `weights`
+        fetches a policy's stored weights into this host's cache."""
         self._backend = backend
+        self.weights = weights
         self._policies: OrderedDict[tuple[str, str], Policy] = OrderedDict()
         self._cache_size = cache_size
 
-    def learned(self, path: str, preset: str, settings: Settings) -> Policy:
-        """The trained policy in `path` (cached): what RC and HG rollouts drive with."""
-        key = (path, preset)
+    def learned(
+        self, sha256: str, preset: str, settings: Settings, legacy_path: str | None = None
+    ) -> Policy:
+        """The trained policy with weights `sha256` (cached): what RC and HG rollouts drive
+        with. `legacy_path`: a pre-0400 policy's file, if the store lacks its weights."""
+        key = (sha256, preset)
         if key in self._policies:
             self._policies.move_to_end(key)
             return self._policies[key]
         if callable(self._backend):
             self._backend = self._backend()
-        policy = self._backend.policy(Path(path), preset=preset, settings=settings)
+        path = self.weights.path(sha256, legacy_path)
+        policy = self._backend.policy(path, preset=preset, settings=settings)
         self._policies[key] = policy
         while len(self._policies) > self._cache_size:
             self._policies.popitem(last=False)
@@ -61,9 +71,11 @@ class SimRuntime:
         """The robot that drives `plan`'s rollout."""
         settings = Settings.model_validate(plan.settings)
         if plan.kind == "rc_rollout":
-            if plan.policy_path is None or plan.policy_preset is None:
+            if plan.policy_sha256 is None or plan.policy_preset is None:
                 raise ValueError("an rc_rollout plan needs a policy")
-            return self.learned(plan.policy_path, plan.policy_preset, settings)
+            return self.learned(
+                plan.policy_sha256, plan.policy_preset, settings, plan.policy_legacy_path
+            )
         supervisor = ScriptedSupervisor(world_config(settings))
         if plan.kind == "watch_robot":
             return supervisor

@@ -67,7 +67,9 @@ class RobotRolloutPlan:
     initial_state: str
     initial_state_seed: int
     policy_id: int | None
-    policy_path: str | None
+    #: The policy's weights by content hash (`training.weights`), and a pre-0400 row's file.
+    policy_sha256: str | None
+    policy_legacy_path: str | None
     policy_preset: str | None
     settings: dict[str, Any]
     existing_trajectory_id: int | None = None
@@ -105,6 +107,7 @@ def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) 
                 traj.policy_id,
                 None,
                 None,
+                None,
                 settings,
                 existing_trajectory_id=traj.id,
             )
@@ -132,7 +135,8 @@ def plan_robot_rollout(session: Session, participant_id: int, phase_index: int) 
         initial_state=state,
         initial_state_seed=seed,
         policy_id=policy.id if policy else None,
-        policy_path=policy.weights_path if policy else None,
+        policy_sha256=policy.weights_sha256 if policy else None,
+        policy_legacy_path=policy.weights_path if policy else None,
         policy_preset=policy.preset if policy else None,
         settings=settings,
     )

@@ -70,6 +70,7 @@ from lfd_study.study.tasks import (
 )
 from lfd_study.study.teleop import decide_trajectory, finish_trajectory, start_trajectory
 from lfd_study.study.training.registry import load_backend
+from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors import AxisGaussianLabelNoise, NoisyPolicy, ScriptedSupervisor
 from lfd_study.supervisors.intervention import InterventionParams, InterventionPolicy
 from lfd_study.supervisors.participants import ParticipantParams, RelabelModel, TeleopModel
@@ -209,7 +210,9 @@ class Simulation:
         server would store a browser's rollout: who drove, and the person's commands)."""
         with unit_of_work(self.factory) as s:
             run = start_intervention(s, p.participant_id, index)
-        robot = self.runtime.learned(run.policy_path, run.policy_preset, self.settings)
+        robot = self.runtime.learned(
+            run.policy_sha256, run.policy_preset, self.settings, run.policy_legacy_path
+        )
         teleop = p.profile.teleop
         hand = AxisGaussianLabelNoise(teleop.rotation_sd, teleop.extension_sd, p.rng)
         gated = InterventionPolicy(robot, self.supervisor, self.intervention, hand)
@@ -354,9 +357,10 @@ def _driver_main(
 ) -> None:
     """Entry point of a driver process: run some of the participants to the end."""
     eng = make_engine(url)
+    factory = make_session_factory(eng)
     try:
         sim = Simulation(
-            make_session_factory(eng), SimRuntime(load_backend(backend)),
+            factory, SimRuntime(load_backend(backend), LocalWeights(factory)),
             Settings.model_validate(settings),
             intervention=InterventionParams.from_json(intervention),
         )  # fmt: skip
@@ -479,7 +483,7 @@ def simulate_study(
     else:
         sim = Simulation(
             factory,
-            runtime or SimRuntime(load_backend(backend)),
+            runtime or SimRuntime(load_backend(backend), LocalWeights(factory)),
             protocol.settings,
             progress=progress,
             jobs_progress=jobs_progress,

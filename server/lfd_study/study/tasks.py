@@ -194,6 +194,9 @@ class WaitingTask(TaskBase):
     kind: ClassVar[Literal["waiting"]] = "waiting"
     iteration: int | None
     jobs: tuple[JobProgress, ...]
+    #: A job of theirs failed for good: the dashboard shows it to the experimenter with a
+    #: Retry button (and the worker logged it); the flow resumes once the retry finishes.
+    job_failed: bool
 
 
 @dataclass(frozen=True)
@@ -302,8 +305,11 @@ def job_progress(job: Job) -> JobProgress:
 def _waiting(
     session: Session, ctx: ParticipantContext, planned: PlannedPhase, iteration: int | None
 ) -> WaitingTask:
-    jobs = tuple(job_progress(j) for j in repo.open_jobs(session, ctx.participant.id))
-    return WaitingTask(**_where(ctx, planned), iteration=iteration, jobs=jobs)
+    failed = repo.failed_jobs(session, ctx.participant.id)
+    jobs = tuple(job_progress(j) for j in [*repo.open_jobs(session, ctx.participant.id), *failed])
+    return WaitingTask(
+        **_where(ctx, planned), iteration=iteration, jobs=jobs, job_failed=bool(failed)
+    )
 
 
 def _has_teleoperated(session: Session, participant_id: int) -> bool:

@@ -29,6 +29,7 @@ from lfd_study.db.models import (
     Evaluation,
     Job,
     JobKind,
+    Policy,
     Study,
     Trajectory,
     TrajectoryKind,
@@ -50,7 +51,7 @@ from lfd_study.study.training.queue import (
     fail,
     heartbeat,
 )
-from lfd_study.study.training.weights import write_atomically
+from lfd_study.study.training.weights import LocalWeights, remove_temp_files
 
 log = logging.getLogger(__name__)
 
@@ -100,10 +101,16 @@ def _settings_for(session: Session, participant_id: int) -> Settings:
 
 @dataclass
 class WorkerContext:
+    """What a worker runs with. `policy_dir` is this host's weights cache (its own disk:
+    the weights themselves travel through the database, :mod:`.training.weights`)."""
+
     factory: sessionmaker[Session]
     backend: LearningBackend
     policy_dir: Path
     lease_s: float = DEFAULT_LEASE_S
+
+    def __post_init__(self) -> None:
+        self.weights = LocalWeights(self.factory, self.policy_dir)
 
 
 class _Heartbeat:
@@ -177,19 +184,17 @@ def run_train_job(ctx: WorkerContext, claim: ClaimedJob, beat: _Heartbeat) -> No
         demos, preset=payload["preset"], seed=payload["seed"], settings=settings, progress=progress
     )
     seconds = time.perf_counter() - started
-    path, sha = write_atomically(
-        ctx.policy_dir, ".policy", lambda p: ctx.backend.save(outcome.model, p)
-    )
+    _, data, sha = ctx.weights.save(lambda p: ctx.backend.save(outcome.model, p))
     metrics = {**outcome.metrics, "train_seconds": round(seconds, 3), "backend": ctx.backend.name}
     with unit_of_work(ctx.factory) as session:
-        complete(
-            session, claim, {"weights_path": str(path), "weights_sha256": sha, "metrics": metrics}
-        )
+        complete(session, claim, {"weights_sha256": sha, "metrics": metrics})
+        # In the completing transaction: no policy row ever names weights not stored.
+        ctx.weights.store.put(session, data)
         job = session.get(Job, claim.id)
         assert job is not None
         # Targets may have been added while we trained; read them from the row now.
         policies = create_policies(
-            session, job, str(path), sha, metrics, ctx.backend.code_version, job.payload["targets"]
+            session, job, sha, metrics, ctx.backend.code_version, job.payload["targets"]
         )
         after_policies(session, job, policies)
 
@@ -200,10 +205,16 @@ def run_evaluate_job(ctx: WorkerContext, claim: ClaimedJob, beat: _Heartbeat) ->
         settings = _settings_for(session, payload["participant_id"])
         study = _study_of(session, payload["participant_id"])
         require_state_set(study.id, study.state_set_version)
+        sha = payload.get("weights_sha256")
+        if sha is None:  # a job queued before weights were content-addressed (0400)
+            first = session.get(Policy, payload["policy_ids"][0])
+            assert first is not None
+            sha = first.weights_sha256
     beat.report({"stage": "evaluating", "states": HELD_OUT_SIZE})
+    weights = ctx.weights.path(sha, payload.get("weights_path"))
     states = held_out_state_jsons(world_config(settings))
     results = ctx.backend.evaluate(
-        Path(payload["weights_path"]), preset=payload["preset"], states=states, settings=settings
+        weights, preset=payload["preset"], states=states, settings=settings
     )
     if len(results) != len(states):
         raise RuntimeError(f"evaluation returned {len(results)} results for {len(states)} states")
@@ -272,7 +283,11 @@ def run_worker(
     exit_when_idle: bool = False,
     worker_id: str | None = None,
 ) -> int:
-    """Run jobs until `stop` is set (or the queue is empty with `exit_when_idle`)."""
+    """Run jobs until `stop` is set (or the queue is empty with `exit_when_idle`).
+
+    Starts by removing the temporary files a killed worker left in its weights cache.
+    """
+    remove_temp_files(ctx.policy_dir)
     done = 0
     stop = stop or threading.Event()
     while not stop.is_set():

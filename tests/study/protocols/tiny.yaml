@@ -11,6 +11,7 @@ settings:
   max_hc_attempts: 2
   policy_preset: fast
   labelling: {min_fraction: 0.5}
+  jobs: {max_attempts: 3, backoff_s: 4}
   seed: 11
 phases:
   - {kind: consent, id: consent, version: "t1", text: "Test consent."}

@@ -30,6 +30,7 @@ from lfd_study.study import repository as study_repo
 from lfd_study.study.errors import Conflict, NotFound
 from lfd_study.study.kernel.audit import audit
 from lfd_study.study.kernel.context import get_study
+from lfd_study.study.training.weights import DEFAULT_STORE, WeightsMissingError
 
 CHUNK = 1 << 16
 #: The name under which the store's exporter writes its SQLite copy.
@@ -185,12 +186,15 @@ def policy_bundle(session: Session, admin: AdminIdentity, policy_id: int) -> Dow
         target = work / f"policy_{policy.id}_{participant.code}_{policy.condition}.zip"
         with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("metadata.json", json.dumps(_jsonable(metadata), indent=2) + "\n")
-            if policy.weights_blob is not None:
-                zf.writestr("weights.policy", policy.weights_blob)
-            elif policy.weights_path and Path(policy.weights_path).is_file():
+            try:
+                zf.writestr("weights.policy", DEFAULT_STORE.get(session, policy.weights_sha256))
+            except WeightsMissingError:
+                if not (policy.weights_path and Path(policy.weights_path).is_file()):
+                    raise Conflict(
+                        f"the weights of policy {policy.id} are not stored (a pre-0400 row "
+                        "whose file is on another host)"
+                    ) from None
                 zf.write(policy.weights_path, "weights.policy")
-            else:
-                raise Conflict(f"the weights of policy {policy.id} are not on this server")
         audit(
             session,
             admin.actor,

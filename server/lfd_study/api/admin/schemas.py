@@ -116,6 +116,10 @@ class JobOut(BaseModel):
     kind: str
     status: str
     attempts: int
+    max_attempts: int
+    #: A retry waiting out its back-off is not started before this.
+    not_before: dt.datetime | None
+    participant_id: int | None
     progress: dict[str, Any] | None
     error: str | None
     created_at: dt.datetime
@@ -148,11 +152,19 @@ class StudyDetailOut(BaseModel):
     counterbalance: CounterbalanceOut
 
 
+class FailedJobOut(BaseModel):
+    """A job that failed for good: its participant waits until the experimenter retries."""
+
+    job: JobOut
+    participant_code: str | None
+
+
 class ProgressOut(BaseModel):
     study_id: int
     at: dt.datetime
     participants: list[ParticipantProgressOut]
     jobs: dict[str, int]
+    failed_jobs: list[FailedJobOut]
 
 
 # ---------------------------------------------------------------------------- participant
@@ -203,6 +215,10 @@ class ParticipantDetailOut(BaseModel):
 
 class StatusIn(_In):
     status: Literal["active", "paused", "withdrawn"]
+    reason: str = Field(min_length=1, max_length=500)
+
+
+class JobRetryIn(_In):
     reason: str = Field(min_length=1, max_length=500)
 
 

@@ -24,6 +24,7 @@ from lfd_study.api.admin.schemas import (
     CounterbalanceRow,
     EnrolmentOut,
     EvaluateOut,
+    FailedJobOut,
     JobOut,
     LiveOut,
     ParticipantDetailOut,
@@ -59,6 +60,7 @@ from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.status import order_key, participant_progress
 from lfd_study.study.training.jobs import request_evaluation
+from lfd_study.study.training.queue import retry_job as queue_retry_job
 
 MAX_LIVE_FRAMES = 300
 MAX_REPLAY_STEPS = 5000
@@ -187,6 +189,9 @@ def _job_out(job: Job) -> JobOut:
         kind=job.kind.value,
         status=job.status.value,
         attempts=job.attempts,
+        max_attempts=job.max_attempts,
+        not_before=job.not_before,
+        participant_id=job.participant_id,
         progress=job.progress,
         error=(job.error or "")[-2000:] or None,
         created_at=job.created_at,
@@ -232,6 +237,12 @@ def progress(session: Session, study_id: int, live_ids: Collection[int]) -> Prog
     jobs = repo.jobs_of_participants(session, [p.id for p in participants])
     by_participant: dict[int, list[Job]] = {}
     counts: dict[str, int] = {}
+    codes = {p.id: p.code for p in participants}
+    failed = [
+        FailedJobOut(job=_job_out(j), participant_code=codes.get(j.participant_id or 0))
+        for j in jobs
+        if j.status == JobStatus.FAILED
+    ]
     for j in jobs:
         if j.participant_id is not None:
             by_participant.setdefault(j.participant_id, []).append(j)
@@ -243,6 +254,7 @@ def progress(session: Session, study_id: int, live_ids: Collection[int]) -> Prog
             _progress(session, p, by_participant.get(p.id, []), live_ids) for p in participants
         ],
         jobs=counts,
+        failed_jobs=failed,
     )
 
 
@@ -460,6 +472,11 @@ def rerun_evaluation(session: Session, admin: AdminIdentity, policy_id: int) -> 
         raise NotFound(f"policy {policy_id} does not exist")
     job, queued = request_evaluation(session, policy, actor=admin.actor)
     return EvaluateOut(job=_job_out(job), queued=queued)
+
+
+def retry_job(session: Session, admin: AdminIdentity, job_id: int, reason: str) -> JobOut:
+    """Queue a job that failed for good again (audited; the rule is the queue's)."""
+    return _job_out(queue_retry_job(session, job_id, actor=admin.actor, reason=reason))
 
 
 # ------------------------------------------------------------------------------------ audit

@@ -26,6 +26,8 @@ from lfd_study.api.admin.schemas import (
     EnrolIn,
     EnrolOut,
     EvaluateOut,
+    JobOut,
+    JobRetryIn,
     LatencyOut,
     LiveOut,
     LoginIn,
@@ -289,6 +291,14 @@ def replay(trajectory_id: Id, session: AdminSessionDep) -> ReplayOut:
 def evaluate_policy(policy_id: Id, admin: CurrentAdmin, session: AdminSessionDep) -> EvaluateOut:
     """Enqueue the store's evaluation job for a policy (not repeated once complete)."""
     return service.rerun_evaluation(session, admin, policy_id)
+
+
+@api_router.post("/jobs/{job_id}/retry", operation_id="adminRetryJob")
+def retry_job(
+    job_id: Id, body: JobRetryIn, admin: CurrentAdmin, session: AdminSessionDep
+) -> JobOut:
+    """Queue a job that failed for good again (audited); 409 unless it failed for good."""
+    return service.retry_job(session, admin, job_id, body.reason)
 
 
 # ------------------------------------------------------------------------------ analysis

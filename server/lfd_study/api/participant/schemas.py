@@ -199,6 +199,8 @@ class WaitingTask(_Task):
     kind: Literal["waiting"] = "waiting"
     reason: str
     jobs: list[JobProgressOut]
+    #: Training failed for good; `reason` then says the experimenter has been told.
+    job_failed: bool
 
 
 class CompletionOut(BaseModel):

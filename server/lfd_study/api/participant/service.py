@@ -83,6 +83,11 @@ TITLES = {
     "quiz": "Check your understanding",
 }
 WAITING_REASON = "The robot is learning from your demonstrations."
+WAITING_FAILED_REASON = (
+    "Something went wrong while the robot was learning. The experimenter has been told "
+    "and will restart it; please keep this page open: it moves on by itself once the "
+    "robot has learned."
+)
 STOPPED_TEXT = {
     "paused": "Your session is paused by the experimenter. Please wait or ask them.",
     "withdrawn": "Your participation has ended. Thank you.",
@@ -214,7 +219,10 @@ def task_out(task: tasks.Task) -> Task:
             )
         case tasks.WaitingTask():
             return WaitingTask(
-                **_where(task), reason=WAITING_REASON, jobs=[_job_out(j) for j in task.jobs]
+                **_where(task),
+                reason=WAITING_FAILED_REASON if task.job_failed else WAITING_REASON,
+                jobs=[_job_out(j) for j in task.jobs],
+                job_failed=task.job_failed,
             )
         case tasks.QuizTask():
             return QuizTask(

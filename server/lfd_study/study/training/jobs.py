@@ -19,6 +19,7 @@ from lfd_study.sim.initial_states import HELD_OUT_SET, HELD_OUT_SIZE
 from lfd_study.study import repository as repo
 from lfd_study.study.errors import Conflict
 from lfd_study.study.kernel.audit import audit
+from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.training.queue import EVALUATE_PRIORITY, TRAIN_PRIORITY, insert_job, requeue
 
 
@@ -56,6 +57,16 @@ def evaluation_complete(session: Session, policy_id: int) -> bool:
     return repo.evaluation_count(session, policy_id) >= HELD_OUT_SIZE
 
 
+def _with_retry_rule(session: Session, job: Job, participant_id: int) -> Job:
+    """A new job's attempts and back-off, as the participant's protocol sets them."""
+    participant = repo.get_participant(session, participant_id)
+    study = repo.get_study(session, participant.study_id) if participant else None
+    if study is not None:
+        rule = study_protocol(study).settings.jobs
+        job.max_attempts, job.retry_backoff_s = rule.max_attempts, rule.backoff_s
+    return job
+
+
 def _merge_targets(job: Job, targets: list[dict[str, Any]]) -> list[dict[str, Any]]:
     have = {(t["condition"], t["n_demos"]) for t in job.payload.get("targets", [])}
     return [t for t in targets if (t["condition"], t["n_demos"]) not in have]
@@ -77,7 +88,7 @@ def enqueue_training(
     if job is None:
         job = insert_job(
             session,
-            Job(
+            _with_retry_rule(session, Job(
                 kind=JobKind.TRAIN_POLICY,
                 dedupe_key=key,
                 study_id=study_id,
@@ -91,8 +102,8 @@ def enqueue_training(
                     "seed": seed,
                     "targets": targets,
                 },
-            ),
-        )
+            ), participant_id),
+        )  # fmt: skip
     missing = _merge_targets(job, targets)
     if not missing:
         return job
@@ -112,11 +123,11 @@ def _policies_from_done_job(session: Session, job: Job, targets: list[dict[str, 
     new = create_policies(
         session,
         job,
-        model.weights_path,
         model.weights_sha256,
         model.training_metrics,
         model.code_version,
         targets,
+        legacy_path=model.weights_path,
     )
     job.payload = {**job.payload, "targets": [*job.payload["targets"], *targets]}
     after_policies(session, job, new)
@@ -125,12 +136,14 @@ def _policies_from_done_job(session: Session, job: Job, targets: list[dict[str, 
 def create_policies(
     session: Session,
     job: Job,
-    weights_path: str | None,
     weights_sha256: str,
     metrics: dict[str, Any],
     code_version: str,
     targets: list[dict[str, Any]],
+    *,
+    legacy_path: str | None = None,
 ) -> list[Policy]:
+    """Policy rows for `targets` over stored weights (`legacy_path`: a pre-0400 file)."""
     payload = job.payload
     out = []
     for target in targets:
@@ -147,7 +160,7 @@ def create_policies(
             dataset_sha256=payload["dataset_sha256"],
             trajectory_ids=payload["trajectory_ids"],
             preset=payload["preset"],
-            weights_path=weights_path,
+            weights_path=legacy_path,
             weights_sha256=weights_sha256,
             training_metrics=metrics,
             code_version=code_version,
@@ -175,7 +188,7 @@ def enqueue_evaluation(session: Session, policies: list[Policy]) -> Job:
     if job is None:
         return insert_job(
             session,
-            Job(
+            _with_retry_rule(session, Job(
                 kind=JobKind.EVALUATE_POLICY,
                 dedupe_key=key,
                 study_id=None,
@@ -184,12 +197,13 @@ def enqueue_evaluation(session: Session, policies: list[Policy]) -> Job:
                 payload={
                     "participant_id": first.participant_id,
                     "policy_ids": ids,
+                    "weights_sha256": first.weights_sha256,
                     "weights_path": first.weights_path,
                     "preset": first.preset,
                     "evaluation_set": HELD_OUT_SET,
                 },
-            ),
-        )
+            ), first.participant_id),
+        )  # fmt: skip
     missing = [i for i in ids if i not in job.payload["policy_ids"]]
     if missing:
         if job.status == JobStatus.DONE:

@@ -13,14 +13,18 @@ Results (policy rows, evaluation rows, :mod:`lfd_study.study.training.jobs`) are
 written in the same transaction as the fenced completion, so a job is done exactly when
 its results exist.
 
-A job that failed for good goes back to the queue only through :func:`requeue`, the one
-place that says what a fresh start of a job resets.
+A failed attempt is retried after a back-off (`Job.retry_backoff_s` · 2^(retry-1), at
+most :data:`MAX_BACKOFF_S`; `not_before` holds the job until then) up to `max_attempts`,
+both set from the protocol (`Settings.jobs`). A job that failed for good goes back to the
+queue only through :func:`requeue`, the one place that says what a fresh start of a job
+resets: from the dashboard's Retry button or ``lfd-study jobs retry`` (:func:`retry_job`).
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +42,7 @@ log = logging.getLogger(__name__)
 TRAIN_PRIORITY = 10
 EVALUATE_PRIORITY = 20
 DEFAULT_LEASE_S = 30.0
+MAX_BACKOFF_S = 600.0
 
 
 class LeaseLostError(RuntimeError):
@@ -88,7 +93,10 @@ def claim_next(
             select(Job)
             .where(
                 or_(
-                    Job.status == JobStatus.QUEUED,
+                    and_(
+                        Job.status == JobStatus.QUEUED,
+                        or_(Job.not_before.is_(None), Job.not_before <= now),
+                    ),
                     and_(Job.status == JobStatus.RUNNING, Job.lease_expires_at < now),
                 )
             )
@@ -116,6 +124,7 @@ def claim_next(
         job.lease_expires_at = now + dt.timedelta(seconds=lease_s)
         job.heartbeat_at = now
         job.started_at = now
+        job.not_before = None
         job.progress = None
         session.flush()
         return ClaimedJob(
@@ -169,8 +178,15 @@ def complete(session: Session, claim: ClaimedJob, result: dict[str, Any]) -> Non
     session.expire_all()
 
 
+def backoff_s(job: Job) -> float:
+    """How long the job waits before its next attempt (after `job.attempts` have failed)."""
+    return float(min(MAX_BACKOFF_S, job.retry_backoff_s * 2 ** max(0, job.attempts - 1)))
+
+
 def fail(session: Session, claim: ClaimedJob, error: str) -> bool:
-    """Requeue the job (or fail it for good after max_attempts). False if the lease was lost."""
+    """Requeue the job after its back-off (or fail it for good after max_attempts).
+
+    False if the lease was lost."""
     job = session.get(Job, claim.id)
     if job is None or job.lease_owner != claim.worker_id or job.attempts != claim.attempt:
         return False
@@ -179,8 +195,11 @@ def fail(session: Session, claim: ClaimedJob, error: str) -> bool:
     job.error = error[-4000:]
     job.lease_owner = None
     job.lease_expires_at = None
-    if not retry:
+    if retry:
+        job.not_before = utcnow() + dt.timedelta(seconds=backoff_s(job))
+    else:
         job.finished_at = utcnow()
+        log.error("job %s failed for good after %s attempts", job.id, job.attempts)
     session.flush()
     return True
 
@@ -215,7 +234,16 @@ def requeue(job: Job) -> None:
     job.error = None
     job.lease_owner = None
     job.lease_expires_at = None
+    job.not_before = None
     job.finished_at = None
+
+
+def list_jobs(session: Session, *, failed_only: bool = False, limit: int = 200) -> Sequence[Job]:
+    """The newest jobs (only those failed for good with `failed_only`)."""
+    query = select(Job).order_by(Job.id.desc()).limit(limit)
+    if failed_only:
+        query = query.where(Job.status == JobStatus.FAILED)
+    return session.scalars(query).all()
 
 
 def job_progress(session: Session, job_id: int) -> dict[str, Any] | None:

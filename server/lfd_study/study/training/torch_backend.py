@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 import lfd_study
 from lfd_study.learning.dataset import Dataset
@@ -87,10 +88,14 @@ def code_version() -> str:
 
 
 class TorchBackend:
+    """`device` trains and evaluates (a GPU worker's CUDA); the policies served to RC
+    rollouts (`policy`) always run on the CPU of the web server that loads them."""
+
     name = "torch"
 
-    def __init__(self, threads: int = 1) -> None:
+    def __init__(self, threads: int = 1, device: torch.device | None = None) -> None:
         self.threads = threads
+        self.device = device or torch.device("cpu")
         self.code_version = code_version()
 
     def train(
@@ -117,8 +122,16 @@ class TorchBackend:
             progress(TrainProgress(p.epoch, p.max_epochs, p.train_loss, p.validation_loss))
 
         policy = train_policy(
-            dataset, policy_config, seed=seed, progress=report, threads=self.threads
+            dataset,
+            policy_config,
+            seed=seed,
+            progress=report,
+            threads=self.threads,
+            device=self.device,
         )
+        if isinstance(policy, CnnPolicy) and policy.device.type != "cpu":
+            # The metrics below and the saved weights come from the CPU copy.
+            policy = CnnPolicy(policy.net.cpu(), policy.config, policy.metadata)
         metrics: dict[str, Any] = jsonable(policy.metadata.to_dict())
         metrics[HOLDOUT_SURROGATE_KEY] = _holdout_surrogate(
             policy, dataset, policy_config, seed, config.bounds
@@ -133,16 +146,21 @@ class TorchBackend:
             raise TypeError(f"cannot save a {type(model).__name__}")
         model.save(path)
 
-    def _load(self, weights: Path, preset: str, settings: Settings) -> CnnPolicy | LinearPolicy:
+    def _load(
+        self, weights: Path, preset: str, settings: Settings, device: torch.device | None = None
+    ) -> CnnPolicy | LinearPolicy:
         config = world_config(settings)
         return load_policy(
-            weights, expected_config=get_preset(preset), expected_world=config.to_dict()
+            weights,
+            expected_config=get_preset(preset),
+            expected_world=config.to_dict(),
+            device=device,
         )
 
     def evaluate(
         self, weights: Path, *, preset: str, states: Sequence[str], settings: Settings
     ) -> list[EpisodeResult]:
-        policy = self._load(weights, preset, settings)
+        policy = self._load(weights, preset, settings, self.device)
         result = evaluate_policy(
             policy, world_config(settings), [SceneState.from_json(s) for s in states]
         )
