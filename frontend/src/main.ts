@@ -139,17 +139,21 @@ const ctx: AppContext = {
 
 /**
  * Re-render only if the server's current step differs from the page shown. A focus or a
- * tab shown again leaves a demonstration's outcome on screen (the server has moved on, but
- * the participant has not read it yet: "Continue" moves on); a page restored from the
- * back/forward cache is always brought up to date.
+ * tab shown again leaves a running demonstration and its outcome on screen (the server may
+ * have moved on, but the participant has not read it yet: "Continue" moves on); a page
+ * restored from the back/forward cache is always brought up to date.
  */
 async function resync(restored: boolean): Promise<void> {
-  if (!restored && root.dataset["outcome"] !== undefined) return;
+  // A running episode is kept in step by its socket (its end message brings the outcome,
+  // even when the server has already moved on); an outcome waits for "Continue".
+  const busy = (): boolean => root.dataset["outcome"] !== undefined || root.dataset["episode"] !== undefined;
+  if (!restored && busy()) return;
   const before = renders;
   try {
     const s = await api.state();
-    // A page rendered meanwhile (an action's answer) is newer than this reading.
-    if (renders === before && keyOf(s) !== currentKey) ctx.show(s);
+    // A page rendered meanwhile (an action's answer) is newer than this reading; an
+    // episode begun (or ended) while the answer was on its way is left to its socket.
+    if (renders === before && keyOf(s) !== currentKey && (restored || !busy())) ctx.show(s);
   } catch (err) {
     ctx.error(err);
   }
