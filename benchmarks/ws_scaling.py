@@ -12,8 +12,10 @@ For each control rate (10 and 30 Hz) and session count (1, 10, 20, 40; `--quick`
    episodes of 100 steps back to back.
 
 Reported per configuration (medians over repeats): round trip p50/p99 of both and the
-ratio of the p99s; the slowest session's rate (its steps over the time it spent inside
-episodes); `start` -> first frame and last frame -> `end` p50/p99. The server's RSS is
+ratio of the p99s; the slowest session's rate (frame-to-frame within episodes);
+`start` -> first frame of a new episode (the one after an `end`; a session's first start
+resumes the episode the previous run left, which is not what a participant's next
+demonstration costs) and last frame -> `end` p50/p99. The server's RSS is
 read from /proc: idle (started, no session yet), after each run, and after every session
 has ended and its abandoned episode was evicted (the server runs with
 LFD_LIVE_EPISODE_TTL_S=5 so the eviction falls inside the benchmark; the default is 600 s).
@@ -168,6 +170,7 @@ async def teleop_session(base: str, token: str, seconds: float, out: Samples) ->
         warm_until = time.perf_counter() + 1.0
         stop = warm_until + seconds
         steps, active = 0, 0.0
+        fresh = False  # the first start resumes the episode an earlier run left
         while time.perf_counter() < stop:
             asked = time.perf_counter()
             await ws.send(json.dumps({"op": "start", "v": 1, "input": KEYBOARD}))
@@ -181,11 +184,12 @@ async def teleop_session(base: str, token: str, seconds: float, out: Samples) ->
                 if data["op"] == "episode":
                     episode = data
             began = tick = time.perf_counter()
-            if asked >= warm_until:
+            if fresh and asked >= warm_until:
                 out.start.append((began - asked) * 1e3)
             period = 1.0 / episode["rate_hz"]
             done = t >= episode["horizon"]
             n = 0
+            prev = began
             while not done and time.perf_counter() < stop:
                 tick += period
                 await asyncio.sleep(max(0.0, tick - time.perf_counter()))
@@ -206,11 +210,11 @@ async def teleop_session(base: str, token: str, seconds: float, out: Samples) ->
                 got = time.perf_counter()
                 if sent >= warm_until:
                     out.rtt.append((got - sent) * 1e3)
-                t, done, n = frame.t, frame.done, n + 1
+                if n > 0 and prev >= warm_until:  # frame to frame within an episode
+                    steps += 1
+                    active += got - prev
+                t, done, n, prev = frame.t, frame.done, n + 1, got
             last_frame = time.perf_counter()
-            if n > 1 and began >= warm_until:
-                steps += n - 1
-                active += last_frame - began - period  # n frames span n-1 periods after the first
             if done:
                 while True:  # `end`: the episode's last steps committed, the trajectory closed
                     msg = await ws.recv()
@@ -218,6 +222,7 @@ async def teleop_session(base: str, token: str, seconds: float, out: Samples) ->
                         break
                 if last_frame >= warm_until:
                     out.end.append((time.perf_counter() - last_frame) * 1e3)
+                fresh = True
         if active > 0:
             out.rates.append(steps / active)
 
@@ -228,7 +233,7 @@ async def teleop_session(base: str, token: str, seconds: float, out: Samples) ->
 def run(args: Any) -> None:
     rates = [30] if args.quick else [10, 30]
     counts = [1, 40] if args.quick else [1, 10, 20, 40]
-    seconds = args.seconds if args.seconds is not None else (4.0 if args.quick else 10.0)
+    seconds = args.seconds if args.seconds is not None else (8.0 if args.quick else 12.0)
     repeats = args.repeats if args.repeats is not None else (1 if args.quick else 3)
     load_before = os.getloadavg()[0]
     rows: list[Row] = []

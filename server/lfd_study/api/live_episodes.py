@@ -10,6 +10,10 @@ path a server restart takes).
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import ctypes
+import ctypes.util
+import gc
 import time
 
 from lfd_study.api.ws.connection import Hub
@@ -39,9 +43,23 @@ def sweep(hub: Hub, ttl_s: float, unclaimed_since: dict[int, float], now: float)
     return evicted
 
 
+def return_memory() -> None:
+    """Collect the evicted worlds' cycles and hand freed heap pages back to the OS.
+
+    glibc keeps freed memory in the process for reuse; without `malloc_trim` the RSS of a
+    server that once held forty sessions would stay at its peak. Elsewhere a no-op.
+    """
+    gc.collect()
+    with contextlib.suppress(OSError, AttributeError, TypeError):
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc.malloc_trim(0)
+
+
 async def evict_abandoned_episodes(hub: Hub, ttl_s: float) -> None:
-    """Run :func:`sweep` once a second (or once per TTL when shorter) for the app's life."""
+    """Run :func:`sweep` once a second (or once per TTL when shorter) for the app's life;
+    when the last live world is gone, give its memory back (off the event loop)."""
     unclaimed_since: dict[int, float] = {}
     while True:
         await asyncio.sleep(min(SWEEP_INTERVAL_S, ttl_s))
-        sweep(hub, ttl_s, unclaimed_since, time.monotonic())
+        if sweep(hub, ttl_s, unclaimed_since, time.monotonic()) and not hub.episodes:
+            await asyncio.to_thread(return_memory)
