@@ -133,7 +133,9 @@ def product_run(
             t += batch
 
     async def main() -> float:
-        committer = GroupCommitter(factory, lanes.bulk, lanes.prepare, 0.0, observe)
+        committer = GroupCommitter(
+            factory, lanes.bulk, lanes.prepare, lanes.interactive, 0.0, observe
+        )
         committer.start()
         began = time.perf_counter()
         await asyncio.gather(*(one(committer, p, sid, t, s) for p, sid, t, s in sessions))

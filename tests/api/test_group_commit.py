@@ -72,6 +72,7 @@ def test_one_transaction_per_tick_and_a_refused_batch_fails_alone(
             factory,
             lanes.bulk,
             lanes.prepare,
+            lanes.interactive,
             0.2,
             lambda _s, stored, batches: commits.append((stored, batches)),
         )
@@ -87,6 +88,11 @@ def test_one_transaction_per_tick_and_a_refused_batch_fails_alone(
         urgent = await asyncio.wait_for(
             committer.record(p0, q0, t0, _steps(s0, 4, 2), urgent=True), 30
         )
+        # A batch waiting for its tick goes at once when someone waits behind it.
+        waiting = asyncio.ensure_future(committer.record(p1, q1, t1, _steps(s1, 6, 1)))
+        await asyncio.sleep(0)
+        committer.expedite()
+        assert await asyncio.wait_for(waiting, 30) == 6
         await committer.stop()
         return list(outcomes), urgent
 
@@ -97,11 +103,11 @@ def test_one_transaction_per_tick_and_a_refused_batch_fails_alone(
     assert outcomes[:2] == [3, 5]
     assert isinstance(outcomes[2], NotFound)
     assert urgent == 5
-    assert commits == [(10, 3), (2, 1)], "one transaction held all three sessions' batches"
+    assert commits == [(10, 3), (2, 1), (1, 1)], "one transaction held all three sessions' batches"
     with unit_of_work(factory) as s:
         rows = s.execute(select(Step.trajectory_id, func.count()).group_by(Step.trajectory_id))
         counts = {trajectory_id: n for trajectory_id, n in rows}
-    assert counts == {t0: 6, t1: 6}
+    assert counts == {t0: 6, t1: 7}
 
 
 def test_interactive_work_goes_ahead_of_queued_bulk_work() -> None:

@@ -51,6 +51,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
             session_factory,
             lanes.bulk,
             lanes.prepare,
+            lanes.interactive,
             settings.commit_interval_s,
             metrics.observe_commit,
         )

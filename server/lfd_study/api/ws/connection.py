@@ -133,6 +133,10 @@ class TeleopStore(Protocol):
         highest committed t of the trajectory."""
         ...
 
+    def expedite(self) -> None:
+        """Commit the batches waiting for the next tick now (someone waits behind one)."""
+        ...
+
     def finish(
         self, participant_id: int, session_id: int, trajectory_id: int, success: bool
     ) -> EpisodeEnd: ...
@@ -580,6 +584,8 @@ class TeleopConnection:
         start) waits on it. A batch refused because the session was taken over or paused
         is dropped (it was never acknowledged) and the live world forgotten, so that
         whoever resumes rebuilds it from what is stored."""
+        if urgent:
+            self.store.expedite()  # our batch already waiting for the tick goes now
         async with self._flush_lock:
             if not self._pending or self.live is None or self.session_id is None:
                 return

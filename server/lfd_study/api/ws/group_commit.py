@@ -9,8 +9,11 @@ participant) rolls back alone and the others still commit.
 
 The durability promise is unchanged: a socket's :meth:`GroupCommitter.record` returns
 (and the socket acknowledges) only after the transaction holding its steps has committed.
-A batch marked ``urgent`` (an episode's last steps, a closing socket) is committed at once
-instead of at the next tick, so the episode's `end` is not a tick late.
+A batch marked ``urgent`` (an episode's last steps, a closing socket) is committed at once,
+alone, on the database's interactive lane (ahead of queued group work), and
+:meth:`GroupCommitter.expedite` sends the group waiting for its tick now: a socket's
+earlier batch may be in it, and its urgent one waits behind that. So an episode's `end` is
+not a tick late.
 """
 
 from __future__ import annotations
@@ -136,12 +139,14 @@ class GroupCommitter:
         factory: sessionmaker[Session],
         run_bulk: RunBulk,
         run_prepare: RunBulk,
+        run_interactive: RunBulk,
         interval_s: float,
         observe: CommitObserver | None = None,
     ) -> None:
         self._factory = factory
         self._run_bulk = run_bulk
         self._run_prepare = run_prepare
+        self._run_interactive = run_interactive
         self.interval_s = interval_s
         self._observe = observe
         self._pending: list[_Batch] = []
@@ -160,13 +165,34 @@ class GroupCommitter:
         *,
         urgent: bool = False,
     ) -> int:
-        """Commit `steps` with the next group; the trajectory's highest committed t."""
+        """Commit `steps` with the next group (alone and at once if `urgent`); the
+        trajectory's highest committed t."""
+        if urgent:
+            return await self._commit_alone(participant_id, session_id, trajectory_id, steps)
         future: asyncio.Future[int] = asyncio.get_running_loop().create_future()
         self._pending.append(_Batch(participant_id, session_id, trajectory_id, steps, future))
         self._wake.set()
-        if urgent:
-            self._urgent.set()
         return await future
+
+    def expedite(self) -> None:
+        if self._pending:
+            self._urgent.set()
+            self._wake.set()
+
+    async def _commit_alone(
+        self, participant_id: int, session_id: int, trajectory_id: int, steps: Sequence[StepRecord]
+    ) -> int:
+        started = time.perf_counter()
+        outcomes, stored = await self._run_interactive(
+            commit_group, self._factory, [(participant_id, session_id, trajectory_id, steps)]
+        )
+        if self._observe is not None:
+            self._observe(time.perf_counter() - started, stored, 1)
+        outcome = outcomes[0]
+        if isinstance(outcome, AppError):
+            raise outcome
+        assert isinstance(outcome, int)
+        return outcome
 
     def start(self) -> None:
         """Run the ticks; the first commit is one tick from now (batches group from the start)."""

@@ -86,6 +86,9 @@ class StudyTeleopStore:
             participant_id, session_id, trajectory_id, steps, urgent=urgent
         )
 
+    def expedite(self) -> None:
+        self.committer.expedite()
+
     def finish(
         self, participant_id: int, session_id: int, trajectory_id: int, success: bool
     ) -> EpisodeEnd:
