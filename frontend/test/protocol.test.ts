@@ -7,9 +7,11 @@ import { dirname, join } from "node:path";
 import {
   decodeFrame,
   encodeCommand,
+  encodeDriverRequest,
   parseServerMessage,
   ProtocolParseError,
   clampUnit,
+  type CommandTiming,
   type ServerMessage,
 } from "../src/protocol/teleop.js";
 import { backoffDelay, DEFAULT_BACKOFF, ReconnectingSocket, type SocketLike } from "../src/net/reconnect.js";
@@ -42,6 +44,16 @@ test("encodes the golden command message", () => {
   assert.ok(cmd);
   const m = cmd.message as { episode: number; trajectory_id: number; t: number; u: [number, number]; raw: number[] };
   assert.deepEqual(JSON.parse(encodeCommand(m.episode, m.trajectory_id, m.t, m.u, m.raw)), cmd.message);
+  const timed = fx.valid.find((x) => x.name === "command_timed");
+  assert.ok(timed);
+  const n = timed.message as unknown as typeof m & CommandTiming;
+  assert.deepEqual(JSON.parse(encodeCommand(n.episode, n.trajectory_id, n.t, n.u, n.raw, n)), timed.message);
+  for (const op of ["takeover", "handback"] as const) {
+    const want = fx.valid.find((x) => x.name === op);
+    assert.ok(want);
+    const w = want.message as { episode: number; t: number };
+    assert.deepEqual(JSON.parse(encodeDriverRequest(op, w.episode, w.t)), want.message);
+  }
 });
 
 test("never encodes what the server would refuse", () => {
@@ -54,7 +66,7 @@ test("never encodes what the server would refuse", () => {
 test("parses every valid server fixture and refuses the invalid ones", () => {
   // The Python half encodes each of its server message models to exactly these texts.
   const fx = readJson("server_messages.json") as { valid: Array<{ op: string }>; invalid: string[] };
-  const ops: Array<ServerMessage["op"]> = ["ack", "end", "episode", "error", "pong", "status"];
+  const ops: Array<ServerMessage["op"]> = ["ack", "driver", "end", "episode", "error", "pong", "status"];
   assert.deepEqual(fx.valid.map((m) => m.op).sort(), ops, "one fixture for every server message");
   for (const m of fx.valid) assert.deepEqual(parseServerMessage(JSON.stringify(m)), m);
   for (const text of fx.invalid) assert.throws(() => parseServerMessage(text), ProtocolParseError, text);

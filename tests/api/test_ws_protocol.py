@@ -16,6 +16,7 @@ from lfd_study.api.ws.protocol import (
     AckMessage,
     CloseCode,
     CommandMessage,
+    DriverMessage,
     EndMessage,
     EpisodeMessage,
     Frame,
@@ -122,6 +123,7 @@ def _server_messages() -> dict[str, ServerMessage]:
         "end": EndMessage(trajectory_id=3, t=40, success=True, can_redo=False),
         "pong": PongMessage(id=9),
         "status": StatusMessage(status="paused", message=PAUSED_MESSAGE),
+        "driver": DriverMessage(driver="human", t=6),
         "error": ProtocolError(
             CloseCode.OUT_OF_ORDER, "out_of_order", "expected step 5, got 6"
         ).to_message(),

@@ -994,10 +994,26 @@ export interface components {
         /**
          * CommandMessage
          * @description The command held during step `t` of episode `episode` (natural key: trajectory, t).
+         *
+         *     Timing, all from the browser's clock (`performance.now()`, ms) and null when unknown:
+         *     `client_ms` when the command was sent, `frame_t` the frame it was chosen on, `rtt_ms`
+         *     the round trip that delivered that frame (command `frame_t − 1` sent → frame received,
+         *     matched by its echoed `t`) and `shown_ms` when that frame was displayed. The server
+         *     stores them with the step (latency as a covariate, `db.models.Step`).
          */
         CommandMessage: {
+            /**
+             * Client Ms
+             * @default null
+             */
+            client_ms: number | null;
             /** Episode */
             episode: number;
+            /**
+             * Frame T
+             * @default null
+             */
+            frame_t: number | null;
             /**
              * Op
              * @constant
@@ -1005,6 +1021,16 @@ export interface components {
             op: "command";
             /** Raw */
             raw: number[];
+            /**
+             * Rtt Ms
+             * @default null
+             */
+            rtt_ms: number | null;
+            /**
+             * Shown Ms
+             * @default null
+             */
+            shown_ms: number | null;
             /** T */
             t: number;
             /** Trajectory Id */
@@ -1181,6 +1207,27 @@ export interface components {
             title: string;
         };
         /**
+         * DriverMessage
+         * @description Who drives from step `t` on (intervention rollouts): the server's decision, sent in
+         *     answer to `takeover` / `handback` and after `episode` (a new or resumed episode always
+         *     starts with the robot driving: a reconnect never replays a take-over).
+         */
+        DriverMessage: {
+            /**
+             * Driver
+             * @enum {string}
+             */
+            driver: "human" | "robot";
+            /**
+             * Op
+             * @default driver
+             * @constant
+             */
+            op: "driver";
+            /** T */
+            t: number;
+        };
+        /**
          * EndMessage
          * @description The episode is over; `can_redo` says whether the participant may choose to redo it.
          */
@@ -1310,6 +1357,21 @@ export interface components {
         HTTPValidationError: {
             /** Detail */
             detail?: components["schemas"]["ValidationError"][];
+        };
+        /**
+         * HandbackMessage
+         * @description Intervention rollouts: the button is released — the robot drives again.
+         */
+        HandbackMessage: {
+            /** Episode */
+            episode: number;
+            /**
+             * Op
+             * @constant
+             */
+            op: "handback";
+            /** T */
+            t: number;
         };
         /** InputDevice */
         InputDevice: {
@@ -2291,6 +2353,24 @@ export interface components {
             protocol_sha256: string;
             /** Protocol Version */
             protocol_version: string;
+        };
+        /**
+         * TakeoverMessage
+         * @description Intervention rollouts: the participant holds the button — they drive from step `t`.
+         *
+         *     A request, not a fact: the server decides who drives each step (its `driver` answer
+         *     names the first step the participant drives) and never carries it over a reconnect.
+         */
+        TakeoverMessage: {
+            /** Episode */
+            episode: number;
+            /**
+             * Op
+             * @constant
+             */
+            op: "takeover";
+            /** T */
+            t: number;
         };
         /**
          * TeleopDecisionIn

@@ -14,6 +14,7 @@ export const HEADER_BYTES = 44;
 export const BODY_BYTES = 12;
 const FLAG_DONE = 1;
 const FLAG_SUCCESS = 2;
+const FLAG_HUMAN = 4;
 
 export type Vec2 = [number, number];
 
@@ -25,7 +26,9 @@ export type InputDevice = Schemas["InputDevice"];
 export type StartMessage = Schemas["StartMessage"];
 export type CommandMessage = Schemas["CommandMessage"];
 export type PingMessage = Schemas["PingMessage"];
-export type ClientMessage = StartMessage | CommandMessage | PingMessage;
+export type TakeoverMessage = Schemas["TakeoverMessage"];
+export type HandbackMessage = Schemas["HandbackMessage"];
+export type ClientMessage = StartMessage | CommandMessage | PingMessage | TakeoverMessage | HandbackMessage;
 
 /** The same JSON as the HTTP API's SceneSpecOut (one source: the server's colour render). */
 export type SceneSpec = Schemas["SceneSpecOut"];
@@ -35,7 +38,15 @@ export type EndMessage = Schemas["EndMessage"];
 export type PongMessage = Schemas["PongMessage"];
 export type StatusMessage = Schemas["StatusMessage"];
 export type ErrorMessage = Schemas["ErrorMessage"];
-export type ServerMessage = EpisodeMessage | AckMessage | EndMessage | PongMessage | StatusMessage | ErrorMessage;
+export type DriverMessage = Schemas["DriverMessage"];
+export type ServerMessage =
+  | EpisodeMessage
+  | AckMessage
+  | EndMessage
+  | PongMessage
+  | StatusMessage
+  | DriverMessage
+  | ErrorMessage;
 
 /** Close codes (the server's `CloseCode`) the page acts on. */
 export const CLOSE_SUPERSEDED = 4009;
@@ -60,6 +71,8 @@ export interface Frame {
   /** rotation (rad), extension (cm), gripper x, gripper y (cm). */
   arm: [number, number, number, number];
   bodies: Array<[number, number, number]>;
+  /** The participant (not the robot) chose `u` (intervention rollouts). */
+  human: boolean;
 }
 
 export class ProtocolParseError extends Error {}
@@ -96,6 +109,7 @@ export function decodeFrame(buffer: ArrayBuffer): Frame {
       view.getFloat32(40, true),
     ],
     bodies,
+    human: (flags & FLAG_HUMAN) !== 0,
   };
 }
 
@@ -200,6 +214,11 @@ export function parseServerMessage(text: string): ServerMessage {
       return { op, id: int(data, "id") };
     case "status":
       return parseStatus(data);
+    case "driver": {
+      const driver = data["driver"];
+      if (driver !== "human" && driver !== "robot") throw new ProtocolParseError("driver: expected human or robot");
+      return { op, driver, t: int(data, "t") };
+    }
     case "error":
       return { op, code: int(data, "code"), error: str(data, "error"), message: str(data, "message") };
     default:
@@ -213,13 +232,29 @@ export function clampUnit(x: number): number {
   return Math.max(-1, Math.min(1, x));
 }
 
+/** A command's timing (the browser's clock, ms): see the server's `CommandMessage`. */
+export interface CommandTiming {
+  client_ms: number | null;
+  frame_t: number | null;
+  rtt_ms: number | null;
+  shown_ms: number | null;
+}
+
+export const NO_TIMING: CommandTiming = { client_ms: null, frame_t: null, rtt_ms: null, shown_ms: null };
+
+function ms(x: number | null): number | null {
+  return x === null || !Number.isFinite(x) || x < 0 ? null : x;
+}
+
 export function encodeCommand(
   episode: number,
   trajectoryId: number,
   t: number,
   u: readonly [number, number],
   raw: readonly number[],
+  timing: CommandTiming = NO_TIMING,
 ): string {
+  const frame = timing.frame_t;
   const msg: CommandMessage = {
     op: "command",
     episode,
@@ -227,6 +262,16 @@ export function encodeCommand(
     t,
     u: [clampUnit(u[0]), clampUnit(u[1])],
     raw: raw.slice(0, 16).map((x) => (Number.isFinite(x) ? x : 0)),
+    client_ms: ms(timing.client_ms),
+    frame_t: frame !== null && Number.isInteger(frame) && frame >= 0 ? frame : null,
+    rtt_ms: ms(timing.rtt_ms),
+    shown_ms: ms(timing.shown_ms),
   };
+  return JSON.stringify(msg);
+}
+
+/** Take over (`takeover`) or hand back (`handback`) from step `t` of an intervention episode. */
+export function encodeDriverRequest(op: "takeover" | "handback", episode: number, t: number): string {
+  const msg: TakeoverMessage | HandbackMessage = { op, episode, t };
   return JSON.stringify(msg);
 }

@@ -9,8 +9,10 @@
 import {
   decodeFrame,
   encodeCommand,
+  encodeDriverRequest,
   parseServerMessage,
   ProtocolParseError,
+  type DriverMessage,
   type EndMessage,
   type EpisodeMessage,
   type Frame,
@@ -39,6 +41,8 @@ export interface TeleopEvents {
   held(on: boolean): void;
   /** The sample sent with each command (for the on-screen command indicator). */
   sample(s: InputSample): void;
+  /** Intervention episodes: who drives from step `t` on (the server's decision). */
+  driver?(d: DriverMessage): void;
 }
 
 export class TeleopClient {
@@ -54,6 +58,9 @@ export class TeleopClient {
   /** A gamepad button seen up while holding: the next press releases (an edge, not a level). */
   private buttonUp = false;
   private timer: ReturnType<typeof setInterval> | null = null;
+  /** Latency stamps sent with each command: the last round trip, when its frame was shown. */
+  private lastRtt: number | null = null;
+  private shownAt: number | null = null;
 
   constructor(
     factory: SocketFactory,
@@ -150,9 +157,18 @@ export class TeleopClient {
       else if (this.buttonUp && this.source.device === "gamepad") this.release();
       return;
     }
-    if (this.socket.send(encodeCommand(ep.episode, ep.trajectory_id, this.t, sample.u, sample.raw))) {
-      this.inFlight = { t: this.t, sentAt: this.now() };
+    const now = this.now();
+    const timing = { client_ms: now, frame_t: this.t, rtt_ms: this.lastRtt, shown_ms: this.shownAt };
+    if (this.socket.send(encodeCommand(ep.episode, ep.trajectory_id, this.t, sample.u, sample.raw, timing))) {
+      this.inFlight = { t: this.t, sentAt: now };
     }
+  }
+
+  /** Intervention episodes: ask to drive (`takeover`) or give the robot back (`handback`). */
+  requestDriver(op: "takeover" | "handback"): boolean {
+    const ep = this.episode;
+    if (!this.running || ep === null || this.holding) return false;
+    return this.socket.send(encodeDriverRequest(op, ep.episode, this.t));
   }
 
   private onText(text: string): void {
@@ -168,6 +184,8 @@ export class TeleopClient {
         this.episode = msg;
         this.t = msg.t;
         this.inFlight = null;
+        this.lastRtt = null;
+        this.shownAt = null;
         this.running = true;
         // Started by the client itself (a reload, a reconnect, a restart's new attempt):
         // held until the participant is back at the controls.
@@ -204,6 +222,9 @@ export class TeleopClient {
         }
         this.events.status(msg);
         break;
+      case "driver":
+        this.events.driver?.(msg);
+        break;
       case "pong":
         break;
     }
@@ -225,7 +246,9 @@ export class TeleopClient {
     }
     this.t = frame.t;
     if (frame.done) this.running = false;
+    if (rtt !== null) this.lastRtt = rtt;
     this.events.frame(frame, rtt);
+    this.shownAt = this.now(); // handed to the canvas, which draws it on the next animation frame
   }
 
   dispose(): void {

@@ -167,8 +167,8 @@ tables:
       server_received_at: {description: "When the server received the command of a human step; empty for robot steps.", unit: "UTC timestamp"}
       server_step_ms: {description: "Server time from receiving the command to sending the next frame (simulation and queueing for the store).", unit: "ms"}
       server_sent_at: {description: "When the server sent the frame the step led to.", unit: "UTC timestamp"}
-      round_trip_ms: {description: "Round trip the browser measured for this step: command sent to its frame received (matched by the echoed sequence number); empty for robot steps.", unit: "ms (browser clock)"}
-      frame_displayed_ms: {description: "When the browser displayed the step's frame.", unit: "ms (performance.now, the browser's clock of client_time)"}
+      round_trip_ms: {description: "The round trip that delivered the frame this step's command was chosen on (command t−1 sent → frame t received, matched by the echoed step number), as the browser measured it; empty for the first step of a (resumed) episode and for synthetic participants.", unit: "ms (browser clock)"}
+      frame_displayed_ms: {description: "When the browser showed the frame this step's command was chosen on (handed to the canvas, drawn on the next animation frame).", unit: "ms (performance.now, the browser's clock of client_time)"}
       recorded_at: {description: "When the step was committed to the store.", unit: "UTC timestamp"}
       payload_sha256: {description: "SHA-256 of the stored payload; answers resends idempotently.", allowed: "64 hex digits"}
 

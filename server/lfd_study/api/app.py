@@ -69,6 +69,9 @@ def create_app(settings: ApiSettings) -> FastAPI:
             return await lanes.interactive(read_live_states, participant_ids)
 
         watch = LiveWatch(hub, read_live)
+        runtime = make_rollout_runtime(
+            settings.learning_backend, session_factory, settings.policy_dir
+        )
         app.state.services = AppServices(
             db_engine=db_engine,
             session_factory=session_factory,
@@ -77,11 +80,9 @@ def create_app(settings: ApiSettings) -> FastAPI:
             hub=hub,
             watch=watch,
             committer=committer,
-            teleop_store=StudyTeleopStore(session_factory, committer),
+            teleop_store=StudyTeleopStore(session_factory, committer, runtime.learned),
             metrics=metrics,
-            runtime=make_rollout_runtime(
-                settings.learning_backend, session_factory, settings.policy_dir
-            ),
+            runtime=runtime,
         )
         committer.start()
         watch.start()

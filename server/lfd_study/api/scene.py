@@ -68,6 +68,7 @@ def binary_frame(
     success: bool,
     server_us: int,
     u: tuple[float, float],
+    human: bool = False,
 ) -> Frame:
     return Frame(
         episode=episode,
@@ -78,4 +79,5 @@ def binary_frame(
         u=u,
         arm=arm_pose(state),
         bodies=body_poses(state),
+        human=human,
     )

@@ -57,7 +57,7 @@ class AppServices:
 
 def make_rollout_runtime(
     backend_spec: str, factory: sessionmaker[Session], weights_dir: Path
-) -> RobotRolloutRuntime:
+) -> SimRuntime:
     """The study's own runtime over the named learning backend, loaded when first needed;
     the policies' weights come from the database through this host's cache in
     `weights_dir`."""

@@ -306,10 +306,10 @@ class Step(Base):
     driver: Mapped[Driver] = mapped_column(_enum(Driver))
     client_time: Mapped[float | None] = mapped_column(Float)
     server_time: Mapped[dt.datetime | None]
-    # Latency, a covariate of the human's data (NULL for robot steps and older rows): the
+    # Latency, a covariate of the human's data (NULL for synthetic and older rows): the
     # frame (its t) the browser showed when it sent the command, when the server received
-    # the command and sent the next frame, the server's time on the step, the round trip
-    # the browser measured for it and when the browser displayed the step's frame.
+    # the command and sent the next frame, the server's time on the step, and the round
+    # trip that delivered the frame the command was chosen on and when it was shown.
     client_frame_t: Mapped[int | None] = mapped_column(Integer)
     server_received_at: Mapped[dt.datetime | None]
     server_step_ms: Mapped[float | None] = mapped_column(Float)

@@ -39,26 +39,31 @@ from typing import Any, Protocol
 import numpy as np
 
 from lfd_study.api.scene import binary_frame, scene_spec
+from lfd_study.api.ws.intervention import DriverGate
 from lfd_study.api.ws.protocol import (
     AckMessage,
     CloseCode,
     CommandMessage,
     EndMessage,
     EpisodeMessage,
+    HandbackMessage,
     PingMessage,
     PongMessage,
     ProtocolError,
     ServerMessage,
     StartMessage,
     StatusMessage,
+    TakeoverMessage,
     encode_frame,
     encode_server_message,
     parse_client_message,
 )
 from lfd_study.sim.config import WorldConfig
+from lfd_study.sim.rollout import Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
 from lfd_study.study.errors import AppError, ParticipantPaused, SessionEnded
+from lfd_study.study.kernel.steps import StepTiming
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +91,10 @@ class EpisodeStart:
     controls: tuple[tuple[float, float], ...]
     #: When the last stored step was executed (None before the first).
     last_step_at: dt.datetime | None = None
+    #: Intervention rollouts: the robot's policy θ_k (None: the participant drives).
+    robot: Policy | None = None
+    #: Steps per second the episode runs at (the protocol's rate × an HG phase's speed).
+    rate_hz: float | None = None
 
 
 @dataclass(frozen=True)
@@ -95,8 +104,13 @@ class StepRecord:
     t: int
     state: SceneState
     control: tuple[float, float]
-    raw_input: dict[str, Any]
+    #: None for a robot-driven step (intervention rollouts).
+    raw_input: dict[str, Any] | None
     server_time: dt.datetime
+    driver: str = "human"
+    timing: StepTiming | None = None
+    #: The browser's clock when it sent the command (ms, performance.now).
+    client_time: float | None = None
 
 
 @dataclass(frozen=True)
@@ -272,6 +286,9 @@ class TeleopConnection:
         #: When the session row became this connection's (a watch reading older is stale).
         self._claimed_at = float("inf")
         self.acked_t = -1
+        #: Intervention rollouts: who drives (None for teleoperation).
+        self.gate: DriverGate | None = None
+        self._rate_hz = 10.0
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -299,6 +316,8 @@ class TeleopConnection:
             await self._start(msg)
         elif isinstance(msg, PingMessage):
             await self._send(PongMessage(id=msg.id))
+        elif isinstance(msg, TakeoverMessage | HandbackMessage):
+            await self._drive(msg)
 
     async def retire(self, error: ProtocolError) -> None:
         """Another connection takes over: execute nothing more, flush, close with `error`."""
@@ -397,6 +416,8 @@ class TeleopConnection:
         if self.retired:
             return
         self.live = self._resume(start)
+        self.gate = DriverGate(start.robot) if start.robot is not None else None
+        self._rate_hz = start.rate_hz or start.config.control_hz
         self.episode_serial += 1
         self._pending = []
         self.acked_t = len(start.controls) - 1
@@ -410,7 +431,7 @@ class TeleopConnection:
                 t=live.t,
                 attempt=start.attempt,
                 task=start.task_kind,
-                rate_hz=live.config.control_hz,
+                rate_hz=self._rate_hz,
                 horizon=live.config.horizon,
                 acked_t=self.acked_t,
                 scene=scene_spec(live.config, state),
@@ -426,6 +447,8 @@ class TeleopConnection:
             u=(0.0, 0.0),
         )
         await self.socket.send_bytes(encode_frame(frame))
+        if self.gate is not None:
+            await self._send(self.gate.announce(live.t))
         self.hub.observer.observe_start(time.perf_counter() - began)
         if live.done:
             await self._end()
@@ -446,8 +469,24 @@ class TeleopConnection:
         self.hub.episodes[start.trajectory_id] = live
         return live
 
+    async def _drive(self, msg: TakeoverMessage | HandbackMessage) -> None:
+        """A take-over or hand-back request of the current intervention episode."""
+        live = self.live
+        if self.paused:
+            return
+        if live is None or msg.episode != self.episode_serial:
+            raise ProtocolError(
+                CloseCode.WRONG_EPISODE, "wrong_episode", "no such episode on this connection"
+            )
+        if self.gate is None:
+            raise ProtocolError(
+                CloseCode.OUT_OF_ORDER, "not_intervention", "only the robot's rollouts hand over"
+            )
+        await self._send(self.gate.request(msg, live.t))
+
     async def _command(self, msg: CommandMessage, received: float) -> None:
         arrived = received
+        received_at = dt.datetime.now(dt.UTC)
         live = self.live
         if self.paused:
             return  # sent before the page heard of the pause: not executed, not stored
@@ -474,7 +513,7 @@ class TeleopConnection:
         if self._resume_from is not None:
             await self._store_pause(live, self._resume_from)
         # Authoritative rate: a command early by more than a quarter period waits its turn.
-        period = 1.0 / live.config.control_hz
+        period = 1.0 / self._rate_hz
         wait = self._last_step_at + 0.75 * period - received
         if wait > 0:
             await asyncio.sleep(wait)
@@ -485,6 +524,9 @@ class TeleopConnection:
         # The state the last step led to is the state before this one: snapshot once.
         before = live.state if live.state is not None else live.world.state()
         control = (float(msg.u[0]), float(msg.u[1]))
+        human = True
+        if self.gate is not None:
+            control, human = self.gate.control(before, control)
         live.world.step(np.array(control))
         after = live.world.state()
         live.state = after
@@ -492,21 +534,6 @@ class TeleopConnection:
         live.success = live.world.is_success()
         live.done = live.success or live.t >= live.config.horizon
         assert self._input is not None
-        self._pending.append(
-            StepRecord(
-                t=msg.t,
-                state=before,
-                control=control,
-                raw_input={
-                    "device": self._input.device,
-                    "id": self._input.id,
-                    "mapping": self._input.mapping,
-                    "values": list(msg.raw),
-                },
-                server_time=dt.datetime.now(dt.UTC),
-            )
-        )
-        self._last_step_at = received
         frame = binary_frame(
             after,
             episode=self.episode_serial,
@@ -515,7 +542,35 @@ class TeleopConnection:
             success=live.success,
             server_us=int((time.perf_counter() - received) * 1e6),
             u=control,
+            human=human and self.gate is not None,
         )
+        sent_at = dt.datetime.now(dt.UTC)
+        raw = {
+            "device": self._input.device,
+            "id": self._input.id,
+            "mapping": self._input.mapping,
+            "values": list(msg.raw),
+        }
+        self._pending.append(
+            StepRecord(
+                t=msg.t,
+                state=before,
+                control=control,
+                raw_input=raw if human else None,
+                server_time=sent_at,
+                driver="human" if human else "robot",
+                timing=StepTiming(
+                    client_frame_t=msg.frame_t,
+                    server_received_at=received_at,
+                    server_step_ms=(sent_at - received_at).total_seconds() * 1e3,
+                    server_sent_at=sent_at,
+                    round_trip_ms=msg.rtt_ms,
+                    frame_displayed_ms=msg.shown_ms,
+                ),
+                client_time=msg.client_ms,
+            )
+        )
+        self._last_step_at = received
         await self.socket.send_bytes(encode_frame(frame))
         self.hub.observer.observe_step(
             frame.server_us / 1e6, time.perf_counter() - arrived - max(wait, 0.0)

@@ -60,6 +60,9 @@ def _step_in(r: StepRecord) -> StepIn:
         control=r.control,
         raw_input=r.raw_input,
         server_time=r.server_time,
+        driver=r.driver,
+        client_time=r.client_time,
+        timing=r.timing,
     )
 
 

@@ -13,7 +13,8 @@ Binary frame (all little-endian)::
     2      u16   n_bodies
     4      u32   episode     (connection-local serial announced by `episode`)
     8      u32   t           (step index of the state shown)
-    12     u32   flags       (bit 0 done, bit 1 success)
+    12     u32   flags       (bit 0 done, bit 1 success, bit 2 the participant drove the
+                                step that led to t: intervention rollouts)
     16     u32   server_us   (command received -> frame encoded, microseconds)
     20     f32   u_rotation  (normalised control executed to reach t)
     24     f32   u_extension
@@ -45,6 +46,7 @@ MAX_MESSAGE_BYTES = 4096
 
 FLAG_DONE = 1
 FLAG_SUCCESS = 2
+FLAG_HUMAN = 4
 
 _HEADER = struct.Struct("<BBHIIIIff")
 _ARM = struct.Struct("<ffff")
@@ -127,8 +129,18 @@ class StartMessage(BaseModel):
     input: InputDevice
 
 
+Millis = Annotated[float, Field(ge=0.0, le=1e13, allow_inf_nan=False)]
+
+
 class CommandMessage(BaseModel):
-    """The command held during step `t` of episode `episode` (natural key: trajectory, t)."""
+    """The command held during step `t` of episode `episode` (natural key: trajectory, t).
+
+    Timing, all from the browser's clock (`performance.now()`, ms) and null when unknown:
+    `client_ms` when the command was sent, `frame_t` the frame it was chosen on, `rtt_ms`
+    the round trip that delivered that frame (command `frame_t − 1` sent → frame received,
+    matched by its echoed `t`) and `shown_ms` when that frame was displayed. The server
+    stores them with the step (latency as a covariate, `db.models.Step`).
+    """
 
     model_config = _Strict
     op: Literal["command"]
@@ -137,6 +149,32 @@ class CommandMessage(BaseModel):
     t: int = Field(ge=0, le=100_000)
     u: tuple[Unit, Unit]
     raw: list[Small] = Field(default_factory=list, max_length=16)
+    client_ms: Millis | None = None
+    frame_t: int | None = Field(default=None, ge=0, le=100_000)
+    rtt_ms: Millis | None = None
+    shown_ms: Millis | None = None
+
+
+class TakeoverMessage(BaseModel):
+    """Intervention rollouts: the participant holds the button — they drive from step `t`.
+
+    A request, not a fact: the server decides who drives each step (its `driver` answer
+    names the first step the participant drives) and never carries it over a reconnect.
+    """
+
+    model_config = _Strict
+    op: Literal["takeover"]
+    episode: int = Field(ge=0, le=2**32 - 1)
+    t: int = Field(ge=0, le=100_000)
+
+
+class HandbackMessage(BaseModel):
+    """Intervention rollouts: the button is released — the robot drives again."""
+
+    model_config = _Strict
+    op: Literal["handback"]
+    episode: int = Field(ge=0, le=2**32 - 1)
+    t: int = Field(ge=0, le=100_000)
 
 
 class PingMessage(BaseModel):
@@ -145,14 +183,13 @@ class PingMessage(BaseModel):
     id: int = Field(ge=0, le=2**53)
 
 
-ClientMessage = Annotated[StartMessage | CommandMessage | PingMessage, Field(discriminator="op")]
-_client_adapter: TypeAdapter[StartMessage | CommandMessage | PingMessage] = TypeAdapter(
-    ClientMessage
-)
-_KNOWN_OPS = frozenset({"start", "command", "ping"})
+AnyClientMessage = StartMessage | CommandMessage | PingMessage | TakeoverMessage | HandbackMessage
+ClientMessage = Annotated[AnyClientMessage, Field(discriminator="op")]
+_client_adapter: TypeAdapter[AnyClientMessage] = TypeAdapter(ClientMessage)
+_KNOWN_OPS = frozenset({"start", "command", "ping", "takeover", "handback"})
 
 
-def parse_client_message(text: str | bytes) -> StartMessage | CommandMessage | PingMessage:
+def parse_client_message(text: str | bytes) -> AnyClientMessage:
     """Validate one client message, raising `ProtocolError` with the close code to use."""
     if isinstance(text, bytes):
         raise ProtocolError(CloseCode.MALFORMED, "binary_not_accepted", "send JSON text frames")
@@ -260,6 +297,17 @@ class StatusMessage(BaseModel):
     message: str
 
 
+class DriverMessage(BaseModel):
+    """Who drives from step `t` on (intervention rollouts): the server's decision, sent in
+    answer to `takeover` / `handback` and after `episode` (a new or resumed episode always
+    starts with the robot driving: a reconnect never replays a take-over)."""
+
+    model_config = _Outgoing
+    op: Literal["driver"] = "driver"
+    driver: Literal["human", "robot"]
+    t: Step
+
+
 class ErrorMessage(BaseModel):
     """Why the socket is about to close; `code` is the close code that follows."""
 
@@ -271,7 +319,13 @@ class ErrorMessage(BaseModel):
 
 
 ServerMessage = (
-    EpisodeMessage | AckMessage | EndMessage | PongMessage | StatusMessage | ErrorMessage
+    EpisodeMessage
+    | AckMessage
+    | EndMessage
+    | PongMessage
+    | StatusMessage
+    | DriverMessage
+    | ErrorMessage
 )
 #: Every message model of the protocol, both ways: their schemas join the OpenAPI document
 #: (`lfd_study.api.openapi`) so that the TypeScript types are generated, not copied.
@@ -279,11 +333,14 @@ MESSAGE_MODELS: tuple[type[BaseModel], ...] = (
     StartMessage,
     CommandMessage,
     PingMessage,
+    TakeoverMessage,
+    HandbackMessage,
     EpisodeMessage,
     AckMessage,
     EndMessage,
     PongMessage,
     StatusMessage,
+    DriverMessage,
     ErrorMessage,
 )
 #: Parses server messages as the browser does (the tests check the fixtures with it).
@@ -309,10 +366,16 @@ class Frame:
     u: tuple[float, float]
     arm: tuple[float, float, float, float]
     bodies: tuple[tuple[float, float, float], ...]
+    #: The participant (not the robot) chose `u` (intervention rollouts).
+    human: bool = False
 
 
 def encode_frame(frame: Frame) -> bytes:
-    flags = (FLAG_DONE if frame.done else 0) | (FLAG_SUCCESS if frame.success else 0)
+    flags = (
+        (FLAG_DONE if frame.done else 0)
+        | (FLAG_SUCCESS if frame.success else 0)
+        | (FLAG_HUMAN if frame.human else 0)
+    )
     parts = [
         _HEADER.pack(
             FRAME_KIND,
@@ -351,4 +414,5 @@ def decode_frame(data: bytes) -> Frame:
         u=(u0, u1),
         arm=(arm[0], arm[1], arm[2], arm[3]),
         bodies=tuple((b[0], b[1], b[2]) for b in bodies),
+        human=bool(flags & FLAG_HUMAN),
     )

@@ -7,24 +7,32 @@ socket's batch in one transaction per tick.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.ws.connection import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
 from lfd_study.api.ws.group_commit import GroupCommitter
 from lfd_study.db.engine import unit_of_work
+from lfd_study.db.models import TrajectoryKind
+from lfd_study.sim.rollout import Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.study import repository as repo
 from lfd_study.study.enrolment import participant_for_token
 from lfd_study.study.errors import WrongPhase
+from lfd_study.study.interventions import finish_intervention, start_intervention
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.trajectories import owned_trajectory
+from lfd_study.study.protocol import Settings
 from lfd_study.study.sessions import claim_live_session, require_live_session
 from lfd_study.study.sim_setup import world_config
-from lfd_study.study.tasks import TeleopTask, get_current_task
+from lfd_study.study.tasks import InterventionTask, TeleopTask, get_current_task
 from lfd_study.study.teleop import finish_trajectory, record_pause, start_trajectory
+
+#: θ_k by its weights: (sha256, preset, the protocol's settings, a legacy file) → policy.
+PolicyLoader = Callable[[str, str, Settings, str | None], Policy]
 
 
 def participant_id_for_token(session_factory: sessionmaker[Session], token: str) -> int:
@@ -40,9 +48,16 @@ class StudyTeleopStore:
     the participant's session, in the same transaction (the group commit: in each batch's
     savepoint)."""
 
-    def __init__(self, session_factory: sessionmaker[Session], committer: GroupCommitter) -> None:
+    def __init__(
+        self,
+        session_factory: sessionmaker[Session],
+        committer: GroupCommitter,
+        policies: PolicyLoader | None = None,
+    ) -> None:
         self.session_factory = session_factory
         self.committer = committer
+        #: Loads θ_k for intervention rollouts (weights path, preset, settings).
+        self.policies = policies
 
     def claim(self, participant_id: int) -> int:
         with unit_of_work(self.session_factory) as s:
@@ -52,18 +67,25 @@ class StudyTeleopStore:
         with unit_of_work(self.session_factory) as s:
             require_live_session(s, session_id)
             task = get_current_task(s, participant_id)
-            if not isinstance(task, TeleopTask):
+            robot: tuple[str, str | None, str, float] | None = None
+            if isinstance(task, InterventionTask):
+                run = start_intervention(s, participant_id, task.phase_index)
+                info = run.trajectory
+                robot = (run.policy_sha256, run.policy_legacy_path, run.policy_preset, run.speed)
+            elif isinstance(task, TeleopTask):
+                info = start_trajectory(s, participant_id, task.phase_index)
+            else:
                 raise WrongPhase("there is no demonstration to give now")
-            info = start_trajectory(s, participant_id, task.phase_index)
             traj = repo.get_trajectory(s, info.trajectory_id)
             assert traj is not None
             participant = repo.get_participant(s, participant_id)
             assert participant is not None
             study = repo.get_study(s, participant.study_id)
             assert study is not None
-            config = world_config(study_protocol(study).settings)
+            settings = study_protocol(study).settings
+            config = world_config(settings)
             steps = repo.trajectory_steps(s, traj.id) if info.next_t > 0 else ()
-            return EpisodeStart(
+            start = EpisodeStart(
                 trajectory_id=traj.id,
                 attempt=traj.attempt,
                 task_kind=task.phase_kind or "",
@@ -72,6 +94,13 @@ class StudyTeleopStore:
                 controls=tuple((st.control_rotation, st.control_extension) for st in steps),
                 last_step_at=steps[-1].server_time if steps else None,
             )
+        if robot is None:
+            return start
+        if self.policies is None:
+            raise WrongPhase("this server runs no robot policies")
+        sha256, legacy, preset, speed = robot  # loaded outside the transaction: it reads a file
+        policy = self.policies(sha256, preset, settings, legacy)
+        return dataclasses.replace(start, robot=policy, rate_hz=config.control_hz * speed)
 
     async def record(
         self,
@@ -94,8 +123,11 @@ class StudyTeleopStore:
     ) -> EpisodeEnd:
         with unit_of_work(self.session_factory) as s:
             require_live_session(s, session_id)
-            owned_trajectory(s, participant_id, trajectory_id)
-            result = finish_trajectory(s, trajectory_id, success=success)
+            traj = owned_trajectory(s, participant_id, trajectory_id)
+            if traj.kind == TrajectoryKind.HG_ROLLOUT:
+                result = finish_intervention(s, trajectory_id, success=success)
+            else:
+                result = finish_trajectory(s, trajectory_id, success=success)
             return EpisodeEnd(success=bool(result.success), can_redo=result.awaiting_decision)
 
     def record_pause(
