@@ -98,3 +98,21 @@ def test_yaml_syntax_error_names_file() -> None:
 def test_missing_file_is_a_protocol_error(tmp_path: Path) -> None:
     with pytest.raises(ProtocolError, match="cannot read protocol"):
         load_protocol(tmp_path / "nope.yaml")
+
+
+def test_the_online_fields_leave_older_protocols_hashes_alone() -> None:
+    """A protocol that uses no online-study field has the canonical JSON it had before they
+    existed (stored studies keep their hash); one that does keeps them through its snapshot."""
+    import json
+
+    from lfd_study.study.protocol import protocol_from_snapshot
+
+    text = load_protocol(PROTOCOLS / "pilot.yaml")[0].canonical_json()
+    for key in ("completion", "exclusions", "device_check", "attention_expected"):
+        assert f'"{key}"' not in text
+    online, _ = load_protocol(PROTOCOLS / "online_pilot.yaml")
+    again = protocol_from_snapshot(json.loads(online.canonical_json()))
+    assert again.sha256() == online.sha256()
+    assert again.completion == online.completion
+    assert again.exclusions.max_attention_failures == 0
+    assert '"attention_expected":6' in online.canonical_json()

@@ -192,8 +192,8 @@ def test_interaction_log_is_idempotent_and_refuses_foreign_trajectories(
         )
     with unit_of_work(factory) as s:
         assert [e.event for e in interactions.events_of(s, pid)] == ["hidden", "visible"]
-    # The exports carry the log but no panel id.
-    files = export_study(factory, study_id, tmp_path)
+    # The exports carry the log (when asked) but no panel id.
+    files = export_study(factory, study_id, tmp_path, opt_in=("interaction_events",))
     names = {f.name for f in files}
     assert "interaction_events.csv" in names
     for f in files:

@@ -78,6 +78,7 @@ export const adminApi = {
 
 export const exportUrls = {
   csv: (id: number) => `${A}/studies/${id}/exports/csv.zip`,
+  csvWithInteractions: (id: number) => `${A}/studies/${id}/exports/csv.zip?interaction_log=true`,
   sqlite: (id: number) => `${A}/studies/${id}/exports/sqlite`,
   sql: (id: number) => `${A}/studies/${id}/exports/dump.sql`,
   policy: (policyId: number) => `${A}/policies/${policyId}/download`,

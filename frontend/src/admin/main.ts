@@ -287,6 +287,7 @@ function exportsPanel(studyId: number): HTMLElement {
       "ul",
       {},
       link(exportUrls.csv(studyId), "CSV bundle with data dictionary (zip)", "export-csv"),
+      link(exportUrls.csvWithInteractions(studyId), "… with the interaction log (tab, focus, fullscreen)", "export-csv-interactions"),
       link(exportUrls.sqlite(studyId), "SQLite copy of this study", "export-sqlite"),
       link(exportUrls.sql(studyId), "SQL dump of this study", "export-sql"),
     ),

@@ -405,7 +405,8 @@ export interface paths {
         };
         /**
          * Export Csv
-         * @description The study's CSV bundle with its data dictionary (zip), recorded in the audit log.
+         * @description The study's CSV bundle with its data dictionary (zip), recorded in the audit log;
+         *     ``interaction_log=true`` adds the interaction log (tab, focus, fullscreen events).
          */
         get: operations["adminExportCsv"];
         put?: never;
@@ -4170,7 +4171,9 @@ export interface operations {
     };
     adminExportCsv: {
         parameters: {
-            query?: never;
+            query?: {
+                interaction_log?: boolean;
+            };
             header?: never;
             path: {
                 study_id: number;

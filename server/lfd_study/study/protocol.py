@@ -37,6 +37,7 @@ from lfd_study.study.protocol_remote import (
     DeviceCheckSpec,
     ExclusionRules,
     QuizPhase,
+    drop_unset_remote_fields,
 )
 
 Condition = Literal["hc", "rc", "hg"]
@@ -526,6 +527,7 @@ class Protocol(_Model):
         for key in _LATER_SETTINGS:
             if data["settings"].get(key) is None:
                 data["settings"].pop(key, None)
+        drop_unset_remote_fields(data)
         return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
     def sha256(self) -> str:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import re
 import string
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -105,3 +105,25 @@ class ExclusionRules(_Model):
     max_attention_failures: int | None = Field(None, ge=0)
     #: Kept demonstrations recorded while the tab was hidden, more than this excludes.
     max_hidden_trajectories: int | None = Field(None, ge=0)
+
+
+def drop_unset_remote_fields(data: dict[str, Any]) -> None:
+    """Leave this module's fields out of a protocol's canonical JSON while at their default.
+
+    They came after studies were stored: a protocol that uses none of them keeps the hash
+    (and so the stored snapshot) it had before they existed.
+    """
+    if data.get("completion") is None:
+        data.pop("completion", None)
+    if data.get("exclusions") == ExclusionRules().model_dump(mode="json"):
+        data.pop("exclusions", None)
+    settings = data.get("settings", {})
+    if settings.get("device_check") == DeviceCheckSpec().model_dump(mode="json"):
+        settings.pop("device_check", None)
+    phases = list(data.get("phases", ()))
+    for phase in list(phases):
+        phases += [leaf for block in phase.get("blocks", ()) for leaf in block.get("phases", ())]
+    for phase in phases:
+        for item in phase.get("items", ()):
+            if isinstance(item, dict) and item.get("attention_expected", 0) is None:
+                item.pop("attention_expected")

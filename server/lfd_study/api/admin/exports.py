@@ -70,7 +70,11 @@ def _workdir() -> Iterator[Path]:
 
 
 def _store_export(
-    session: Session, factory: sessionmaker[Session], study_id: int, out: Path
+    session: Session,
+    factory: sessionmaker[Session],
+    study_id: int,
+    out: Path,
+    opt_in: tuple[str, ...] = (),
 ) -> list[Path]:
     """Run the store's exporter (`lfd_study.analysis.export`) into `out`.
 
@@ -83,22 +87,34 @@ def _store_export(
 
     get_study(session, study_id)
     session.commit()
-    return store_export.export_study(factory, study_id, out)
+    return store_export.export_study(factory, study_id, out, opt_in=opt_in)
 
 
-def _export_in(work: Path, session: Session, factory: sessionmaker[Session], study_id: int) -> Path:
+def _export_in(
+    work: Path,
+    session: Session,
+    factory: sessionmaker[Session],
+    study_id: int,
+    opt_in: tuple[str, ...] = (),
+) -> Path:
     out = work / f"study_{study_id}"
-    _store_export(session, factory, study_id, out)
+    _store_export(session, factory, study_id, out, opt_in)
     return out
 
 
 def csv_bundle(
-    session: Session, admin: AdminIdentity, factory: sessionmaker[Session], study_id: int
+    session: Session,
+    admin: AdminIdentity,
+    factory: sessionmaker[Session],
+    study_id: int,
+    *,
+    interaction_log: bool = False,
 ) -> Download:
     """The store's CSV export (one CSV per table, the data dictionary and the
-    ``datapackage.json`` describing them), zipped."""
+    ``datapackage.json`` describing them), zipped; the interaction log only when asked."""
+    opt_in = ("interaction_events",) if interaction_log else ()
     with _workdir() as work:
-        out = _export_in(work, session, factory, study_id)
+        out = _export_in(work, session, factory, study_id, opt_in)
         target = work / f"study_{study_id}_csv.zip"
         files = sorted(p for p in out.iterdir() if p.suffix in (".csv", ".json"))
         with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as zf:

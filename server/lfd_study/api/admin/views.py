@@ -335,11 +335,17 @@ def analysis_figure(study_id: Id, name: FigureName, session: AdminSessionDep) ->
     response_class=StreamingResponse,
 )
 def export_csv(
-    study_id: Id, request: Request, admin: CurrentAdmin, session: AdminSessionDep
+    study_id: Id,
+    request: Request,
+    admin: CurrentAdmin,
+    session: AdminSessionDep,
+    interaction_log: bool = False,
 ) -> StreamingResponse:
-    """The study's CSV bundle with its data dictionary (zip), recorded in the audit log."""
+    """The study's CSV bundle with its data dictionary (zip), recorded in the audit log;
+    ``interaction_log=true`` adds the interaction log (tab, focus, fullscreen events)."""
+    factory = services_of(request.app).session_factory
     return _stream(
-        exports.csv_bundle(session, admin, services_of(request.app).session_factory, study_id)
+        exports.csv_bundle(session, admin, factory, study_id, interaction_log=interaction_log)
     )
 
 
