@@ -242,3 +242,25 @@ def test_synthetic_participants_pass_the_quiz_and_finish(factory: sessionmaker[S
         assert sim.step(participant)
     assert participant.done
     assert participant.phase_id == "done"
+
+
+def test_another_studys_participant_never_comes_back_through_a_link(
+    factory: sessionmaker[Session],
+) -> None:
+    """The same panel id on study B's link is another participant, and a browser holding
+    study A's cookie gets a new participant from an anonymous link of study C."""
+    _, token_a = _study(factory)
+    _, token_b = _study(factory)
+    a = _visit(factory, token_a, "same-pid")
+    b = _visit(factory, token_b, "same-pid")
+    protocol, source = load_protocol(protocol_path("remote.yaml"))
+    with unit_of_work(factory) as s:
+        study_c = create_study(s, protocol, source)
+        link_c = recruitment.configure_link(
+            s, study_c.id, is_open=True, cap=None, id_params=[], key_param=None, actor="t"
+        )
+        holder = s.get_one(Participant, a.participant_id)
+        c = recruitment.visit(s, link_c.token, {}, current_participant=holder)
+    assert not c.resumed
+    assert len({a.participant_id, b.participant_id, c.participant_id}) == 3
+    assert len({a.token, b.token, c.token}) == 3
