@@ -8,7 +8,7 @@ FRONTEND_STAMP := frontend/dist/index.html
 
 NODE_STAMP := frontend/node_modules/.installed-stamp
 
-.PHONY: run test lint format frontend venv bench screenshots clean chromium
+.PHONY: run test lint format frontend venv bench screenshots clean chromium docker-compose
 
 venv: $(STAMP)
 
@@ -43,10 +43,24 @@ chromium:
 			exit 1; \
 		fi; }
 
+# tests/docker validates docker/compose.yaml with Debian's docker-compose (it runs `config`
+# without a Docker daemon); installed like Chromium.
+docker-compose:
+	@command -v docker-compose >/dev/null 2>&1 || { \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+			echo "make test: installing Debian's docker-compose for the compose check"; \
+			export DEBIAN_FRONTEND=noninteractive; \
+			apt-get update -qq && apt-get install -y -qq docker-compose >/dev/null; \
+		else \
+			echo "make test: the compose check needs docker-compose; install it with"; \
+			echo "  sudo apt-get install docker-compose"; \
+			exit 1; \
+		fi; }
+
 run: venv frontend
 	$(BIN)/lfd-study demo
 
-test: venv frontend chromium
+test: venv frontend chromium docker-compose
 	$(BIN)/python -m pytest -q
 
 lint: venv

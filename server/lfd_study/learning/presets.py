@@ -9,7 +9,13 @@ preset it claims to come from. Two CNN presets matter:
   on this project's 2-core CPU one 60-demo policy takes ~25 minutes (bench_learning,
   extrapolated). The paper does not say how long it trained; its fixed 50 epochs, last
   weights kept (as `fast`, for the reasons in `FAST_PRESET_NOTES`), are ours, as is its
-  plain (not batch-invariant) inference (see `batch_invariant`).
+  plain (not batch-invariant) inference (see `batch_invariant`). On a GPU worker
+  (`lfd-study worker --device cuda`) it trains unchanged: the published minibatch of 200
+  is 50 MB of float32 images at 250 px, which any GPU holds, so there is no reason to
+  change it (a larger batch would change the recipe); cuDNN runs its deterministic
+  kernels (`training.resolve_device`), and evaluation batches all 30 held-out worlds.
+  Inference stays plain because the web servers that roll the policy out for RC
+  labelling are CPUs; tiling it there would cost ~10 ms per step.
 - `fast`: the same architecture at a small input resolution, picked by measurement on the
   2-core CPU (see `FAST_PRESET_NOTES`). Its deviations from the paper are listed there.
 
