@@ -28,10 +28,13 @@ from websockets.sync.client import ClientConnection
 
 from api.bots import Episode, command, open_socket, receive_until, start, to_teleop
 from api.live import PILOT, LiveServer, free_port, live_server
+from lfd_study.api.ws.protocol import decode_frame
+from lfd_study.api.ws.step_store import participant_id_for_token
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Step, Trajectory
+from lfd_study.db.models import ParticipantStatus, Step, Trajectory
 from lfd_study.sim.rollout import replay
 from lfd_study.sim.state import SceneState
+from lfd_study.study.enrolment import set_participant_status
 from lfd_study.study.protocol import load_protocol
 from lfd_study.study.sim_setup import world_config
 
@@ -233,3 +236,63 @@ def test_a_takeover_from_another_server_process_closes_the_old_socket(
     finally:
         b.terminate()
         b.wait(timeout=20)
+
+
+def _frames_until_quiet(ws: ClientConnection) -> None:
+    """Read until nothing comes for 0.6 s (TimeoutError); a frame means a step executed."""
+    while True:
+        msg = ws.recv(timeout=0.6)
+        assert not isinstance(msg, bytes), "a command was executed while paused"
+
+
+def test_a_pause_mid_demo_keeps_every_executed_step(server: LiveServer) -> None:
+    """The experimenter pauses while commands flow: the socket says so, executes nothing
+    after, and every step it executed before is stored; after the resume the episode goes
+    on from there and the whole demonstration is still the replay of its controls."""
+    token = server.tokens[0]
+    to_teleop(server, token)
+    pid = participant_id_for_token(server.factory, token)
+    sent: dict[int, set[tuple[float, float]]] = {}
+    with open_socket(server.ws_url, token) as ws:
+        ep = start(ws)
+        for k in range(3):
+            sent.setdefault(ep.t, set()).add(_control(k))
+            command(ws, ep, _control(k))
+        with unit_of_work(server.factory) as s:
+            set_participant_status(s, pid, ParticipantStatus.PAUSED, reason="t", actor="admin:t")
+        k = 3
+        status = None
+        while status is None:  # keep driving until the socket hears of the pause
+            u = _control(k)
+            k += 1
+            sent.setdefault(ep.t, set()).add(u)
+            _send_command(ws, ep, u)
+            while True:
+                msg = ws.recv(timeout=10)
+                if isinstance(msg, bytes):
+                    ep.t = decode_frame(msg).t
+                    break
+                data = json.loads(msg)
+                if data["op"] == "status":
+                    status = data
+                    break
+        assert status["status"] == "paused"
+        executed = ep.t
+        # A command sent now is not executed: no frame comes for it.
+        _send_command(ws, ep, (0.0, 0.0))
+        with pytest.raises(TimeoutError):
+            _frames_until_quiet(ws)
+        with unit_of_work(server.factory) as s:
+            set_participant_status(s, pid, ParticipantStatus.ACTIVE, reason="t", actor="admin:t")
+        assert receive_until(ws, ep, "status")["status"] == "active"
+        ep = start(ws)
+        assert ep.t == executed, "a step executed before the pause was not kept"
+        for _ in range(3):
+            sent.setdefault(ep.t, set()).add(_control(k))
+            command(ws, ep, _control(k))
+            k += 1
+    deadline = time.monotonic() + 10
+    while len(_stored(server, ep.trajectory_id)[1]) < ep.t:
+        assert time.monotonic() < deadline, "the steps were never stored"
+        time.sleep(0.05)
+    assert _assert_exact(server, ep.trajectory_id, sent) == ep.t

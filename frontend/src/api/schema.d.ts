@@ -193,6 +193,9 @@ export interface paths {
         /**
          * Set Status
          * @description Pause, resume (status ``active``) or withdraw a participant (data kept, audited).
+         *
+         *     The participant's open page hears of it at once: after the commit this server's watch
+         *     reads again (other servers' within their next quarter second).
          */
         post: operations["adminSetStatus"];
         delete?: never;

@@ -50,12 +50,6 @@ class SessionEnded(SessionConflict):
     code = "session_ended"
 
 
-class ParticipantPaused(Conflict):
-    """The experimenter paused the participant: nothing is accepted until they resume."""
-
-    code = "paused"
-
-
 class NotAuthenticated(AppError):  # noqa: N818
     """No valid participant link cookie, or no dashboard session."""
 

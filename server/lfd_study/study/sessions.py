@@ -35,7 +35,6 @@ from lfd_study.study import repository as repo
 from lfd_study.study.errors import (
     Conflict,
     NotFound,
-    ParticipantPaused,
     SessionConflict,
     SessionEnded,
 )
@@ -161,9 +160,9 @@ def require_live_session(session: Session, session_id: int) -> ParticipantSessio
     """The fence before every write of a socket: its session is still the active one.
 
     The row is locked (``FOR UPDATE``; SQLite has one writer anyway) so that a take-over
-    committing meanwhile waits for this transaction, or this one sees it ended. A paused
-    participant's socket is refused too (`ParticipantPaused`): nothing is stored while the
-    experimenter holds the study.
+    committing meanwhile waits for this transaction, or this one sees it ended. A pause
+    does not refuse it: the socket stops executing when it hears of the pause (`LiveWatch`),
+    and the steps it executed before are the participant's and are kept.
     """
     ps = session.scalars(
         select(ParticipantSession).where(ParticipantSession.id == session_id).with_for_update()
@@ -172,9 +171,7 @@ def require_live_session(session: Session, session_id: int) -> ParticipantSessio
         reason = ps.end_reason if ps is not None else "unknown"
         raise SessionEnded(f"this connection's session has ended ({reason})")
     participant = get_participant(session, ps.participant_id)
-    if participant.status == ParticipantStatus.PAUSED:
-        raise ParticipantPaused(f"participant {participant.code} is paused")
-    if participant.status != ParticipantStatus.ACTIVE:
+    if participant.status not in (ParticipantStatus.ACTIVE, ParticipantStatus.PAUSED):
         raise SessionEnded(f"participant {participant.code} is {participant.status.value}")
     return ps
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Path, Query, Request, Response
+from fastapi import APIRouter, BackgroundTasks, Depends, Path, Query, Request, Response
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
 
 from lfd_study.api.admin import analysis as analysis_service
@@ -46,6 +46,7 @@ from lfd_study.api.admin.schemas import (
 )
 from lfd_study.api.deps import SettingsDep
 from lfd_study.api.errors import ErrorBody
+from lfd_study.api.live_watch import LiveWatch
 from lfd_study.api.services import services_of
 from lfd_study.db.engine import unit_of_work
 from lfd_study.study.errors import NotAuthenticated
@@ -243,11 +244,24 @@ def get_participant(
 
 @api_router.post("/participants/{participant_id}/status", operation_id="adminSetStatus")
 def set_status(
-    participant_id: Id, body: StatusIn, admin: CurrentAdmin, session: AdminSessionDep
+    participant_id: Id,
+    body: StatusIn,
+    admin: CurrentAdmin,
+    session: AdminSessionDep,
+    request: Request,
+    background: BackgroundTasks,
 ) -> OkOut:
-    """Pause, resume (status ``active``) or withdraw a participant (data kept, audited)."""
+    """Pause, resume (status ``active``) or withdraw a participant (data kept, audited).
+
+    The participant's open page hears of it at once: after the commit this server's watch
+    reads again (other servers' within their next quarter second)."""
     service.set_status(session, admin, participant_id, body.status, body.reason)
+    background.add_task(_push_status, services_of(request.app).watch)
     return OkOut()
+
+
+async def _push_status(watch: LiveWatch) -> None:
+    watch.poke()
 
 
 @api_router.post("/participants/{participant_id}/delete-data", operation_id="adminDeleteData")

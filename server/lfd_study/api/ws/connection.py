@@ -62,7 +62,7 @@ from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.rollout import Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
-from lfd_study.study.errors import AppError, ParticipantPaused, SessionEnded
+from lfd_study.study.errors import AppError, SessionEnded
 from lfd_study.study.kernel.steps import StepTiming
 
 log = logging.getLogger(__name__)
@@ -376,12 +376,12 @@ class TeleopConnection:
             await self.retire(_withdrawn())
 
     async def _pause(self) -> None:
-        """Nothing is executed from now on; what was executed but not stored is dropped (the
-        page resumes from the last stored step once the experimenter resumes)."""
+        """Nothing is executed from now on; what was executed before is stored (the page
+        resumes from there, held, once the experimenter resumes)."""
         self.paused = True
         with contextlib.suppress(AppError, Exception):
             await self.flush()
-        self._drop_pending()
+        self._drop_pending()  # only what the store refused (a take-over meanwhile)
         self.live = None
         with contextlib.suppress(Exception):
             await self._send(StatusMessage(status="paused", message=PAUSED_MESSAGE))
@@ -636,9 +636,9 @@ class TeleopConnection:
         """Commit pending steps (in order) and acknowledge the highest committed t.
 
         Urgent unless it is the background tick: someone (an episode's end, a close, a new
-        start) waits on it. A batch refused because the session was taken over or paused
-        is dropped (it was never acknowledged) and the live world forgotten, so that
-        whoever resumes rebuilds it from what is stored."""
+        start) waits on it. A batch refused because the session was taken over is dropped
+        (it was never acknowledged) and the live world forgotten, so that whoever resumes
+        rebuilds it from what is stored."""
         if urgent:
             self.store.expedite()  # our batch already waiting for the tick goes now
         async with self._flush_lock:
@@ -650,7 +650,7 @@ class TeleopConnection:
                 high = await self.store.record(
                     self.participant_id, self.session_id, trajectory_id, batch, urgent=urgent
                 )
-            except (SessionEnded, ParticipantPaused):
+            except SessionEnded:
                 self.hub.forget(trajectory_id)
                 self._pending = []
                 raise
@@ -675,8 +675,6 @@ class TeleopConnection:
             except SessionEnded:
                 await self.retire(superseded())
                 return
-            except ParticipantPaused:
-                await self._pause()
             except AppError as exc:
                 await self.shutdown(ProtocolError(CloseCode.STUDY_ERROR, exc.code, exc.message))
                 return

@@ -22,6 +22,7 @@ from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
     Driver,
+    ParticipantStatus,
     Step,
     TrajectoryStatus,
     utcnow,
@@ -237,7 +238,10 @@ def store_clean_steps(
     if new:
         if traj.status != TrajectoryStatus.RECORDING:
             raise Conflict(f"trajectory {trajectory_id} is {traj.status.value}; no more steps")
-        require_active(participant)
+        # A pause stops new input where the page hears of it (the teleop socket executes
+        # nothing after); steps executed before that are the participant's and are kept.
+        if participant.status != ParticipantStatus.PAUSED:
+            require_active(participant)
         if new[0].t != top + 1:
             raise Conflict(
                 f"step t={new[0].t} would leave a gap: trajectory {trajectory_id} continues at "
