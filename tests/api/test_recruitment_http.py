@@ -10,7 +10,7 @@ import zipfile
 from pathlib import Path
 
 from fastapi.testclient import TestClient
-from sqlalchemy import select
+from sqlalchemy import func, select
 
 from api.test_admin_security import PASSWORD, fast_hasher, login  # noqa: F401
 from lfd_study.api.admin import auth
@@ -135,3 +135,28 @@ def test_link_enrols_resumes_caps_limits_and_names_nobody(sqlite_url: str, tmp_p
                 assert ("interaction_events.csv" in names) is asked
                 assert "check_results.csv" in names
                 assert not any(b"pid-a" in zf.read(n) for n in zf.namelist())
+
+
+def test_an_anonymous_link_enrols_only_on_start(sqlite_url: str, tmp_path: Path) -> None:
+    """A link preview or a prefetch (a GET) enrols nobody; the Start button (a POST) does,
+    and the browser that holds the cookie resumes on its next GET."""
+    factory = make_session_factory(make_engine(sqlite_url))
+    protocol, source = load_protocol(protocol_path("remote.yaml"))
+    with unit_of_work(factory) as s:
+        study = create_study(s, protocol, source)
+        token = recruitment.configure_link(
+            s, study.id, is_open=True, cap=None, id_params=[], key_param=None, actor="t"
+        ).token
+    app = create_app(ApiSettings(database_url=sqlite_url, frontend_dist=tmp_path / "none"))
+    with TestClient(app) as client:
+        page = client.get(f"/r/{token}", follow_redirects=False)
+        assert page.status_code == 200
+        assert '<form method="post">' in page.text
+        with unit_of_work(factory) as s:
+            assert s.scalar(select(func.count(Participant.id))) == 0
+        started = client.post(f"/r/{token}", follow_redirects=False)
+        assert started.status_code == 303
+        assert client.get("/api/participant/state").json()["code"] == "P001"
+        assert client.get(f"/r/{token}", follow_redirects=False).status_code == 303
+        with unit_of_work(factory) as s:
+            assert s.scalar(select(func.count(Participant.id))) == 1

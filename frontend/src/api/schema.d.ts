@@ -907,11 +907,16 @@ export interface paths {
         };
         /**
          * Open Study Link
-         * @description Enrol through the study's shareable link (or resume, with the same panel id).
+         * @description Enrol through the study's shareable link (or resume, with the same panel id); an
+         *     anonymous link first shows a Start button, so previews and prefetches enrol nobody.
          */
         get: operations["openStudyLink"];
         put?: never;
-        post?: never;
+        /**
+         * Start Study Link
+         * @description The Start button of an anonymous link: enrol a new participant.
+         */
+        post: operations["startStudyLink"];
         delete?: never;
         options?: never;
         head?: never;
@@ -5970,6 +5975,69 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
+            /** @description an anonymous link's Start page */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/html": unknown;
+                };
+            };
+            /** @description Successful Response */
+            303: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Not Found */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorBody"];
+                };
+            };
+            /** @description closed or full */
+            410: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content?: never;
+            };
+            /** @description Validation Error */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["HTTPValidationError"];
+                };
+            };
+        };
+    };
+    startStudyLink: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                token: string;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description an anonymous link's Start page */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "text/html": unknown;
+                };
+            };
             /** @description Successful Response */
             303: {
                 headers: {

@@ -204,6 +204,15 @@ def _least_filled_order(session: Session, study: Study) -> int:
     return index
 
 
+def needs_start(session: Session, token: str, current_participant: Participant | None) -> bool:
+    """An anonymous link's visit by a browser without this study's cookie: it enrols only
+    after "Start" (a POST), so that link previews and prefetching enrol nobody."""
+    link = _locked_link(session, token)
+    if link.key_param is not None:
+        return False
+    return current_participant is None or current_participant.study_id != link.study_id
+
+
 def visit(
     session: Session,
     token: str,

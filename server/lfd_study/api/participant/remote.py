@@ -88,17 +88,17 @@ _PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
 <h1>Study link</h1><p id="link-problem">{message}</p></main></html>"""
 
 
-@link_router.get(
-    "/r/{token}",
-    operation_id="openStudyLink",
-    response_class=RedirectResponse,
-    status_code=303,
-    responses={404: {"model": ErrorBody}, 410: {"description": "closed or full"}},
-)
-def open_study_link(
-    token: str, request: Request, session: SessionDep, settings: SettingsDep
+_START = """<!doctype html><html lang="en"><meta charset="utf-8">
+<meta name="viewport" content="width=device-width,initial-scale=1"><title>Start the study</title>
+<main><h1>Start the study</h1>
+<p>This link enrols you as a new participant.</p>
+<form method="post"><button type="submit" id="start">Start the study</button></form>
+</main></html>"""
+
+
+def _link_visit(
+    token: str, request: Request, session: SessionDep, settings: ApiSettings, *, start: bool
 ) -> Response:
-    """Enrol through the study's shareable link (or resume, with the same panel id)."""
     client = request.client.host if request.client else "unknown"
     if not _limiter(request, settings).allow(client):
         raise TooManyVisits("too many visits from this address; wait a minute and try again")
@@ -109,7 +109,10 @@ def open_study_link(
             current = participant_for_token(session, cookie)
         except NotFound:
             current = None
+    headers = {"Cache-Control": "no-store", "Referrer-Policy": "no-referrer"}
     try:
+        if not start and recruitment.needs_start(session, token, current):
+            return HTMLResponse(_START, headers=headers)
         visit = recruitment.visit(
             session, token, dict(request.query_params), current_participant=current
         )
@@ -117,10 +120,8 @@ def open_study_link(
         raise
     except AppError as exc:
         page = _PAGE.format(message=html.escape(exc.message))
-        return HTMLResponse(
-            page, status_code=exc.status_code, headers={"Cache-Control": "no-store"}
-        )
-    response = RedirectResponse("/app/", status_code=303)
+        return HTMLResponse(page, status_code=exc.status_code, headers=headers)
+    response = RedirectResponse("/app/", status_code=303, headers=headers)
     response.set_cookie(
         settings.cookie_name,
         visit.token,
@@ -130,9 +131,43 @@ def open_study_link(
         path="/",
         max_age=60 * 60 * 24 * 14,
     )
-    response.headers["Referrer-Policy"] = "no-referrer"
-    response.headers["Cache-Control"] = "no-store"
     return response
+
+
+LINK_RESPONSES: dict[int | str, dict[str, object]] = {
+    200: {"description": "an anonymous link's Start page", "content": {"text/html": {}}},
+    404: {"model": ErrorBody},
+    410: {"description": "closed or full"},
+}
+
+
+@link_router.get(
+    "/r/{token}",
+    operation_id="openStudyLink",
+    response_class=RedirectResponse,
+    status_code=303,
+    responses=LINK_RESPONSES,
+)
+def open_study_link(
+    token: str, request: Request, session: SessionDep, settings: SettingsDep
+) -> Response:
+    """Enrol through the study's shareable link (or resume, with the same panel id); an
+    anonymous link first shows a Start button, so previews and prefetches enrol nobody."""
+    return _link_visit(token, request, session, settings, start=False)
+
+
+@link_router.post(
+    "/r/{token}",
+    operation_id="startStudyLink",
+    response_class=RedirectResponse,
+    status_code=303,
+    responses=LINK_RESPONSES,
+)
+def start_study_link(
+    token: str, request: Request, session: SessionDep, settings: SettingsDep
+) -> Response:
+    """The Start button of an anonymous link: enrol a new participant."""
+    return _link_visit(token, request, session, settings, start=True)
 
 
 @router.post("/quiz", operation_id="answerQuiz")
