@@ -4,14 +4,16 @@ A temporary SQLite store holds a study with 10 participants and >= 10,000 stored
 Ten synthetic participants then teleoperate at 10 Hz, their steps stored the way the
 server stores them: every 200 ms (the default `commit_interval_s`) the group commit
 (`api.ws.group_commit.commit_group`: one transaction, a savepoint per participant,
-`record_steps`, BEGIN IMMEDIATE, synchronous=FULL) takes each participant's new steps,
-and the latency of every commit is recorded. Interleaved windows, repeated:
+`record_steps`, BEGIN IMMEDIATE, synchronous=FULL) takes each participant's new steps;
+every step's latency is recorded, from its tick to the commit that made it durable (what
+a participant's acknowledgement waits for). Interleaved windows, repeated:
 
 - ``before``: no export running (the same-run baseline), as long as the last export;
 - ``during``: ``lfd-study export`` (CSV + dictionary + SQLite copy) runs in its own process,
-  as an analyst runs it, reading from its snapshot;
+  as an analyst runs it: reading from its snapshot, at its lowered CPU priority;
 - ``locked`` (``--locked``): the same export run while its process holds the write lock
-  (``BEGIN IMMEDIATE``) for the export's duration — how exports behaved before snapshots.
+  (``BEGIN IMMEDIATE``) for the export's duration — how exports behaved before snapshots
+  (a commit waiting out the 15 s busy timeout fails and is retried: ``failed commits``).
 
 Prints p50/p99 per window (median over repeats, and pooled), the ratio during/before (the
 target: p99 within 1.5x), the export's duration and the load average.
@@ -35,11 +37,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import insert
+from sqlalchemy import insert, select
 from sqlalchemy.exc import OperationalError
 
 from lfd_study.api.ws.connection import StepRecord
 from lfd_study.api.ws.group_commit import commit_group
+from lfd_study.cli.export_cmd import EXPORT_NICENESS
 from lfd_study.db import make_engine, make_session_factory, migrate, unit_of_work
 from lfd_study.db import models as m
 from lfd_study.sim.config import WorldConfig
@@ -51,29 +54,27 @@ from lfd_study.study.protocol import load_protocol
 ROOT = Path(__file__).resolve().parents[1]
 N_PARTICIPANTS = 10
 STORED_TRAJECTORIES = 25  # per participant, of `horizon` steps: 10 x 25 x 40 = 10,000 steps
-TICK_S = 0.2
+TICK_S = 0.2  # the server's default commit_interval_s
+HZ = 10  # the protocol's control rate: steps per participant per second
 
 
 @dataclass
 class Recorder:
     """Commit latencies with their start times, from every participant thread."""
 
-    samples: list[tuple[float, float, bool]] = field(default_factory=list)
+    samples: list[tuple[float, float]] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    failed: int = 0  # group commits that ran out of busy timeout (retried)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
-    def add(self, start: float, latency: float, *, failed: bool = False) -> None:
+    def add(self, tick: float, latency: float) -> None:
         with self.lock:
-            self.samples.append((start, latency, failed))
+            self.samples.append((tick, latency))
 
     def between(self, a: float, b: float) -> list[float]:
-        """Latencies of the commits begun in [a, b), failed ones (busy timeout) included."""
+        """Latencies of the steps whose tick fell in [a, b)."""
         with self.lock:
-            return [lat for start, lat, _ in self.samples if a <= start < b]
-
-    def failures(self, a: float, b: float) -> int:
-        with self.lock:
-            return sum(1 for start, _, failed in self.samples if failed and a <= start < b)
+            return [lat for tick, lat in self.samples if a <= tick < b]
 
 
 def _new_trajectory(session: Any, participant_id: int, slot: int, state_json: str) -> int:
@@ -99,6 +100,13 @@ def build_store(url: str) -> tuple[int, list[int], str, int]:
         study = enrolment.create_study(s, protocol, source, name="export benchmark")
         enrolment.enrol(s, study.id, N_PARTICIPANTS)
         people = [p.id for p in s.query(m.Participant).filter_by(study_id=study.id)]
+        for pid in people:  # each participant's connected browser (the sockets' fence)
+            s.add(
+                m.ParticipantSession(
+                    participant_id=pid, active_participant_id=pid, client_info={},
+                    session_key_sha256=f"{pid:064x}",
+                )
+            )  # fmt: skip
         rows = []
         for pid in people:
             for k in range(STORED_TRAJECTORIES):
@@ -133,54 +141,64 @@ def group_committer(
     rec: Recorder,
     stop: threading.Event,
 ) -> None:
-    """The server's commit path for 10 teleoperating participants: every tick, each one's
-    new steps (10 Hz) stored together by `commit_group`, one transaction (the product's
-    `GroupCommitter` does exactly this on its bulk lane). A new trajectory at the horizon."""
+    """The server's commit path for 10 participants teleoperating at 10 Hz: every tick the
+    steps due so far are stored together by `commit_group`, one transaction (the product's
+    `GroupCommitter` does exactly this on its bulk lane). Each step's latency is from its
+    tick to the commit that made it durable, so a stalled commit counts for every step that
+    waited behind it. A new trajectory at the horizon (the episode start, its own unit)."""
     engine = make_engine(url)
     factory = make_session_factory(engine)
     state = SceneState.from_json(state_json)
-    per_tick = round(TICK_S * 10)
-    live: dict[int, tuple[int, int]] = {}  # participant -> (trajectory, next t)
-    slot = 0
-    next_tick = time.monotonic()
+    with factory() as s:
+        sessions = {
+            ps.participant_id: ps.id
+            for ps in s.scalars(
+                select(m.ParticipantSession).where(m.ParticipantSession.participant_id.in_(people))
+            )
+        }
+    live: dict[int, int] = {}  # participant -> trajectory; every one is at step `t`
+    t, slot, done = horizon, 0, 0
+    t0 = time.monotonic()
     try:
         while not stop.is_set():
-            for pid in people:
-                tid, t = live.get(pid, (0, horizon))
-                if t + per_tick > horizon:
-                    with unit_of_work(factory) as s:  # the episode start, its own unit
-                        live[pid] = (_new_trajectory(s, pid, slot, state_json), 0)
-                    slot += 1
-            batches = []
-            for pid, (tid, t) in live.items():
-                steps = [
-                    StepRecord(
-                        t=t + i,
-                        state=state,
-                        control=(0.1, 0.5),
-                        raw_input={"device": "bench", "values": [0.1, 0.5]},
-                        server_time=m.utcnow(),
-                    )
-                    for i in range(per_tick)
+            due = int((time.monotonic() - t0) * HZ)
+            if due > done:
+                if t >= horizon:
+                    with unit_of_work(factory) as s:
+                        live = {pid: _new_trajectory(s, pid, slot, state_json) for pid in people}
+                    t, slot = 0, slot + 1
+                take = min(due - done, horizon - t)
+                batches = [
+                    (pid, sessions[pid], tid, [_record(t + i, state) for i in range(take)])
+                    for pid, tid in live.items()
                 ]
-                batches.append((pid, tid, steps))
-            start = time.monotonic()
-            try:
-                outcomes, _ = commit_group(factory, batches)
-            except OperationalError:  # the busy timeout ran out: nothing stored, retry
-                rec.add(start, time.monotonic() - start, failed=True)
-                continue
-            rec.add(start, time.monotonic() - start)
-            bad = [o for o in outcomes if not isinstance(o, int)]
-            if bad:
-                raise RuntimeError(f"refused: {bad[0]}")
-            live = {pid: (tid, t + per_tick) for pid, (tid, t) in live.items()}
-            next_tick += TICK_S
+                try:
+                    outcomes, _ = commit_group(factory, batches)
+                except OperationalError:  # the busy timeout ran out: nothing stored, retry
+                    rec.failed += 1
+                    continue
+                bad = [o for o in outcomes if not isinstance(o, int)]
+                if bad:
+                    raise RuntimeError(f"refused: {bad[0]}")
+                end = time.monotonic()
+                for k in range(done, done + take):
+                    rec.add(t0 + k / HZ, end - (t0 + k / HZ))
+                done, t = done + take, t + take
+                if due > done:
+                    continue  # behind: commit the rest now
+            next_tick = t0 + (int((time.monotonic() - t0) / TICK_S) + 1) * TICK_S
             stop.wait(max(0.0, next_tick - time.monotonic()))
     except Exception as exc:  # reported, never silent
         rec.errors.append(f"committer: {exc!r}")
     finally:
         engine.dispose()
+
+
+def _record(t: int, state: SceneState) -> StepRecord:
+    return StepRecord(
+        t=t, state=state, control=(0.1, 0.5),
+        raw_input={"device": "bench", "values": [0.1, 0.5]}, server_time=m.utcnow(),
+    )  # fmt: skip
 
 
 def child_export(url: str, study: int, out: str, locked: bool) -> None:
@@ -189,6 +207,7 @@ def child_export(url: str, study: int, out: str, locked: bool) -> None:
 
     from lfd_study.analysis.export import export_study
 
+    os.nice(EXPORT_NICENESS)  # as `lfd-study export` does
     holder = None
     if locked:
         holder = sqlite3.connect(url.removeprefix("sqlite:///"), isolation_level=None)
@@ -203,16 +222,13 @@ def child_export(url: str, study: int, out: str, locked: bool) -> None:
 
 def run_export(url: str, study: int, out: Path, locked: bool) -> tuple[float, float]:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "server"), "OMP_NUM_THREADS": "1"}
-    args = [
-        sys.executable,
-        __file__,
-        "--child-export",
-        url,
-        str(study),
-        str(out),
-    ]
     if locked:
+        args = [sys.executable, __file__, "--child-export", url, str(study), str(out)]
         args.append("--child-locked")
+    else:  # the command an analyst runs
+        cli = ["-m", "lfd_study.cli.main", "export", "--study", str(study), "--out", str(out)]
+        args = [sys.executable, *cli, "--db", url]
+
     start = time.monotonic()
     done = subprocess.run(args, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:
@@ -258,6 +274,7 @@ def main() -> None:
         failed = dict.fromkeys(kinds, 0)
         for r in range(args.repeats):
             for kind in kinds:
+                failed_so_far = rec.failed
                 if kind == "before":  # as long as the last export took, for equal samples
                     last = [d for ds in durations.values() for d in ds[-1:]]
                     a = time.monotonic()
@@ -267,7 +284,7 @@ def main() -> None:
                     a, b = run_export(url, study, Path(tmp) / f"out-{kind}-{r}", kind == "locked")
                     durations[kind].append(b - a)
                 windows[kind].append(rec.between(a, b))
-                failed[kind] += rec.failures(a, b)
+                failed[kind] += rec.failed - failed_so_far
                 time.sleep(1.0)  # let a stalled queue drain before the next window
         stop.set()
         for th in threads:
@@ -286,12 +303,12 @@ def main() -> None:
     for kind, runs in windows.items():
         pooled = [x for run in runs for x in run]
         summary["windows"][kind] = {
-            "commits": [len(run) for run in runs],
+            "steps": [len(run) for run in runs],
             "p50_ms_median": statistics.median(_pct(run, 50) for run in runs),
             "p99_ms_median": statistics.median(_pct(run, 99) for run in runs),
             "p99_ms_pooled": _pct(pooled, 99),
             "max_ms": max(pooled) * 1000 if pooled else float("nan"),
-            "failed_commits": failed[kind],
+            "failed_group_commits": failed[kind],
         }
         if kind in durations:
             summary["windows"][kind]["export_s_median"] = statistics.median(durations[kind])
@@ -310,9 +327,9 @@ def main() -> None:
     for kind, w in summary["windows"].items():
         extra = f", export {w['export_s_median']:.1f} s" if "export_s_median" in w else ""
         print(
-            f"{kind:>7}: commits {w['commits']}, p50 {w['p50_ms_median']:.1f} ms, "
+            f"{kind:>7}: steps {w['steps']}, p50 {w['p50_ms_median']:.1f} ms, "
             f"p99 {w['p99_ms_median']:.1f} ms (pooled {w['p99_ms_pooled']:.1f}, "
-            f"max {w['max_ms']:.1f}), failed {w['failed_commits']}{extra}"
+            f"max {w['max_ms']:.1f}), failed commits {w['failed_group_commits']}{extra}"
         )
     print(f"p99 during / before: {summary['ratio_p99_during_before']:.2f} (target <= 1.5)")
     if args.locked:

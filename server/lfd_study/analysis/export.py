@@ -64,6 +64,7 @@ from lfd_study.db.models import (
     utcnow,
 )
 from lfd_study.db.remote_models import CheckResult, InteractionEvent
+from lfd_study.sim.state_vector import state_feature_names
 from lfd_study.study.errors import InvalidInput, NotFound
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.sim_setup import world_config
@@ -205,27 +206,20 @@ RESULTS_COLUMNS = (
 
 
 def state_columns(n_objects: int) -> list[str]:
-    """The typed columns `steps.state` is flattened into (the dictionary documents each)."""
-    objects = [f"object_{i}_{q}" for i in range(n_objects) for q in ("x", "y", "angle")]
-    return ["state_step", "robot_rotation", "robot_extension", "gripper_x", "gripper_y", *objects]
+    """The typed columns `steps.state` is flattened into: the state's step, then the
+    simulator's state vector (`sim.state_vector`, the env's and LeRobot's order)."""
+    return ["state_step", *state_feature_names(n_objects)]
 
 
 def flat_state(state_json: str) -> dict[str, Any]:
-    """`state_columns`' values of one stored state."""
+    """`state_columns`' values of one stored state (exact floats, not the float32 vector)."""
     data = json.loads(state_json)
     robot = data["robot"]
-    flat: dict[str, Any] = {
-        "state_step": int(data["step"]),
-        "robot_rotation": float(robot["rotation"]),
-        "robot_extension": float(robot["extension"]),
-        "gripper_x": float(robot["gripper_position"][0]),
-        "gripper_y": float(robot["gripper_position"][1]),
-    }
-    for i, obj in enumerate(data["objects"]):
-        flat[f"object_{i}_x"] = float(obj["position"][0])
-        flat[f"object_{i}_y"] = float(obj["position"][1])
-        flat[f"object_{i}_angle"] = float(obj["angle"])
-    return flat
+    values = [robot["rotation"], robot["extension"], *robot["gripper_position"]]
+    for obj in data["objects"]:
+        values += [*obj["position"], obj["angle"]]
+    names = state_feature_names(len(data["objects"]))
+    return {"state_step": int(data["step"]), **dict(zip(names, map(float, values), strict=True))}
 
 
 def table_columns(table: TableExport, n_objects: int) -> list[str]:

@@ -1,8 +1,8 @@
 """The analyst's commands: ``lfd-study export`` and ``lfd-study replay``.
 
-``export --format csv|parquet|lerobot`` writes one study from a snapshot of the store (a
-running study is not stalled by it); ``replay --trajectory N`` re-simulates a stored
-trajectory and checks that it reproduces every stored state exactly.
+``export --format csv|parquet|lerobot`` writes one study from a snapshot of the store, at
+a lowered CPU priority (a running study is not stalled by it); ``replay --trajectory N``
+re-simulates a stored trajectory and checks that it reproduces every stored state exactly.
 Heavy imports happen inside the commands so that ``--help`` stays instant.
 """
 
@@ -15,6 +15,9 @@ from typing import Annotated
 import typer
 
 from lfd_study.cli.database import DbOption, StudyOption, fail, session_factory
+
+#: How much `lfd-study export` lowers its own CPU priority.
+EXPORT_NICENESS = 10
 
 
 class Format(StrEnum):
@@ -53,8 +56,13 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Export a study: one CSV or typed Parquet file per table with a data dictionary,
         datapackage.json and a SQLite copy, or a LeRobot v3 dataset of its demonstrations."""
+        import os
+
         from lfd_study.study.errors import AppError
 
+        # Batch work: a study server on the same machine keeps its share of the CPU (the
+        # snapshot already keeps the export off the write lock).
+        os.nice(EXPORT_NICENESS)
         factory = session_factory(db)
         try:
             if fmt is Format.LEROBOT:
