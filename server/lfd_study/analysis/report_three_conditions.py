@@ -85,7 +85,7 @@ def _latency_figure(data: AnalysisInput) -> Figure:
 def _omnibus_text(r: OmnibusResult, chi2: bool) -> str:
     if math.isnan(r.statistic):
         return f"n/a ({html.escape(r.note)})"
-    what = f"χ²({fmt(r.df1, 0)})" if chi2 else f"F({fmt(r.df1, 0)}, {fmt(r.df2, 0)})"
+    what = f"χ²({r.df1:.0f})" if chi2 else f"F({r.df1:.0f}, {r.df2:.0f})"
     note = f" — {html.escape(r.note)}" if r.note else ""
     return f"{what} = {fmt(r.statistic)}, p = {fmt(r.p_value)}{note}"
 
@@ -229,7 +229,7 @@ def three_condition_html(data: AnalysisInput, analysis: ThreeConditionAnalysis) 
                 str(i.iteration),
                 str(i.rollouts),
                 pm(i.rate),
-                pm(i.length, 1),
+                pm(i.length),
                 fmt(i.takeovers_per_rollout, 2),
             ]
             for i in analysis.interventions
@@ -256,7 +256,7 @@ def three_condition_html(data: AnalysisInput, analysis: ThreeConditionAnalysis) 
         )
         flagged = ", ".join(analysis.flagged) or "none"
         parts.append(
-            f"<p>Flagged (round-trip p95 above {fmt(analysis.flag_ms, 0)} ms): "
+            f"<p>Flagged (round-trip p95 above {analysis.flag_ms:.0f} ms): "
             f"{html.escape(flagged)}.</p>"
         )
         parts.append(
@@ -267,8 +267,8 @@ def three_condition_html(data: AnalysisInput, analysis: ThreeConditionAnalysis) 
                         html.escape(s.participant),
                         s.condition,
                         str(s.n),
-                        fmt(s.median_ms, 1),
-                        fmt(s.p95_ms, 1),
+                        f"{s.median_ms:.1f}",
+                        f"{s.p95_ms:.1f}",
                         "yes" if s.flagged else "",
                     ]
                     for s in analysis.latency
