@@ -15,6 +15,7 @@ import { waitingPage } from "./pages/waiting.js";
 import { watchPage } from "./pages/watch.js";
 import { teleopPage } from "./pages/teleop.js";
 import { labelPage } from "./pages/label.js";
+import { intervenePage } from "./pages/intervene.js";
 import { quizPage } from "./pages/quiz.js";
 import { completionPage } from "./pages/completion.js";
 import { withdrawControl } from "./pages/withdraw.js";
@@ -84,6 +85,9 @@ const ctx: AppContext = {
         break;
       case "label":
         current = labelPage(root, t, ctx);
+        break;
+      case "intervene":
+        current = intervenePage(root, t, ctx);
         break;
       case "questionnaire":
         current = questionnairePage(root, t, ctx);

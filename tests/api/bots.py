@@ -4,14 +4,27 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
+from sqlalchemy import select
 from websockets.sync.client import ClientConnection, connect
 
 from api.live import LiveServer
 from lfd_study.api.ws.protocol import SUBPROTOCOL, Frame, decode_frame
+from lfd_study.db.engine import unit_of_work
+from lfd_study.db.models import Participant
+from lfd_study.study.protocol import load_protocol
+from lfd_study.study.robots import SimRuntime
+from lfd_study.study.simulate import Simulation, SyntheticParticipant
+from lfd_study.study.tasks import InterventionTask, get_current_task
+from lfd_study.study.training.backends import FeatureRidgeBackend
+from lfd_study.study.training.weights import LocalWeights
+from lfd_study.supervisors.participants import ParticipantParams
 
 KEYBOARD = {
     "device": "keyboard",
@@ -150,3 +163,24 @@ def to_teleop(server: LiveServer, token: str) -> httpx.Client:
     s = c.post("/api/participant/advance", json={"phase_index": 2}).json()
     assert s["task"]["kind"] == "teleop", s
     return c
+
+
+def to_intervention(server: LiveServer, protocol: Path) -> None:
+    """The third participant (balanced order hg, hc, rc) consents and gives the shared demos
+    synthetically, then waits until θ_0 is trained and the intervention phase is theirs."""
+    with unit_of_work(server.factory) as s:
+        p = s.scalars(select(Participant).where(Participant.enrol_seq == 2)).one()
+        pid, code = p.id, p.code
+    rng = np.random.default_rng(0)
+    synthetic = SyntheticParticipant(pid, code, [], ParticipantParams().draw(rng), rng)
+    settings = load_protocol(protocol)[0].settings
+    runtime = SimRuntime(FeatureRidgeBackend(), LocalWeights(server.factory))
+    sim = Simulation(server.factory, runtime, settings)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        with unit_of_work(server.factory) as s:
+            if isinstance(get_current_task(s, pid), InterventionTask):
+                return
+        if not sim.step(synthetic):
+            time.sleep(0.1)
+    raise AssertionError("never reached the intervention phase")

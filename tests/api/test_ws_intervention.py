@@ -10,22 +10,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from sqlalchemy import select
 from websockets.sync.client import ClientConnection
 
-from api.bots import KEYBOARD, Episode, open_socket, receive_until
+from api.bots import KEYBOARD, Episode, open_socket, receive_until, to_intervention
 from api.live import REPO_ROOT, LiveServer, live_server
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Driver, Participant, Step, Trajectory, TrajectoryKind
-from lfd_study.study.protocol import load_protocol
-from lfd_study.study.robots import SimRuntime
-from lfd_study.study.simulate import Simulation, SyntheticParticipant
-from lfd_study.study.tasks import InterventionTask, get_current_task
-from lfd_study.study.training.backends import FeatureRidgeBackend
-from lfd_study.study.training.weights import LocalWeights
-from lfd_study.supervisors.participants import ParticipantParams
+from lfd_study.db.models import Driver, Step, Trajectory, TrajectoryKind
 
 PROTOCOL = REPO_ROOT / "tests" / "study" / "protocols" / "tiny_three_arm.yaml"
 
@@ -35,27 +27,6 @@ def server(db_url: str, policy_dir: Path) -> Iterator[LiveServer]:
     # the third participant's balanced order is hg, hc, rc: the HG block comes first
     with live_server(db_url, policy_dir, participants=3, protocol=PROTOCOL) as live:
         yield live
-
-
-def _to_intervention(server: LiveServer) -> None:
-    """The third participant consents and gives the shared demos (synthetically), then
-    waits for θ_0."""
-    with unit_of_work(server.factory) as s:
-        p = s.scalars(select(Participant).where(Participant.enrol_seq == 2)).one()
-        pid, code = p.id, p.code
-    rng = np.random.default_rng(0)
-    synthetic = SyntheticParticipant(pid, code, [], ParticipantParams().draw(rng), rng)
-    settings = load_protocol(PROTOCOL)[0].settings
-    runtime = SimRuntime(FeatureRidgeBackend(), LocalWeights(server.factory))
-    sim = Simulation(server.factory, runtime, settings)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        with unit_of_work(server.factory) as s:
-            if isinstance(get_current_task(s, pid), InterventionTask):
-                return
-        if not sim.step(synthetic):
-            time.sleep(0.1)
-    raise AssertionError("never reached the intervention phase")
 
 
 class _Page:
@@ -112,7 +83,7 @@ class _Page:
 
 
 def test_take_over_hand_back_and_reconnect(server: LiveServer) -> None:
-    _to_intervention(server)
+    to_intervention(server, PROTOCOL)
     ws = open_socket(server.ws_url, server.tokens[2])
     page = _Page(ws)
     assert page.episode["task"] == "hg_iterations"
