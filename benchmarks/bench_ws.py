@@ -21,8 +21,12 @@ Targets (issue 5, this 2-core machine): p99 server time <= 5 ms, p99 round trip 
 same-stack echo, interleaved; start/end latency and the server's RSS; `ws_scaling.py`
 says what and why); `--scaling --quick` a short version of it (1 and 40 sessions, 30 Hz).
 
+`--intervention` runs intervention rollouts instead (10 sessions, the robot's θ_0 forward
+pass per robot-driven step; `ws_intervention.py`).
+
     python benchmarks/bench_ws.py [--seconds S] [--json]
     python benchmarks/bench_ws.py --scaling [--quick] [--repeats R] [--seconds S] [--json]
+    python benchmarks/bench_ws.py --intervention [--seconds S] [--json]
 """
 
 from __future__ import annotations
@@ -394,7 +398,15 @@ def main() -> None:
     parser.add_argument("--scaling", action="store_true", help="the scaling mode (ws_scaling.py)")
     parser.add_argument("--quick", action="store_true", help="with --scaling: a short run")
     parser.add_argument("--repeats", type=int, default=None, help="with --scaling")
+    parser.add_argument(
+        "--intervention", action="store_true", help="intervention rollouts (ws_intervention.py)"
+    )
     args = parser.parse_args()
+    if args.intervention:
+        import ws_intervention
+
+        ws_intervention.run(args)
+        return
     if args.scaling:
         import ws_scaling
 
