@@ -129,3 +129,16 @@ def test_three_condition_analysis_and_report_section(tmp_path: Path) -> None:
         assert (tmp_path / name).is_file()
     rows = (tmp_path / "three_conditions.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 3
+
+
+def test_the_dashboard_lists_the_three_condition_figures() -> None:
+    from lfd_study.analysis.compute import compute_analysis
+    from lfd_study.api.admin.analysis import _Computed, figure_names
+
+    data = _study()
+    names = figure_names(_Computed(data, compute_analysis(data)))
+    assert names[-2:] == ["fig_three_conditions", "fig_latency_by_condition"]
+    two_arm = AnalysisInput("2 two-arm", data.participants, success=tuple(
+        r for r in data.success if r.condition != "HG"
+    ))  # fmt: skip
+    assert "fig_three_conditions" not in figure_names(_Computed(two_arm, compute_analysis(two_arm)))

@@ -42,7 +42,9 @@ function figureAlt(name: string): string {
     fig5_success_vs_demos: "Line chart: success rate of the learned policy against the number of demonstrations, HC and RC, mean ± standard error (Fig. 5).",
     table1_surrogate_loss: "Bar chart: surrogate loss on held-out demonstrations, translation and rotation, HC and RC (Table I).",
     fig7_consistency: "Scatter plots: teleoperated against retroactive labels of the same frames, rotation and translation, with Pearson r (Fig. 7).",
-    fig1_trajectory_overlay: "Gripper paths of HC and RC demonstrations drawn over one initial pile (Fig. 1).",
+    fig1_trajectory_overlay: "Gripper paths of HC and RC demonstrations (and HG rollouts) drawn over one initial pile (Fig. 1).",
+    fig_three_conditions: "Line chart: success rate against the number of demonstrations for HC, RC and HG (interventions), mean ± standard error.",
+    fig_latency_by_condition: "Histogram: round trip of every participant-driven step, one colour per condition, with the flag threshold.",
   };
   if (name in known) return known[name] ?? name;
   if (name.startsWith("questionnaire_")) return `Bar chart: questionnaire answers (${name.slice("questionnaire_".length).replace(/_/g, " ")}), HC and RC, per item.`;

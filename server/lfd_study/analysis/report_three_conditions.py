@@ -27,7 +27,8 @@ CURVES_STEM = "fig_three_conditions"
 LATENCY_STEM = "fig_latency_by_condition"
 
 
-def _curves_figure(analysis: ThreeConditionAnalysis) -> Figure:
+def curves_figure(analysis: ThreeConditionAnalysis) -> Figure:
+    """Success against demonstrations, HC, RC and HG, mean ± SE."""
     figure = Figure(figsize=(5.0, 3.6), layout="constrained")
     FigureCanvasAgg(figure)
     ax = figure.add_subplot()
@@ -54,7 +55,8 @@ def _curves_figure(analysis: ThreeConditionAnalysis) -> Figure:
     return figure
 
 
-def _latency_figure(data: AnalysisInput) -> Figure:
+def latency_figure(data: AnalysisInput) -> Figure:
+    """A histogram of human-driven steps' round trips per condition, with the flag line."""
     figure = Figure(figsize=(5.0, 3.2), layout="constrained")
     FigureCanvasAgg(figure)
     ax = figure.add_subplot()
@@ -101,8 +103,8 @@ def three_condition_files(
 ) -> tuple[ThreeConditionAnalysis, list[Path], list[Path]]:
     """Compute the section and write its figures and tables (figures, tables)."""
     analysis = analyse_three_conditions(data)
-    drawn = figures.save(_curves_figure(analysis), out, CURVES_STEM)
-    drawn += figures.save(_latency_figure(data), out, LATENCY_STEM)
+    drawn = figures.save(curves_figure(analysis), out, CURVES_STEM)
+    drawn += figures.save(latency_figure(data), out, LATENCY_STEM)
     tables = [
         write_csv(
             out / "three_conditions.csv",

@@ -102,7 +102,13 @@ def _by_instrument(items: Any) -> dict[str, list[Any]]:
 
 
 def figure_names(computed: _Computed) -> list[str]:
+    from lfd_study.analysis.report_three_conditions import CURVES_STEM, LATENCY_STEM
+
     names = list(FIXED_FIGURES)
+    if any(r.condition == "HG" for r in computed.data.success):
+        names.append(CURVES_STEM)  # a three-arm study: HC, RC and HG
+    if computed.data.latency:
+        names.append(LATENCY_STEM)
     for instrument in _by_instrument(computed.result.questionnaire):
         names.append(f"questionnaire_{_slug(instrument)}")
     return names
@@ -149,6 +155,14 @@ def figure_svg(session: Session, study_id: int, name: str) -> bytes:
         figure = figures.consistency_figure(data, result)
     elif name == "fig1_trajectory_overlay":
         figure = figures.overlay_figure(data, result)
+    elif name in figure_names(computed) and name.startswith("fig_"):
+        from lfd_study.analysis import report_three_conditions as three
+        from lfd_study.analysis.three_conditions import analyse_three_conditions
+
+        if name == three.CURVES_STEM:
+            figure = three.curves_figure(analyse_three_conditions(data))
+        else:
+            figure = three.latency_figure(data)
     else:
         by_slug = {
             f"questionnaire_{_slug(i)}": (i, items)
