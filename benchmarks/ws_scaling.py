@@ -47,7 +47,7 @@ from websockets.asyncio.client import connect as ws_connect
 from bench_ws import KEYBOARD, free_port, make_study, pct, to_teleop
 from lfd_study.api.ws.protocol import SUBPROTOCOL, decode_frame
 
-FRAME_BYTES = 420  # about a frame of the bench protocol's scene (checked against teleop)
+FRAME_BYTES = 92  # a frame of the bench protocol's scene (bench_ws.py prints "frame B")
 EVICTION_TTL_S = 5
 
 
