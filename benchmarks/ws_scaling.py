@@ -282,6 +282,7 @@ def run(args: Any) -> None:
                         asyncio.run(_gather(teleop_session(base, tok, seconds, s) for tok in toks))
                         teleops.append(s)
                     rows.append(_row(hz, n, echoes, teleops, rss_mb(server.pid)))
+            server_side = scrape(base)
             time.sleep(EVICTION_TTL_S + 3.0)
             after = rss_mb(server.pid)
         finally:
@@ -290,6 +291,29 @@ def run(args: Any) -> None:
                 proc.wait(timeout=20)
     load_after = os.getloadavg()[0]
     report(rows, idle, after, load_before, load_after, repeats, seconds, args.json)
+    if not args.json:
+        print("server side, whole run (/metrics):", server_side)
+
+
+def scrape(base: str) -> str:
+    """The server's own histograms over the whole run: p50/p99 ms and counts."""
+    from prometheus_client.parser import text_string_to_metric_families
+
+    from lfd_study.api.metrics import quantiles_from_buckets
+
+    text = httpx.get(f"{base}/metrics", timeout=10).text
+    parts = []
+    for family in text_string_to_metric_families(text):
+        if family.type != "histogram" or not family.name.startswith("lfd_"):
+            continue
+        buckets = [
+            (float(s.labels["le"]), s.value) for s in family.samples if s.name.endswith("_bucket")
+        ]
+        q = quantiles_from_buckets(buckets)
+        if q.count and q.p50 is not None and q.p99 is not None:
+            name = family.name.removeprefix("lfd_").removesuffix("_seconds")
+            parts.append(f"{name} p50 {q.p50 * 1e3:.1f} / p99 {q.p99 * 1e3:.1f} ms (n={q.count})")
+    return "; ".join(parts)
 
 
 async def _gather(coros: Any) -> None:

@@ -7,6 +7,7 @@ import asyncio
 import datetime as dt
 import threading
 
+import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -110,8 +111,18 @@ def test_one_transaction_per_tick_and_a_refused_batch_fails_alone(
     assert counts == {t0: 6, t1: 7}
 
 
-def test_interactive_work_goes_ahead_of_queued_bulk_work() -> None:
-    lanes = DatabaseLanes(single_writer=True)
+@pytest.mark.parametrize(
+    ("bulk_max_wait_s", "expected"),
+    [
+        (60.0, ["bulk running", "interactive", "bulk queued"]),
+        # ...unless the bulk job has waited too long: a stream of episodes must not starve it.
+        (0.0, ["bulk running", "bulk queued", "interactive"]),
+    ],
+)
+def test_interactive_work_goes_ahead_of_queued_bulk_work(
+    bulk_max_wait_s: float, expected: list[str]
+) -> None:
+    lanes = DatabaseLanes(single_writer=True, bulk_max_wait_s=bulk_max_wait_s)
     order: list[str] = []
     running = threading.Event()
     release = threading.Event()
@@ -125,8 +136,9 @@ def test_interactive_work_goes_ahead_of_queued_bulk_work() -> None:
         first = asyncio.ensure_future(lanes.bulk(blocking))
         await asyncio.to_thread(running.wait, 10)
         queued = asyncio.ensure_future(lanes.bulk(order.append, "bulk queued"))
+        await asyncio.sleep(0.01)
         interactive = asyncio.ensure_future(lanes.interactive(order.append, "interactive"))
-        await asyncio.sleep(0)
+        await asyncio.sleep(0.01)
         release.set()
         await asyncio.gather(first, queued, interactive)
 
@@ -134,4 +146,4 @@ def test_interactive_work_goes_ahead_of_queued_bulk_work() -> None:
         asyncio.run(run())
     finally:
         lanes.shutdown()
-    assert order == ["bulk running", "interactive", "bulk queued"]
+    assert order == expected

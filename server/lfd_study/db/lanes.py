@@ -24,12 +24,12 @@ effort: see :func:`_yield_to_the_event_loop`.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import functools
-import itertools
 import os
-import queue
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
@@ -42,6 +42,8 @@ DB_THREAD_NICENESS = 5
 POSTGRES_INTERACTIVE_THREADS = 4
 
 _INTERACTIVE, _BULK = 0, 1
+#: The longest a bulk job waits while interactive work keeps coming (two ticks' worth).
+BULK_MAX_WAIT_S = 0.1
 
 
 def _yield_to_the_event_loop() -> None:
@@ -57,27 +59,46 @@ def _yield_to_the_event_loop() -> None:
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), DB_THREAD_NICENESS)
 
 
-class _PriorityThread:
-    """One thread that runs the lowest-priority-number job first, FIFO within a priority."""
+_Job = tuple[Callable[[], Any], Future[Any], float]
 
-    def __init__(self, name: str) -> None:
-        self._jobs: queue.PriorityQueue[tuple[int, int, Callable[[], Any] | None, Future[Any]]]
-        self._jobs = queue.PriorityQueue()
-        self._order = itertools.count()
+
+class _PriorityThread:
+    """One thread that runs interactive jobs before bulk ones, FIFO within each, except that
+    a bulk job waiting longer than `bulk_max_wait_s` goes next: a stream of interactive
+    work (forty sessions' episodes) must not starve the group commit, behind which every
+    socket's acknowledgements wait."""
+
+    def __init__(self, name: str, bulk_max_wait_s: float = BULK_MAX_WAIT_S) -> None:
+        self._lanes: tuple[collections.deque[_Job], collections.deque[_Job]]
+        self._lanes = (collections.deque(), collections.deque())
+        self._ready = threading.Condition()
+        self._bulk_max_wait_s = bulk_max_wait_s
+        self._stopping = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
-    def submit(self, priority: int, fn: Callable[[], T]) -> Future[T]:
+    def submit(self, lane: int, fn: Callable[[], T]) -> Future[T]:
         future: Future[T] = Future()
-        self._jobs.put((priority, next(self._order), fn, future))
+        with self._ready:
+            self._lanes[lane].append((fn, future, time.monotonic()))
+            self._ready.notify()
         return future
+
+    def _next(self) -> _Job | None:
+        interactive, bulk = self._lanes
+        with self._ready:
+            while not interactive and not bulk:
+                if self._stopping:
+                    return None
+                self._ready.wait()
+            if bulk and (not interactive or time.monotonic() - bulk[0][2] > self._bulk_max_wait_s):
+                return bulk.popleft()
+            return interactive.popleft()
 
     def _run(self) -> None:
         _yield_to_the_event_loop()
-        while True:
-            _, _, fn, future = self._jobs.get()
-            if fn is None:
-                return
+        while (job := self._next()) is not None:
+            fn, future, _ = job
             if not future.set_running_or_notify_cancel():
                 continue
             try:
@@ -87,16 +108,18 @@ class _PriorityThread:
 
     def shutdown(self) -> None:
         """Finish every job already queued, then stop."""
-        self._jobs.put((_BULK + 1, next(self._order), None, Future()))
+        with self._ready:
+            self._stopping = True
+            self._ready.notify()
         self._thread.join()
 
 
 class DatabaseLanes:
     """The interactive and bulk lanes of one web process (see the module docstring)."""
 
-    def __init__(self, *, single_writer: bool) -> None:
+    def __init__(self, *, single_writer: bool, bulk_max_wait_s: float = BULK_MAX_WAIT_S) -> None:
         self.single_writer = single_writer
-        self._writer = _PriorityThread("lfd-db")
+        self._writer = _PriorityThread("lfd-db", bulk_max_wait_s)
         self._prepare = ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="lfd-db-prepare", initializer=_yield_to_the_event_loop
         )
