@@ -40,8 +40,8 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.api.ws.connection import StepRecord
 from lfd_study.api.ws.group_commit import GroupCommitter
+from lfd_study.api.ws.records import StepRecord
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.lanes import DatabaseLanes
 from lfd_study.db.migrate import upgrade

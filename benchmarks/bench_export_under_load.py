@@ -40,8 +40,8 @@ import numpy as np
 from sqlalchemy import insert, select
 from sqlalchemy.exc import OperationalError
 
-from lfd_study.api.ws.connection import StepRecord
 from lfd_study.api.ws.group_commit import commit_group
+from lfd_study.api.ws.records import StepRecord
 from lfd_study.cli.export_cmd import EXPORT_NICENESS
 from lfd_study.db import make_engine, make_session_factory, migrate, unit_of_work
 from lfd_study.db import models as m

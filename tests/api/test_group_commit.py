@@ -11,8 +11,8 @@ import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.api.ws.connection import StepRecord
 from lfd_study.api.ws.group_commit import GroupCommitter
+from lfd_study.api.ws.records import StepRecord
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.lanes import DatabaseLanes
 from lfd_study.db.models import Step

@@ -19,7 +19,7 @@ from api.bots import command, open_socket, receive_until, start, to_teleop
 from api.live import LiveServer
 from lfd_study.api.live_episodes import sweep
 from lfd_study.api.logging_setup import ContextIds, JsonFormatter, bind_participant, request_id_var
-from lfd_study.api.ws.connection import Hub
+from lfd_study.api.ws.hub import Hub
 
 
 def _samples(text: str) -> dict[str, float]:

@@ -18,8 +18,8 @@ from sqlalchemy import func, select
 
 from api.bots import command, drive, open_socket, start, to_teleop
 from api.live import PILOT, LiveServer
-from lfd_study.api.ws.connection import StepRecord
 from lfd_study.api.ws.group_commit import commit_group
+from lfd_study.api.ws.records import StepRecord
 from lfd_study.api.ws.step_store import StudyTeleopStore, participant_id_for_token
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Step, Trajectory

@@ -27,8 +27,8 @@ from lfd_study.api.services import AppServices, make_rollout_runtime
 from lfd_study.api.settings import ApiSettings
 from lfd_study.api.static import mount_frontend
 from lfd_study.api.ws import endpoint
-from lfd_study.api.ws.connection import Hub
 from lfd_study.api.ws.group_commit import GroupCommitter
+from lfd_study.api.ws.hub import Hub
 from lfd_study.api.ws.step_store import StudyTeleopStore
 from lfd_study.db.engine import is_sqlite, make_engine, make_session_factory, unit_of_work
 from lfd_study.db.lanes import DatabaseLanes

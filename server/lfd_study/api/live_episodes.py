@@ -16,7 +16,7 @@ import ctypes.util
 import gc
 import time
 
-from lfd_study.api.ws.connection import Hub
+from lfd_study.api.ws.hub import Hub
 
 SWEEP_INTERVAL_S = 1.0
 

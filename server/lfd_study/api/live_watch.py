@@ -18,7 +18,7 @@ import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 
-from lfd_study.api.ws.connection import Hub
+from lfd_study.api.ws.hub import Hub
 from lfd_study.study.sessions import LiveState
 
 log = logging.getLogger(__name__)

@@ -21,8 +21,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.live_watch import LiveWatch
 from lfd_study.api.metrics import Metrics
-from lfd_study.api.ws.connection import Hub
 from lfd_study.api.ws.group_commit import GroupCommitter
+from lfd_study.api.ws.hub import Hub
 from lfd_study.api.ws.step_store import StudyTeleopStore, participant_id_for_token
 from lfd_study.db.lanes import DatabaseLanes
 from lfd_study.study.robots import SimRuntime

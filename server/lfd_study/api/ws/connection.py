@@ -32,13 +32,13 @@ import contextlib
 import datetime as dt
 import logging
 import time
-from collections.abc import Awaitable, Callable, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from collections.abc import Awaitable, Callable
+from typing import Any
 
 import numpy as np
 
 from lfd_study.api.scene import binary_frame, scene_spec
+from lfd_study.api.ws.hub import Hub, LiveEpisode, superseded
 from lfd_study.api.ws.intervention import DriverGate
 from lfd_study.api.ws.protocol import (
     AckMessage,
@@ -58,197 +58,20 @@ from lfd_study.api.ws.protocol import (
     encode_server_message,
     parse_client_message,
 )
-from lfd_study.sim.config import WorldConfig
-from lfd_study.sim.rollout import Policy
-from lfd_study.sim.state import SceneState
+from lfd_study.api.ws.records import (
+    EpisodeStart,
+    InputInfo,
+    Socket,
+    StepRecord,
+    TeleopStore,
+)
 from lfd_study.sim.world import SingulationWorld
 from lfd_study.study.errors import AppError, SessionEnded
 from lfd_study.study.kernel.steps import StepTiming
 
 log = logging.getLogger(__name__)
 
-SUPERSEDED_MESSAGE = "This study is open in another tab — continue there, or take it back here."
 PAUSED_MESSAGE = "The experimenter has paused the study. Please wait; it will go on from here."
-
-
-@dataclass(frozen=True)
-class InputInfo:
-    device: str
-    id: str
-    mapping: dict[str, Any]
-
-
-@dataclass(frozen=True)
-class EpisodeStart:
-    """What the store says about the participant's current teleop episode."""
-
-    trajectory_id: int
-    attempt: int
-    task_kind: str
-    config: WorldConfig
-    initial_state: SceneState
-    #: Every stored step's control, in order (the next command is for t = len(controls)).
-    controls: tuple[tuple[float, float], ...]
-    #: When the last stored step was executed (None before the first).
-    last_step_at: dt.datetime | None = None
-    #: Intervention rollouts: the robot's policy θ_k (None: the participant drives).
-    robot: Policy | None = None
-    #: Steps per second the episode runs at (the protocol's rate × an HG phase's speed).
-    rate_hz: float | None = None
-
-
-@dataclass(frozen=True)
-class StepRecord:
-    """One executed step; the state is serialised by the store, off the event loop."""
-
-    t: int
-    state: SceneState
-    control: tuple[float, float]
-    #: None for a robot-driven step (intervention rollouts).
-    raw_input: dict[str, Any] | None
-    server_time: dt.datetime
-    driver: str = "human"
-    timing: StepTiming | None = None
-    #: The browser's clock when it sent the command (ms, performance.now).
-    client_time: float | None = None
-
-
-@dataclass(frozen=True)
-class EpisodeEnd:
-    success: bool
-    can_redo: bool
-
-
-class TeleopStore(Protocol):
-    """The study engine as the socket needs it; every call is a committed unit of work.
-
-    ``session_id`` is the connection's session row: every call but `claim` is refused
-    (`SessionEnded`) once another connection has taken the participant over.
-    """
-
-    def claim(self, participant_id: int) -> int:
-        """Take the participant's one live session over; returns its id."""
-        ...
-
-    def begin(
-        self, participant_id: int, session_id: int, input_info: InputInfo
-    ) -> EpisodeStart: ...
-
-    async def record(
-        self,
-        participant_id: int,
-        session_id: int,
-        trajectory_id: int,
-        steps: Sequence[StepRecord],
-        *,
-        urgent: bool,
-    ) -> int:
-        """Commit `steps` (with the next tick's group, or at once if `urgent`); return the
-        highest committed t of the trajectory."""
-        ...
-
-    def expedite(self) -> None:
-        """Commit the batches waiting for the next tick now (someone waits behind one)."""
-        ...
-
-    def finish(
-        self, participant_id: int, session_id: int, trajectory_id: int, success: bool
-    ) -> EpisodeEnd: ...
-
-    def record_pause(
-        self,
-        participant_id: int,
-        session_id: int,
-        trajectory_id: int,
-        t: int,
-        paused_at: dt.datetime,
-        resumed_at: dt.datetime,
-    ) -> None:
-        """Store that the demonstration stood still before step `t` (a reload, a pause)."""
-        ...
-
-
-class TeleopObserver(Protocol):
-    """What the socket reports about its latency (`api.metrics.Metrics`); seconds."""
-
-    def observe_step(self, step_s: float, turnaround_s: float) -> None: ...
-    def observe_start(self, seconds: float) -> None: ...
-    def observe_end(self, seconds: float) -> None: ...
-
-
-class _Unobserved:
-    def observe_step(self, step_s: float, turnaround_s: float) -> None:
-        pass
-
-    def observe_start(self, seconds: float) -> None:
-        pass
-
-    def observe_end(self, seconds: float) -> None:
-        pass
-
-
-class Socket(Protocol):
-    async def send_text(self, data: str) -> None: ...
-    async def send_bytes(self, data: bytes) -> None: ...
-    async def close(self, code: int = 1000, reason: str | None = None) -> None: ...
-
-
-@dataclass
-class LiveEpisode:
-    """A running episode's world; survives its socket so a reconnect resumes exactly."""
-
-    trajectory_id: int
-    config: WorldConfig
-    world: SingulationWorld
-    #: The controls executed so far (the world is at step len(controls)).
-    controls: list[tuple[float, float]]
-    done: bool = False
-    success: bool = False
-    #: Snapshot of the world at the current step (None until taken).
-    state: SceneState | None = None
-
-    @property
-    def t(self) -> int:
-        return len(self.controls)
-
-
-@dataclass
-class Hub:
-    """All live connections and episodes of this process (one active socket per participant)."""
-
-    connections: dict[int, TeleopConnection] = field(default_factory=dict)
-    episodes: dict[int, LiveEpisode] = field(default_factory=dict)
-    observer: TeleopObserver = field(default_factory=_Unobserved)
-    _locks: dict[int, asyncio.Lock] = field(default_factory=dict)
-
-    async def claim(self, participant_id: int, conn: TeleopConnection) -> None:
-        """Make `conn` the participant's socket: the old one is retired (it executes nothing
-        more, its last batch is flushed, it is closed), then the session row taken over.
-        Claims of one participant run one at a time."""
-        lock = self._locks.setdefault(participant_id, asyncio.Lock())
-        async with lock:
-            old = self.connections.get(participant_id)
-            self.connections[participant_id] = conn
-            if old is not None and old is not conn:
-                await old.retire(superseded())
-            await conn.claim_session()
-
-    def release(self, participant_id: int, conn: TeleopConnection) -> None:
-        if self.connections.get(participant_id) is conn:
-            del self.connections[participant_id]
-
-    def forget(self, trajectory_id: int) -> None:
-        """The live world ran ahead of the store (steps refused or lost): rebuild it next time."""
-        self.episodes.pop(trajectory_id, None)
-
-    async def close_all(self, code: int = 1012) -> None:
-        """Graceful restart: flush what is in flight, then close every socket with 1012."""
-        for conn in list(self.connections.values()):
-            await conn.shutdown(None, close_code=code)
-
-
-def superseded() -> ProtocolError:
-    return ProtocolError(CloseCode.SUPERSEDED, "superseded", SUPERSEDED_MESSAGE)
 
 
 class TeleopConnection:

@@ -10,13 +10,15 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from lfd_study.api.logging_setup import bind_participant
 from lfd_study.api.services import services_of
 from lfd_study.api.settings import ApiSettings
-from lfd_study.api.ws.connection import Hub, TeleopConnection, TeleopStore
+from lfd_study.api.ws.connection import TeleopConnection
+from lfd_study.api.ws.hub import Hub
 from lfd_study.api.ws.protocol import (
     SUBPROTOCOL,
     CloseCode,
     ProtocolError,
     encode_server_message,
 )
+from lfd_study.api.ws.records import TeleopStore
 from lfd_study.study.errors import AppError
 
 log = logging.getLogger(__name__)

@@ -29,7 +29,7 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.api.ws.connection import StepRecord
+from lfd_study.api.ws.records import StepRecord
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Participant, Study, Trajectory
 from lfd_study.study.errors import AppError

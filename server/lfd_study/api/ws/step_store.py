@@ -13,8 +13,8 @@ from collections.abc import Callable, Sequence
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.api.ws.connection import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
 from lfd_study.api.ws.group_commit import GroupCommitter
+from lfd_study.api.ws.records import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import TrajectoryKind
 from lfd_study.sim.rollout import Policy
