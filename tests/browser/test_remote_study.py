@@ -196,7 +196,9 @@ def test_completion_shows_the_code_and_redirects_and_a_hidden_tab_is_logged(
             expect(page.locator("#app[data-episode]")).to_be_attached()
             episode = int(page.locator("#app").get_attribute("data-episode") or 0)
             _hide_and_show_tab(page)
-            expect(page.locator("#outcome")).to_be_visible(timeout=30_000)
+            # The outcome, or (the demonstration was the last phase) the completion page:
+            # the socket of a finished participant is closed and the page moves on by itself.
+            expect(page.locator("#outcome, #completion").first).to_be_visible(timeout=30_000)
             page.keyboard.up("ArrowUp")
         elif kind == "done":
             break

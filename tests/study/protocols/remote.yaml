@@ -15,7 +15,7 @@ completion:
   screen_out_code: SCREEN9
   withdrawal_code: WITHDRAW7
   redirect_url: "https://panel.example/complete?cc={code}&pid={PROLIFIC_PID}"
-  redirect_delay_s: 1
+  redirect_delay_s: 2
 exclusions: {max_attention_failures: 0, max_hidden_trajectories: 0}
 phases:
   - {kind: consent, id: consent, version: "r1", text: "Remote consent text, version r1."}
