@@ -22,7 +22,7 @@ from api.live import REPO_ROOT, LiveServer
 from browser.axe import assert_accessible
 from browser.waiting import csp_violations, wait_for_js
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Label, Step, TeleopPause, Trajectory, TrajectoryKind
+from lfd_study.db.models import Driver, Label, Step, TeleopPause, Trajectory, TrajectoryKind
 
 pytestmark = pytest.mark.browser
 
@@ -336,6 +336,21 @@ def test_participant_completes_pilot_in_chromium(
         edits = db.scalar(select(func.count()).select_from(Label).where(Label.revision > 1))
         assert edits is not None
         assert edits >= 1
+        # Latency, recorded for every human step and label the browser gave (issue 15).
+        untimed = (
+            select(func.count())
+            .select_from(Step)
+            .where(
+                Step.driver == Driver.HUMAN,
+                Step.client_time.is_(None)
+                | Step.client_frame_t.is_(None)
+                | Step.server_received_at.is_(None)
+                | Step.server_step_ms.is_(None),
+            )
+        )
+        assert db.scalar(untimed) == 0
+        no_delay = select(func.count()).select_from(Label).where(Label.frame_delay_ms.is_(None))
+        assert db.scalar(no_delay) == 0
     context.close()
 
 

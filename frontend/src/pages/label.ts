@@ -45,6 +45,8 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
   for (const l of r.labels) labels.set(l.t, { u: [l.rotation, l.extension], revision: l.revision, saved: true });
   const position = framePosition(r.trajectory_id);
   let index = Math.max(0, Math.min(steps - 1, position.load()));
+  /** When each frame was last put on screen: a label says how long after it was given. */
+  const shownAt = new Map<number, number>([[index, performance.now()]]);
   let playing = false;
   let timer: ReturnType<typeof setInterval> | null = null;
   let saveChain: Promise<void> = Promise.resolve();
@@ -160,6 +162,8 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     const prev = labels.get(i);
     if (prev !== undefined && prev.u[0] === u[0] && prev.u[1] === u[1]) return;
     const revision = (prev?.revision ?? 0) + 1;
+    const shown = shownAt.get(i);
+    const delay = shown === undefined ? null : Math.max(0, performance.now() - shown);
     const entry: Saved = { u, revision, saved: false };
     labels.set(i, entry);
     saveChain = saveChain.then(async () => {
@@ -170,6 +174,7 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
             extension: u[1],
             revision,
             client_time: Date.now(),
+            frame_delay_ms: delay,
           });
           entry.saved = true;
           update();
@@ -198,6 +203,7 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     const next = Math.max(0, Math.min(steps - 1, i));
     const drag = canvas.held();
     if (drag !== null && next !== index) save(index, drag); // leaving a frame while holding a label
+    if (next !== index) shownAt.set(next, performance.now());
     index = next;
     if (drag !== null) save(index, drag);
     update();
@@ -208,7 +214,10 @@ function mount(layout: HTMLElement, panel: HTMLElement, r: Rollout, ctx: AppCont
     if (timer !== null) clearInterval(timer);
     timer = null;
     if (on) {
-      if (fromStart && index >= steps - 1) index = 0;
+      if (fromStart && index >= steps - 1) {
+        index = 0;
+        shownAt.set(0, performance.now());
+      }
       timer = setInterval(() => {
         if (index >= steps - 1 || ctx.paused()) setPlaying(false);
         else go(index + 1);
