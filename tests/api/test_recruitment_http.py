@@ -160,3 +160,12 @@ def test_an_anonymous_link_enrols_only_on_start(sqlite_url: str, tmp_path: Path)
         assert client.get(f"/r/{token}", follow_redirects=False).status_code == 303
         with unit_of_work(factory) as s:
             assert s.scalar(select(func.count(Participant.id))) == 1
+
+
+def test_panel_ids_are_redacted_from_access_logs() -> None:
+    from lfd_study.api.logging_setup import redact
+
+    line = redact('"GET /r/AbC123?PROLIFIC_PID=5f9e2c&STUDY_ID=s HTTP/1.1" 303')
+    assert "5f9e2c" not in line
+    assert "AbC123" not in line
+    assert line == '"GET /r/… HTTP/1.1" 303'

@@ -21,6 +21,8 @@ from typing import Any
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 _TOKEN_PATH = re.compile(r"/p/[^/?\s\"]+")
+#: A study link's path and query: the query carries panel ids (personal data).
+_STUDY_LINK = re.compile(r"/r/[^\s\"]+")
 _SANE_REQUEST_ID = re.compile(r"^[A-Za-z0-9._-]{1,64}$")
 
 request_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar(
@@ -32,8 +34,9 @@ participant_var: contextvars.ContextVar[int | None] = contextvars.ContextVar(
 
 
 def redact(text: str) -> str:
-    """Hide the secret part of participant links (`/p/<token>` → `/p/…`)."""
-    return _TOKEN_PATH.sub("/p/…", text)
+    """Hide the secret part of participant links (`/p/<token>` → `/p/…`) and a study link
+    with its panel ids (`/r/<token>?PROLIFIC_PID=…` → `/r/…`)."""
+    return _STUDY_LINK.sub("/r/…", _TOKEN_PATH.sub("/p/…", text))
 
 
 class RedactTokens(logging.Filter):
