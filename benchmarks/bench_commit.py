@@ -42,6 +42,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.ws.group_commit import GroupCommitter
 from lfd_study.api.ws.records import StepRecord
+from lfd_study.db import lanes as lanes_module
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.lanes import DatabaseLanes
 from lfd_study.db.migrate import upgrade
@@ -76,6 +77,8 @@ class Run:
     steps: int
     seconds: float
     commits: int
+    #: CPU seconds the whole process used (all threads; the product's includes its clients).
+    cpu_seconds: float = float("nan")
 
     @property
     def steps_per_s(self) -> float:
@@ -112,6 +115,9 @@ def product_run(
     batch: int,
     seconds: float,
 ) -> Run:
+    # The web server runs its database threads nicer than its event loop; here nothing else
+    # runs, and the raw baseline runs at normal priority: the same priority for both.
+    lanes_module.DB_THREAD_NICENESS = 0
     lanes = DatabaseLanes(single_writer=True)
     commits = 0
     stored = 0
@@ -132,6 +138,8 @@ def product_run(
             await committer.record(pid, sid, tid, steps)
             t += batch
 
+    cpu = time.process_time()
+
     async def main() -> float:
         committer = GroupCommitter(
             factory, lanes.bulk, lanes.prepare, lanes.interactive, 0.0, observe
@@ -147,7 +155,7 @@ def product_run(
         took = asyncio.run(main())
     finally:
         lanes.shutdown()
-    return Run("product (group commit)", stored, took, commits)
+    return Run("product (group commit)", stored, took, commits, time.process_time() - cpu)
 
 
 def raw_rows(
@@ -193,6 +201,7 @@ def raw_run(
         session_rows[i : i + batch] for i in range(0, per_session, batch) for session_rows in rows
     ]
     commits = 0
+    cpu = time.process_time()
     began = time.perf_counter()
     for g in range(0, len(batches), group_size):
         conn.execute("BEGIN IMMEDIATE")
@@ -202,7 +211,7 @@ def raw_run(
         commits += 1
     took = time.perf_counter() - began
     conn.close()
-    return Run(label, sum(len(b) for b in batches), took, commits)
+    return Run(label, sum(len(b) for b in batches), took, commits, time.process_time() - cpu)
 
 
 def main() -> None:
@@ -289,18 +298,24 @@ def main() -> None:
         f"load average (1 min) {load_before:.2f} before, {load_after:.2f} after; "
         f"{os.cpu_count()} CPUs"
     )
-    print(f"{'path':<34}{'steps/s':>10}{'steps/commit':>14}")
+    print(f"{'path':<34}{'steps/s':>10}{'steps/commit':>14}{'CPU ms/1000 steps':>19}")
     for name, runs in (
         ("product (group commit)", product),
         ("raw sqlite3, same groups", grouped),
         ("raw sqlite3, one tx per batch", per_batch),
     ):
         spc = statistics.median(r.steps_per_commit for r in runs)
-        print(f"{name:<34}{med(runs):>10.0f}{spc:>14.1f}")
+        cpu = statistics.median(r.cpu_seconds / r.steps * 1e6 for r in runs)
+        print(f"{name:<34}{med(runs):>10.0f}{spc:>14.1f}{cpu:>19.0f}")
     verdict = "OK" if ratio >= 0.8 else "MISSED"
     note = "" if max(load_before, load_after) <= 3 else " (load > 3: not a verdict)"
     print(f"target product >= 0.8x raw sqlite3 (one tx per batch): {ratio:.2f}x {verdict}{note}")
     print(f"product vs raw sqlite3 with the product's groups (the ceiling): {ceiling:.2f}x")
+    cpu = statistics.median(r.cpu_seconds / r.steps for r in product)
+    print(
+        f"the product's CPU per step bounds it at {1 / cpu:.0f} steps/s on one free core "
+        "(its whole process: clients, event loop, prepare and writer threads)"
+    )
 
 
 if __name__ == "__main__":
