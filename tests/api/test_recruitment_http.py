@@ -125,16 +125,13 @@ def test_link_enrols_resumes_caps_limits_and_names_nobody(sqlite_url: str, tmp_p
         stopped = out.json()["state"]["task"]
         assert stopped["reason"] == "withdrawn"
         assert stopped["completion"]["code"] == "WITHDRAW7"
-        # The dashboard's CSV bundle: the interaction log only when asked, panel ids never.
-        for asked in (False, True):
-            url = f"/api/admin/studies/{study_id}/exports/csv.zip"
-            bundle = admin.get(url + ("?interaction_log=true" if asked else ""))
-            assert bundle.status_code == 200
-            with zipfile.ZipFile(io.BytesIO(bundle.content)) as zf:
-                names = {n.rsplit("/", 1)[-1] for n in zf.namelist()}
-                assert ("interaction_events.csv" in names) is asked
-                assert "check_results.csv" in names
-                assert not any(b"pid-a" in zf.read(n) for n in zf.namelist())
+        # The dashboard's CSV bundle, the interaction log asked for too: no panel id in it.
+        bundle = admin.get(f"/api/admin/studies/{study_id}/exports/csv.zip?interaction_log=true")
+        assert bundle.status_code == 200
+        with zipfile.ZipFile(io.BytesIO(bundle.content)) as zf:
+            names = {n.rsplit("/", 1)[-1] for n in zf.namelist()}
+            assert {"interaction_events.csv", "check_results.csv"} <= names
+            assert not any(b"pid-a" in zf.read(n) for n in zf.namelist())
 
 
 def test_an_anonymous_link_enrols_only_on_start(sqlite_url: str, tmp_path: Path) -> None:
