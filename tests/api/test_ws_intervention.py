@@ -17,7 +17,8 @@ from websockets.sync.client import ClientConnection
 from api.bots import KEYBOARD, Episode, open_socket, receive_until, to_intervention
 from api.live import REPO_ROOT, LiveServer, live_server
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Driver, Step, Trajectory, TrajectoryKind
+from lfd_study.db.models import Driver, Participant, Step, Trajectory, TrajectoryKind
+from lfd_study.study.status import participant_progress
 
 PROTOCOL = REPO_ROOT / "tests" / "study" / "protocols" / "tiny_three_arm.yaml"
 
@@ -138,3 +139,8 @@ def test_take_over_hand_back_and_reconnect(server: LiveServer) -> None:
                        "server_step_ms", "server_sent_at", "frame_displayed_ms"):  # fmt: skip
             assert getattr(st, column) is not None, (st.t, column)
     assert all(st.round_trip_ms is not None for st in steps if st.t not in (0, page.t))
+    with unit_of_work(server.factory) as s:  # what the dashboard shows live
+        live = participant_progress(s, s.get(Participant, traj.participant_id), [])
+    assert live.round_trip_p95_ms is not None
+    assert live.round_trip_p95_ms > 0
+    assert not live.latency_flagged  # loopback, far below the protocol's 250 ms

@@ -170,6 +170,18 @@ function connectionBadge(c: ParticipantProgress["connection"]): HTMLElement {
   return h("span", { class: `badge ${c}` }, label);
 }
 
+/** The participant's recent round-trip p95, flagged above the protocol's threshold. */
+function latencyCell(p: ParticipantProgress): Child {
+  const p95 = p.round_trip_p95_ms ?? null;
+  if (p95 === null) return "—";
+  const flagged = p.latency_flagged === true;
+  return h(
+    "span",
+    { class: flagged ? "status withdrawn" : "", "data-testid": `latency-${p.code}` },
+    `${Math.round(p95)} ms${flagged ? " (flagged)" : ""}`,
+  );
+}
+
 function progressRow(p: ParticipantProgress): Child[] {
   const training = p.training.map((j) => {
     const pr = j.progress ?? {};
@@ -180,11 +192,16 @@ function progressRow(p: ParticipantProgress): Child[] {
     h("a", { href: `#/participant/${p.participant_id}` }, p.code),
     h("span", { class: `status ${p.status}` }, p.status),
     phaseText(p.phase_index, p.phases_total, p.phase_id, p.block_id),
-    h("span", { "data-testid": `demos-${p.code}` }, `HC ${p.demos["hc"] ?? 0} · RC ${p.demos["rc"] ?? 0}`),
+    h(
+      "span",
+      { "data-testid": `demos-${p.code}` },
+      `HC ${p.demos["hc"] ?? 0} · RC ${p.demos["rc"] ?? 0}${p.demos["hg"] === undefined ? "" : ` · HG ${p.demos["hg"]}`}`,
+    ),
     String(p.demos_in_phase),
     p.waiting_for_training ? h("strong", {}, "waiting for training") : training.join("; ") || "—",
     h("span", { title: fmtTime(p.last_activity_at) }, ago(p.last_activity_at)),
     connectionBadge(p.connection),
+    latencyCell(p),
   ];
 }
 
@@ -200,7 +217,7 @@ function progressPanel(studyId: number, setCount: (n: number) => void): HTMLElem
       prog.participants.length === 0
         ? h("p", { class: "muted" }, "No participants yet: enrol some.")
         : table(
-            ["participant", "status", "phase", "demos kept", "in phase", "training", "last activity", "connection"],
+            ["participant", "status", "phase", "demos kept", "in phase", "training", "last activity", "connection", "round trip p95"],
             prog.participants.map(progressRow),
             { class: "progress-table" },
           ),

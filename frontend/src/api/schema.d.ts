@@ -1763,6 +1763,11 @@ export interface components {
             demos_in_phase: number;
             /** Last Activity At */
             last_activity_at: string | null;
+            /**
+             * Latency Flagged
+             * @default false
+             */
+            latency_flagged: boolean;
             /** Participant Id */
             participant_id: number;
             /** Phase Id */
@@ -1775,6 +1780,8 @@ export interface components {
             phases_total: number;
             /** Recording Trajectory Id */
             recording_trajectory_id: number | null;
+            /** Round Trip P95 Ms */
+            round_trip_p95_ms?: number | null;
             /** Status */
             status: string;
             /** Training */

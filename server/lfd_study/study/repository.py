@@ -8,6 +8,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
+    Driver,
     Evaluation,
     Job,
     JobKind,
@@ -314,3 +315,19 @@ def check_attempts(
         .where(CheckResult.participant_id == participant_id, CheckResult.phase_index == phase_index)
         .order_by(CheckResult.attempt)
     ).all()
+
+
+def recent_round_trips(session: Session, participant_id: int, limit: int) -> list[float]:
+    """The browser-measured round trips of the participant's latest `limit` human steps."""
+    rows = session.scalars(
+        select(Step.round_trip_ms)
+        .join(Trajectory, Trajectory.id == Step.trajectory_id)
+        .where(
+            Trajectory.participant_id == participant_id,
+            Step.driver == Driver.HUMAN,
+            Step.round_trip_ms.is_not(None),
+        )
+        .order_by(Step.id.desc())
+        .limit(limit)
+    ).all()
+    return [float(r) for r in rows if r is not None]

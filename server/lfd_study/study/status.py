@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import Job, JobKind, JobStatus, Participant, ParticipantStatus
@@ -24,6 +25,10 @@ OPEN_JOB_STATUSES = (JobStatus.QUEUED, JobStatus.RUNNING)
 def order_key(order: Sequence[str]) -> str:
     """A block order as the counterbalancing tables count it."""
     return " → ".join(order) or "-"
+
+
+#: How many of a participant's latest human steps the live round-trip p95 is taken over.
+RECENT_STEPS = 300
 
 
 @dataclass(frozen=True)
@@ -42,6 +47,10 @@ class ParticipantProgress:
     #: Their training jobs still queued or running.
     training: list[Job]
     has_session: bool
+    #: The 95th percentile of their recent human steps' round trips (ms), None before any,
+    #: and whether it exceeds the protocol's threshold (latency is a covariate).
+    round_trip_p95_ms: float | None = None
+    latency_flagged: bool = False
 
 
 def participant_progress(
@@ -55,6 +64,8 @@ def participant_progress(
         current.phase, IterationPhase | TrainEvaluatePhase
     )
     in_phase = repo.phase_trajectories(session, participant.id, participant.phase_index)
+    trips = repo.recent_round_trips(session, participant.id, RECENT_STEPS)
+    p95 = float(np.percentile(trips, 95)) if trips else None
     return ParticipantProgress(
         participant=participant,
         block_order=ctx.order,
@@ -67,6 +78,8 @@ def participant_progress(
         ),
         training=[j for j in open_jobs if j.kind == JobKind.TRAIN_POLICY],
         has_session=repo.active_session(session, participant.id) is not None,
+        round_trip_p95_ms=p95,
+        latency_flagged=p95 is not None and p95 > ctx.protocol.settings.latency_flag_ms,
     )
 
 

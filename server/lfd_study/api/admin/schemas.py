@@ -143,6 +143,9 @@ class ParticipantProgressOut(BaseModel):
     last_activity_at: dt.datetime | None
     connection: Literal["teleop", "session", "offline"]
     recording_trajectory_id: int | None
+    #: p95 of the recent human steps' round trips (ms); flagged above the protocol's limit.
+    round_trip_p95_ms: float | None = None
+    latency_flagged: bool = False
 
 
 class StudyDetailOut(BaseModel):

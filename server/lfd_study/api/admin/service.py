@@ -228,6 +228,8 @@ def _progress(
         last_activity_at=p.last_activity_at,
         connection=connection,
         recording_trajectory_id=recording.id if recording else None,
+        round_trip_p95_ms=view.round_trip_p95_ms,
+        latency_flagged=view.latency_flagged,
     )
 
 
