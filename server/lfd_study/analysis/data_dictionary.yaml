@@ -341,9 +341,9 @@ tables:
         derived: "steps.state"
       observation.image: {type: image, description: "The policy's binary overhead view (uint8 PNG, H×W×1, values 0/255) re-rendered from the stored exact state.", derived: "sim.render.render_policy_view(steps.state)"}
       observation.images.top: {type: image, description: "Optional (--color): the colour view of the stored state (PNG, H×W×3).", derived: "sim.render.render_color(steps.state)"}
-      action: {type: array, description: "float32 (rotation, extension), normalised [-1, 1]: the executed command for HC demonstrations, the current label for RC rollouts (the executed control where unlabelled, see label_mask).", derived: "steps.control_* or labels (highest revision)"}
+      action: {type: array, description: "float32 (rotation, extension), normalised [-1, 1]: the executed command for HC demonstrations and HG rollouts, the current label for RC rollouts (the executed control where unlabelled, see label_mask).", derived: "steps.control_* or labels (highest revision)"}
       action.executed: {type: array, description: "float32 (rotation, extension): the control the robot executed in this frame.", derived: "steps.control_rotation, steps.control_extension"}
-      label_mask: {type: boolean, description: "True when `action` is a supervisor's command or label; false for an RC frame the participant left unlabelled."}
+      label_mask: {type: boolean, description: "True when `action` is supervision: every HC frame, an RC frame's label, an HG (intervention) frame the human drove; false for an unlabelled RC frame or a robot-driven HG frame."}
       driver_human: {type: boolean, description: "True when a human chose the executed control, false when the robot did.", derived: "steps.driver == human"}
       timestamp: {type: number, description: "Time of the frame within its episode.", unit: "s", derived: "frame_index / fps"}
       frame_index: {type: integer, description: "Frame within the episode (= steps.t)."}
@@ -366,7 +366,7 @@ tables:
       trajectory_id: {type: integer, description: "The stored trajectory (trajectories.id); `lfd-study replay --trajectory N` re-simulates it."}
       participant_code: {type: string, description: "Pseudonymous participant code."}
       condition: {type: string, description: "The learning condition(s) the trajectory feeds (hc, rc, hg, or hc+rc(+hg) for shared demonstrations).", derived: "trajectories.conditions joined with +"}
-      kind: {type: string, description: "hc_demo or rc_rollout.", derived: "trajectories.kind"}
+      kind: {type: string, description: "hc_demo, rc_rollout or hg_rollout (intervention).", derived: "trajectories.kind"}
       phase_id: {type: string, description: "The protocol's phase id."}
       slot: {type: integer, description: "Demonstration slot within the phase (0-based)."}
       attempt: {type: integer, description: "Retries of the slot before this one."}

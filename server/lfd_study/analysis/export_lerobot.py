@@ -1,13 +1,14 @@
 """A study's demonstrations as a LeRobotDataset v3, so robot-learning code trains on them.
 
-One episode per kept HC demonstration or RC rollout (optionally one condition, one
-participant), one frame per stored step, at the protocol's control rate:
+One episode per kept HC demonstration, RC rollout or intervention (HG) rollout (optionally
+one condition, one participant), one frame per stored step, at the protocol's control rate:
 - ``observation.state`` float32 (`sim.state_vector` order, names in ``meta/info.json``),
 - ``observation.image``: the policy's binary view re-rendered from the stored exact state
   (PNG, H×W×1), and with `color` the colour view as ``observation.images.top`` (PNG; no
   video: no encoder is a dependency here, and PNG keeps the frames bit-exact),
-- ``action``: the executed command for HC, the participant's current label for RC (the
-  executed control where a frame is unlabelled, with ``label_mask`` false),
+- ``action``: the executed command for HC and intervention (HG) rollouts, the
+  participant's current label for RC (the executed control where a frame is unlabelled);
+  ``label_mask`` marks the supervised frames (all of HC, RC's labelled, HG's human-driven),
 - ``action.executed``, ``label_mask``, ``driver_human``, and LeRobot's own ``timestamp``,
   ``frame_index``, ``episode_index``, ``index``, ``task_index``.
 Episode metadata (participant code, condition, kind, phase, slot, attempt, success,
@@ -45,12 +46,17 @@ from lfd_study.sim.state import SceneState
 from lfd_study.sim.state_vector import state_feature_names, state_vector
 from lfd_study.study.errors import InvalidInput, NotFound
 from lfd_study.study.kernel.plans import study_protocol
+from lfd_study.study.protocol import CONDITIONS
 from lfd_study.study.sim_setup import world_config
 
 CODEBASE_VERSION = "v3.0"
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
-EPISODE_KINDS = (m.TrajectoryKind.HC_DEMO, m.TrajectoryKind.RC_ROLLOUT)
+EPISODE_KINDS = (
+    m.TrajectoryKind.HC_DEMO,
+    m.TrajectoryKind.RC_ROLLOUT,
+    m.TrajectoryKind.HG_ROLLOUT,
+)
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 COLOR_SIZE = 128
 IMAGE_STRUCT = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
@@ -254,8 +260,8 @@ def export_lerobot(
 ) -> list[Path]:
     """Write the LeRobot v3 dataset of `study_id` into `out_dir` (emptied of an earlier
     dataset's files first); returns the files written."""
-    if condition not in (None, "hc", "rc"):
-        raise InvalidInput(f"unknown condition {condition!r} (hc or rc)")
+    if condition is not None and condition not in CONDITIONS:
+        raise InvalidInput(f"unknown condition {condition!r} (one of {', '.join(CONDITIONS)})")
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in ("data", "meta"):
         shutil.rmtree(out_dir / stale, ignore_errors=True)
@@ -304,6 +310,12 @@ def _write(
                 label = labels.get((episode.trajectory_id, t))
                 is_rc = episode.kind == m.TrajectoryKind.RC_ROLLOUT
                 action = label if is_rc and label is not None else executed
+                if is_rc:  # the label is the supervision; unlabelled frames have none
+                    supervised = label is not None
+                elif episode.kind == m.TrajectoryKind.HG_ROLLOUT:  # the take-overs are
+                    supervised = human
+                else:  # a demonstration: every command is the human's
+                    supervised = True
                 row: dict[str, Any] = {
                     "observation.state": state_vector(state),
                     "observation.image": _image_cell(
@@ -311,7 +323,7 @@ def _write(
                     ),
                     "action": np.asarray(action, dtype=np.float32),
                     "action.executed": np.asarray(executed, dtype=np.float32),
-                    "label_mask": not is_rc or label is not None,
+                    "label_mask": supervised,
                     "driver_human": human,
                     "timestamp": np.float32(t / fps),
                     "frame_index": t,

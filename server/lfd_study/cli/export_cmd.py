@@ -38,7 +38,7 @@ def register(app: typer.Typer) -> None:
             Format, typer.Option("--format", help="csv (default), parquet or lerobot")
         ] = Format.CSV,
         condition: Annotated[
-            str | None, typer.Option(help="lerobot: only trajectories feeding hc or rc")
+            str | None, typer.Option(help="lerobot: only trajectories feeding hc, rc or hg")
         ] = None,
         participant: Annotated[
             str | None, typer.Option(help="lerobot: only this participant code")
