@@ -153,7 +153,7 @@ STATE_SETS: dict[str, StateSetSpec] = {spec.version: spec for spec in (V1, V2, V
 #: (supervisor 1.00, best constant 0.13, random 0.00 on its held-out 30), but the product's
 #: learner cannot learn it: the `fast` CNN (32 px) on 60 supervisor demonstrations
 #: singulates 0.10 of its held-out piles, below the best constant (one stream, measured;
-#: its 7 cm objects are 2 px wide there, and the start pose varies). v3 misses the constant
+#: 0.07 at 64 px: the varying start, not the resolution). v3 misses the constant
 #: bar (0.20), and the calibrated synthetic participants were fitted on v2; switching is
 #: one line here plus the tests named in DEVELOPERS.md.
 STATE_SET_VERSION = V2.version
