@@ -16,6 +16,7 @@ from websockets.sync.client import ClientConnection
 
 from api.bots import KEYBOARD, Episode, open_socket, receive_until, to_intervention
 from api.live import REPO_ROOT, LiveServer, live_server
+from lfd_study.analysis.loader import load_analysis_input
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Driver, Participant, Step, Trajectory, TrajectoryKind
 from lfd_study.study.status import participant_progress
@@ -144,3 +145,9 @@ def test_take_over_hand_back_and_reconnect(server: LiveServer) -> None:
     assert live.round_trip_p95_ms is not None
     assert live.round_trip_p95_ms > 0
     assert not live.latency_flagged  # loopback, far below the protocol's 250 ms
+    with unit_of_work(server.factory) as s:  # what the report reads
+        data = load_analysis_input(s, server.study_id)
+    [record] = [r for r in data.interventions if r.trajectory == str(traj.id)]
+    assert (record.iteration, record.human_steps, record.takeovers) == (0, 4, (4,))
+    assert {x.condition for x in data.latency} == {"HG"}
+    assert len(data.latency) == sum(1 for st in steps if st.driver == Driver.HUMAN)
