@@ -53,6 +53,12 @@ class ParticipantProgress:
     latency_flagged: bool = False
 
 
+def _demos(session: Session, ctx: ParticipantContext) -> dict[str, int]:
+    """Kept demos per condition of the participant's protocol (HG only where it runs)."""
+    counts = demo_counts(session, ctx.participant.id)
+    return {c: counts[c] for c in ctx.protocol.conditions}
+
+
 def participant_progress(
     session: Session, participant: Participant, jobs: Sequence[Job]
 ) -> ParticipantProgress:
@@ -71,7 +77,7 @@ def participant_progress(
         block_order=ctx.order,
         phases_total=len(ctx.plan),
         current=current,
-        demos=demo_counts(session, participant.id),
+        demos=_demos(session, ctx),
         demos_in_phase=sum(1 for t in in_phase if t.kept),
         waiting_for_training=(
             participant.status == ParticipantStatus.ACTIVE and needs_policy and bool(open_jobs)
@@ -127,7 +133,7 @@ def study_status(session: Session, study_id: int) -> StudyStatus:
                 block_order=ctx.order,
                 phase_index=participant.phase_index,
                 phase_id=current.phase.id if current else None,
-                demos=demo_counts(session, participant.id),
+                demos=_demos(session, ctx),
                 policies=len(policies),
                 evaluations_complete=evaluated,
             )
