@@ -134,7 +134,15 @@ FORBIDDEN: dict[str, set[str]] = {
 
 #: Layers inside `lfd_study.study`, bottom to top.
 STUDY_LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "protocol", "protocol_remote", "counterbalance", "repository", "sim_setup"),
+    (
+        "errors",
+        "protocol",
+        "protocol_items",
+        "protocol_remote",
+        "counterbalance",
+        "repository",
+        "sim_setup",
+    ),
     ("kernel",),
     ("training",),
     ("progress",),

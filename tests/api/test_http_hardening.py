@@ -23,7 +23,7 @@ from lfd_study.api.admin import auth
 from lfd_study.api.app import create_app
 from lfd_study.api.http_headers import CONTENT_SECURITY_POLICY
 from lfd_study.api.settings import ApiSettings
-from lfd_study.study.protocol import TextItem
+from lfd_study.study.protocol_items import TextItem
 
 __all__ = ["admin_env", "fast_hasher"]
 

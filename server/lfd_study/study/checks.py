@@ -34,7 +34,8 @@ from lfd_study.study.kernel.context import (
     touch,
 )
 from lfd_study.study.progress import advance
-from lfd_study.study.protocol import LikertItem, Protocol, QuestionnairePhase
+from lfd_study.study.protocol import Protocol, QuestionnairePhase
+from lfd_study.study.protocol_items import LikertItem
 from lfd_study.study.protocol_remote import DeviceCheckSpec, QuizPhase
 
 

@@ -36,10 +36,10 @@ from lfd_study.study.protocol import (
     PlannedPhase,
     QuestionnairePhase,
     RcIterationsPhase,
-    ScaleItem,
     TrainEvaluatePhase,
     WatchRobotPhase,
 )
+from lfd_study.study.protocol_items import ScaleItem
 from lfd_study.study.protocol_remote import DeviceCheckSpec, QuizPhase
 from lfd_study.study.training.requests import request_training
 
