@@ -37,8 +37,10 @@ class Net6(nn.Module):
         """uint8 or float (B, R, R) images → the scaled float (B, 1, R, R) the convolution eats.
 
         Elementwise, so preparing a whole training set once and indexing it gives the same
-        bits as preparing each minibatch: training does it once (the per-batch cast and
-        scale were a sixth to a quarter of an SGD step at 32 px).
+        bits as preparing each minibatch: training does it once. Measured on the 60-demo
+        set's real 32 px frames (bench_learning, interleaved, load 1.1) it saves ~1 % of
+        an SGD step, within noise; a micro-benchmark on random images had suggested 25 %.
+        At 250 px the set costs 4x its uint8 size in memory (60 demos: ~430 MB).
         """
         x = images.to(self.conv.weight.dtype).unsqueeze(1)
         if self.input_scale != 1.0:
