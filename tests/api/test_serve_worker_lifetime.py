@@ -88,3 +88,23 @@ def test_no_worker_outlives_the_server(tmp_path: Path, how: signal.Signals) -> N
             serve.wait()
         if worker is not None and _alive(worker):
             os.kill(worker, signal.SIGKILL)
+
+
+def test_a_worker_whose_server_died_before_its_watch_started_stops() -> None:
+    """The server was SIGKILLed while its worker was still starting (importing torch takes
+    seconds): by the time the watch starts, the worker's parent is already init, so the
+    watch compares with the pid the server named (``LFD_PARENT_PID``), not today's parent."""
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    code = (
+        "import threading\n"
+        "from lfd_study.cli.parent_watch import exit_with_parent\n"
+        "stop = threading.Event()\n"
+        "exit_with_parent(stop)\n"
+        "print('stopped' if stop.wait(10) else 'still running')\n"
+    )
+    env = {**os.environ, "LFD_PARENT_PID": str(gone.pid)}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert out.stdout.strip() == "stopped", out.stderr

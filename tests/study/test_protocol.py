@@ -116,3 +116,26 @@ def test_the_online_fields_leave_older_protocols_hashes_alone() -> None:
     assert again.completion == online.completion
     assert again.exclusions.max_attention_failures == 0
     assert '"attention_expected":6' in online.canonical_json()
+
+
+#: The hashes the shipped two-arm protocols had before this wave's fields existed (commit
+#: 6961d82). A stored study is identified by its protocol's hash: a new field at its
+#: default must leave these alone (drop it from the canonical JSON while at its default).
+PINNED_HASHES = {
+    "laskey2017_consistency.yaml": (
+        "5dec6b659f31bb6eba950db5bcb113d26b7363b5961b1fa1680c9248b00d48ea"
+    ),
+    "laskey2017_singulation.yaml": (
+        "a56f0364f701f5b1449057113f06036bf33575422643c84b1c4c824716538fe5"
+    ),
+    "pilot.yaml": "7bb96f91ada4d5337ec150ab4eeca1f100c0d0eaae1b6e85739fefefd59e5f7d",
+}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED_HASHES))
+def test_a_new_protocol_field_at_its_default_keeps_stored_hashes(name: str) -> None:
+    protocol, _ = load_protocol(PROTOCOLS / name)
+    assert protocol.sha256() == PINNED_HASHES[name], (
+        f"{name}'s hash changed: a field added to the protocol model must be left out of "
+        "canonical_json while at its default (see Protocol.canonical_json)"
+    )

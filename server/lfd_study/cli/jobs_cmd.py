@@ -57,6 +57,15 @@ def register(app: typer.Typer) -> None:
         logging.basicConfig(
             level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s"
         )
+        # Signals and the parent watch before the backend loads: importing torch takes
+        # seconds, and a server killed meanwhile must not leave this worker behind.
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        if exit_with_parent:
+            from lfd_study.cli.parent_watch import exit_with_parent as watch
+
+            watch(stop)
         from lfd_study.study.training.registry import DeviceUnavailableError, load_backend
         from lfd_study.study.worker import WorkerContext, run_worker
 
@@ -66,13 +75,6 @@ def register(app: typer.Typer) -> None:
             learner = load_backend(backend, device=device, threads=threads)
         except DeviceUnavailableError as exc:
             fail(str(exc))
-        stop = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        signal.signal(signal.SIGINT, lambda *_: stop.set())
-        if exit_with_parent:
-            from lfd_study.cli.parent_watch import exit_with_parent as watch
-
-            watch(stop)
         policy_dir.mkdir(parents=True, exist_ok=True)
         ctx = WorkerContext(session_factory(db), learner, policy_dir, lease_s=lease)
         done = run_worker(ctx, stop=stop, exit_when_idle=exit_when_idle, poll_s=0.5)

@@ -5,7 +5,10 @@ exit; when the server dies without running any code (SIGKILL, a crash, the OOM k
 the worker must notice by itself, or each restart adds another orphan polling the database.
 Linux sends the child SIGTERM when its parent dies (``PR_SET_PDEATHSIG``), and a watchdog
 thread also compares ``getppid()`` with the parent it started under, which covers a parent
-that died before the prctl call and other platforms. The worker then stops taking jobs;
+that died before the prctl call and other platforms. The parent it compares with is the
+one named in ``LFD_PARENT_PID`` (set by the process that starts the worker), not merely the
+parent found when the watch starts: a server killed while its worker was still importing
+torch has already handed the worker to init by then. The worker then stops taking jobs;
 one still running after a grace period is abandoned by exiting, and its lease runs out so
 that the next worker takes it again.
 """
@@ -23,6 +26,8 @@ import time
 
 #: Seconds between checks that the parent is still alive.
 PARENT_POLL_S = 0.5
+#: The environment variable naming the starting process's pid (`cli.workers` sets it).
+PARENT_PID_ENV = "LFD_PARENT_PID"
 #: Seconds a job may go on after the parent died before the process exits regardless.
 ORPHAN_GRACE_S = 5.0
 _PR_SET_PDEATHSIG = 1
@@ -39,9 +44,15 @@ def _signal_on_parent_death() -> None:
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
+def expected_parent() -> int:
+    """The pid the worker must outlive: ``LFD_PARENT_PID`` when set, else today's parent."""
+    named = os.environ.get(PARENT_PID_ENV, "")
+    return int(named) if named.isdigit() else os.getppid()
+
+
 def exit_with_parent(stop: threading.Event) -> threading.Thread:
     """Set `stop` when the parent is gone; exit if work keeps the process past the grace."""
-    parent = os.getppid()
+    parent = expected_parent()
     _signal_on_parent_death()
 
     def run() -> None:

@@ -14,6 +14,8 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+from lfd_study.cli.parent_watch import PARENT_PID_ENV
+
 
 @contextlib.contextmanager
 def worker_processes(
@@ -42,7 +44,7 @@ def worker_processes(
         "--exit-with-parent",
     ]
     output = subprocess.DEVNULL if quiet else None
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", PARENT_PID_ENV: str(os.getpid())}
     procs = [subprocess.Popen(command, env=env, stdout=output, stderr=output) for _ in range(count)]
     try:
         yield

@@ -463,6 +463,10 @@ class Protocol(_Model):
             if data["settings"].get(key) is None:
                 data["settings"].pop(key, None)
         drop_unset_remote_fields(data)
+        # The retry rule came after studies were stored: at its default it is left out, so
+        # a protocol that does not set it keeps its hash (and its stored snapshot).
+        if data["settings"].get("jobs") == JobRetryRule().model_dump(mode="json"):
+            data["settings"].pop("jobs")
         return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
     def sha256(self) -> str:
