@@ -60,8 +60,12 @@ docker-compose:
 run: venv frontend
 	$(BIN)/lfd-study demo
 
+# One worker per core, a test file per worker at a time (its module-scoped servers stay in
+# one process); `make test PYTEST_ARGS=-n0` runs serially.
+PYTEST_ARGS ?= -n auto --dist loadfile
+
 test: venv frontend chromium docker-compose
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 lint: venv
 	$(BIN)/ruff check server tests benchmarks
