@@ -4,6 +4,7 @@ each acknowledged only after it, a refused batch failing alone, episodes ahead o
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import datetime as dt
 import threading
 
@@ -11,15 +12,15 @@ import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.api.ws.group_commit import GroupCommitter
+from lfd_study.api.ws.group_commit import GroupCommitter, commit_group
 from lfd_study.api.ws.records import StepRecord
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.lanes import DatabaseLanes
-from lfd_study.db.models import Step
+from lfd_study.db.models import Participant, Step
 from lfd_study.sim.state import SceneState
 from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
-from lfd_study.study.errors import NotFound
+from lfd_study.study.errors import Conflict, NotFound, SessionEnded
 from lfd_study.study.protocol import parse_protocol
 from lfd_study.study.sessions import claim_live_session
 from lfd_study.study.teleop import start_trajectory
@@ -109,6 +110,54 @@ def test_one_transaction_per_tick_and_a_refused_batch_fails_alone(
         rows = s.execute(select(Step.trajectory_id, func.count()).group_by(Step.trajectory_id))
         counts = {trajectory_id: n for trajectory_id, n in rows}
     assert counts == {t0: 6, t1: 7}
+
+
+def test_a_group_refuses_exactly_its_bad_batches_and_stores_every_other(
+    factory: sessionmaker[Session],
+) -> None:
+    """One transaction, checked once for the group: a taken-over socket, a gap and a
+    conflicting resend are each refused alone; every other batch — a second batch of the
+    same trajectory, a resend after a refused one — is stored as if it came alone."""
+    rec = _recording(factory, 5)
+    (p0, q0, t0, s0), (p1, q1, t1, s1), (p2, q2, t2, s2), (p3, q3, t3, s3), (p4, q4, t4, s4) = rec
+    outcomes, stored = commit_group(
+        factory, [(p2, q2, t2, _steps(s2, 0, 3)), (p3, q3, t3, _steps(s3, 0, 3))]
+    )
+    assert (outcomes, stored) == ([2, 2], 6)
+    with unit_of_work(factory) as s:
+        claim_live_session(s, p0)  # another tab took p0's session over: q0's writes end
+        before = {pid: s.get_one(Participant, pid).last_activity_at for pid in (p0, p1, p2, p3, p4)}
+    conflicting = _steps(s3, 2, 2)
+    conflicting[0] = dataclasses.replace(conflicting[0], control=(-0.3, 0.2))
+    outcomes, stored = commit_group(
+        factory,
+        [
+            (p0, q0, t0, _steps(s0, 0, 3)),  # taken over
+            (p1, q1, t1, _steps(s1, 0, 4)),
+            (p2, q2, t2, _steps(s2, 5, 2)),  # a gap: t2 continues at 3
+            (p3, q3, t3, conflicting),  # t=2 stored with another payload
+            (p4, q4, t4, _steps(s4, 0, 2)),
+            (p1, q1, t1, _steps(s1, 4, 2)),  # continues p1's batch of this group
+            (p3, q3, t3, _steps(s3, 1, 3)),  # a resend of 1..2 and a new 3
+        ],
+    )
+    assert isinstance(outcomes[0], SessionEnded)
+    assert isinstance(outcomes[2], Conflict)
+    assert "gap" in str(outcomes[2])
+    assert isinstance(outcomes[3], Conflict)
+    assert "different payload" in str(outcomes[3])
+    assert [outcomes[1], outcomes[4], outcomes[5], outcomes[6]] == [3, 1, 5, 3]
+    assert stored == 4 + 2 + 2 + 1
+    with unit_of_work(factory) as s:
+        rows = s.execute(select(Step.trajectory_id, Step.t).order_by(Step.trajectory_id, Step.t))
+        ts: dict[int, list[int]] = {}
+        for trajectory_id, t in rows:
+            ts.setdefault(trajectory_id, []).append(t)
+        after = {pid: s.get_one(Participant, pid).last_activity_at for pid in before}
+    assert ts == {t1: list(range(6)), t2: [0, 1, 2], t3: [0, 1, 2, 3], t4: [0, 1]}
+    assert after[p0] == before[p0]
+    assert after[p2] == before[p2]
+    assert all(after[p] != before[p] for p in (p1, p3, p4))
 
 
 @pytest.mark.parametrize(

@@ -164,16 +164,51 @@ def require_live_session(session: Session, session_id: int) -> ParticipantSessio
     does not refuse it: the socket stops executing when it hears of the pause (`LiveWatch`),
     and the steps it executed before are the participant's and are kept.
     """
-    ps = session.scalars(
-        select(ParticipantSession).where(ParticipantSession.id == session_id).with_for_update()
-    ).one_or_none()
-    if ps is None or ps.active_participant_id is None:
-        reason = ps.end_reason if ps is not None else "unknown"
-        raise SessionEnded(f"this connection's session has ended ({reason})")
-    participant = get_participant(session, ps.participant_id)
-    if participant.status not in (ParticipantStatus.ACTIVE, ParticipantStatus.PAUSED):
-        raise SessionEnded(f"participant {participant.code} is {participant.status.value}")
-    return ps
+    fence = lock_live_sessions(session, [session_id])[session_id]
+    if isinstance(fence, SessionEnded):
+        raise fence
+    return fence
+
+
+def lock_live_sessions(
+    session: Session, session_ids: Sequence[int]
+) -> dict[int, ParticipantSession | SessionEnded]:
+    """`require_live_session` for many sockets at once (a group commit): each session's row,
+    or the refusal its socket gets. Two queries whatever the number; the rows are locked in
+    id order, so two servers' groups never wait on each other in a cycle."""
+    ids = sorted(set(session_ids))
+    if not ids:
+        return {}
+    rows = {
+        ps.id: ps
+        for ps in session.scalars(
+            select(ParticipantSession)
+            .where(ParticipantSession.id.in_(ids))
+            .order_by(ParticipantSession.id)
+            .with_for_update()
+        )
+    }
+    participants = {
+        p.id: p
+        for p in session.scalars(
+            select(Participant).where(
+                Participant.id.in_(sorted({ps.participant_id for ps in rows.values()}))
+            )
+        )
+    }
+    out: dict[int, ParticipantSession | SessionEnded] = {}
+    for sid in ids:
+        ps = rows.get(sid)
+        if ps is None or ps.active_participant_id is None:
+            reason = ps.end_reason if ps is not None else "unknown"
+            out[sid] = SessionEnded(f"this connection's session has ended ({reason})")
+            continue
+        participant = participants[ps.participant_id]
+        if participant.status not in (ParticipantStatus.ACTIVE, ParticipantStatus.PAUSED):
+            out[sid] = SessionEnded(f"participant {participant.code} is {participant.status.value}")
+            continue
+        out[sid] = ps
+    return out
 
 
 @dataclass(frozen=True)

@@ -3,9 +3,10 @@
 Each socket used to commit its own batch every 0.2 s, and at SQLite's ``synchronous=FULL``
 every commit costs an fsync: forty sessions meant 200 transactions a second, which filled
 the database thread by ~25 sessions (issue 14). Here the sockets hand their batches to one
-:class:`GroupCommitter`, which stores all of them in one transaction per tick; each batch
-sits in its own SAVEPOINT so that one session's refused batch (a conflict, a withdrawn
-participant) rolls back alone and the others still commit.
+:class:`GroupCommitter`, which stores all of them in one transaction per tick, checking
+every batch against the group's rows read once, so that one session's refused batch (a
+conflict, a withdrawn participant) fails alone and the others still commit
+(:func:`store_group`).
 
 The durability promise is unchanged: a socket's :meth:`GroupCommitter.record` returns
 (and the socket acknowledges) only after the transaction holding its steps has committed.
@@ -26,16 +27,19 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.ws.records import StepRecord
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import Participant, Study, Trajectory
 from lfd_study.study.errors import AppError
-from lfd_study.study.kernel.steps import CleanStep, StepIn, clean_steps, store_clean_steps
-from lfd_study.study.kernel.trajectories import owned_trajectory
-from lfd_study.study.sessions import require_live_session
+from lfd_study.study.kernel.steps import (
+    CleanStep,
+    StepBatch,
+    StepIn,
+    clean_steps,
+    store_step_batches,
+)
+from lfd_study.study.sessions import lock_live_sessions
 
 log = logging.getLogger(__name__)
 
@@ -90,31 +94,37 @@ def store_group(
     """Store every prepared batch in one transaction; per batch its highest stored t or its
     error, and the number of steps stored.
 
-    A batch the study refuses — one from a socket whose session was taken over
-    (`require_live_session`) among them — rolls back to its savepoint; any other error
-    aborts the whole transaction (nothing of it is acknowledged, and the sockets retry).
+    The group's work is done once, not per batch: one query locks every socket's session
+    row (`lock_live_sessions`, the take-over fence), `store_step_batches` reads the group's
+    trajectories and their highest t together, checks each batch against them in Python and
+    inserts all accepted steps in one executemany. A batch the study refuses — one from a
+    socket whose session was taken over among them — gets its own error and writes nothing;
+    any other error aborts the whole transaction (nothing of it is acknowledged, and the
+    sockets retry).
     """
     outcomes: list[int | AppError] = []
     stored = 0
     with unit_of_work(factory) as s:
-        # Load the group's trajectories and participants in two queries and hold them: the
-        # session's identity map is weak, and each batch would otherwise fetch them anew.
-        held = _load_group(s, [b[2] for b in prepared])
+        fences = lock_live_sessions(
+            s, [sid for _, sid, _, cleaned in prepared if not isinstance(cleaned, AppError)]
+        )
+        batches: list[StepBatch] = []
+        at: list[int] = []
         for participant_id, session_id, trajectory_id, cleaned in prepared:
-            if isinstance(cleaned, AppError):
-                outcomes.append(cleaned)
+            refusal = cleaned if isinstance(cleaned, AppError) else fences[session_id]
+            if isinstance(refusal, AppError):
+                outcomes.append(refusal)
                 continue
-            try:
-                with s.begin_nested():
-                    require_live_session(s, session_id)
-                    owned_trajectory(s, participant_id, trajectory_id)
-                    ack = store_clean_steps(s, trajectory_id, cleaned)
-            except AppError as exc:
-                outcomes.append(exc)
-                continue
-            outcomes.append(ack.highest_t)
-            stored += ack.inserted
-        del held
+            assert not isinstance(cleaned, AppError)
+            at.append(len(outcomes))
+            outcomes.append(-1)  # replaced below
+            batches.append(StepBatch(trajectory_id, cleaned, owner_id=participant_id))
+        for i, ack in zip(at, store_step_batches(s, batches), strict=True):
+            if isinstance(ack, AppError):
+                outcomes[i] = ack
+            else:
+                outcomes[i] = ack.highest_t
+                stored += ack.inserted
     return outcomes, stored
 
 
@@ -123,15 +133,6 @@ def commit_group(
 ) -> tuple[list[int | AppError], int]:
     """:func:`prepare_group` then :func:`store_group`, on the caller's thread."""
     return store_group(factory, prepare_group(batches))
-
-
-def _load_group(s: Session, trajectory_ids: Sequence[int]) -> list[object]:
-    trajectories = list(s.scalars(select(Trajectory).where(Trajectory.id.in_(trajectory_ids))))
-    participant_ids = {t.participant_id for t in trajectories}
-    participants = list(s.scalars(select(Participant).where(Participant.id.in_(participant_ids))))
-    study_ids = {p.study_id for p in participants}
-    studies = list(s.scalars(select(Study).where(Study.id.in_(study_ids))))
-    return [*trajectories, *participants, *studies]
 
 
 class GroupCommitter:

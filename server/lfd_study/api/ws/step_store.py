@@ -45,8 +45,8 @@ class StudyTeleopStore:
     """`TeleopStore` over the study: episodes one unit of work each, steps group-committed.
 
     Every call but `claim` first checks (`require_live_session`) that the socket still owns
-    the participant's session, in the same transaction (the group commit: in each batch's
-    savepoint)."""
+    the participant's session, in the same transaction (the group commit: `lock_live_sessions`,
+    once for the whole group)."""
 
     def __init__(
         self,

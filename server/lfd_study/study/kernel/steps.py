@@ -13,22 +13,25 @@ import itertools
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import insert
+from sqlalchemy import func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
     Driver,
+    Participant,
     ParticipantStatus,
     Step,
+    Study,
+    Trajectory,
     TrajectoryStatus,
     utcnow,
 )
-from lfd_study.study import repository as repo
 from lfd_study.study.errors import (
+    AppError,
     Conflict,
     InvalidInput,
     NotFound,
@@ -39,7 +42,6 @@ from lfd_study.study.kernel.audit import (
 )
 from lfd_study.study.kernel.context import (
     HUMAN_DRIVEN,
-    get_participant,
     require_active,
 )
 from lfd_study.study.kernel.plans import study_protocol
@@ -139,7 +141,7 @@ def _parse_state(value: str | Mapping[str, Any]) -> str:
 
 @dataclass(frozen=True)
 class CleanStep:
-    """A step checked and serialised (:func:`clean_steps`), ready for :func:`store_clean_steps`."""
+    """A step checked and serialised (:func:`clean_steps`), ready for :func:`store_step_batches`."""
 
     t: int
     state: str
@@ -203,84 +205,194 @@ def record_steps(session: Session, trajectory_id: int, steps: Sequence[StepIn]) 
     Steps must continue the trajectory without gaps. Steps already stored with the same
     payload are counted as duplicates; the same t with a different payload is refused.
     """
-    return store_clean_steps(session, trajectory_id, clean_steps(steps))
+    outcome = store_step_batches(session, [StepBatch(trajectory_id, clean_steps(steps))])[0]
+    if isinstance(outcome, AppError):
+        raise outcome
+    return outcome
 
 
-def store_clean_steps(
-    session: Session, trajectory_id: int, cleaned: Sequence[CleanStep]
-) -> StepsAck:
-    """:func:`record_steps` for a batch already through :func:`clean_steps`."""
-    traj = repo.get_trajectory(session, trajectory_id)
-    if traj is None:
-        raise NotFound(f"trajectory {trajectory_id} does not exist")
-    participant = get_participant(session, traj.participant_id)
-    study = repo.get_study(session, participant.study_id)
-    assert study is not None  # the foreign key guarantees it
-    horizon = study_protocol(study).settings.horizon
-    for c in cleaned:
-        if c.t > horizon:
-            raise InvalidInput(f"t={c.t} is outside [0, {horizon}]")
-    top = repo.max_step_t(session, trajectory_id)
-    top = -1 if top is None else top
-    old = [c for c in cleaned if c.t <= top]
-    new = [c for c in cleaned if c.t > top]
-    duplicates = 0
-    if old:
-        stored = {s.t: s for s in repo.steps_between(session, trajectory_id, old[0].t, old[-1].t)}
-        for c in old:
-            existing = stored.get(c.t)
-            if existing is None or existing.payload_sha256 != c.digest:
-                raise Conflict(
-                    f"step t={c.t} of trajectory {trajectory_id} was already stored with a "
-                    "different payload"
-                )
-            duplicates += 1
-    if new:
-        if traj.status != TrajectoryStatus.RECORDING:
-            raise Conflict(f"trajectory {trajectory_id} is {traj.status.value}; no more steps")
-        # A pause stops new input where the page hears of it (the teleop socket executes
-        # nothing after); steps executed before that are the participant's and are kept.
-        if participant.status != ParticipantStatus.PAUSED:
-            require_active(participant)
-        if new[0].t != top + 1:
-            raise Conflict(
-                f"step t={new[0].t} would leave a gap: trajectory {trajectory_id} continues at "
-                f"t={top + 1}"
-            )
-        if traj.kind in HUMAN_DRIVEN and any(c.driver != Driver.HUMAN for c in new):
-            raise InvalidInput(f"a {traj.kind.value} trajectory is driven by the human")
-        now = utcnow()
-        # One bulk INSERT (executemany), not the unit of work's per-object bookkeeping: at
-        # forty sessions a group commit stores ~240 steps, and the ORM's flush of as many
-        # objects cost more than the commit's fsync (issue 14).
-        rows = [
-            {
-                "trajectory_id": trajectory_id,
-                "t": c.t,
-                "state": c.state,
-                "control_rotation": c.control[0],
-                "control_extension": c.control[1],
-                "raw_input": c.raw_input,
-                "driver": c.driver,
-                "client_time": c.client_time,
-                "server_time": c.server_time or now,
-                "client_frame_t": c.timing.client_frame_t,
-                "server_received_at": c.timing.server_received_at,
-                "server_step_ms": c.timing.server_step_ms,
-                "server_sent_at": c.timing.server_sent_at,
-                "round_trip_ms": c.timing.round_trip_ms,
-                "frame_displayed_ms": c.timing.frame_displayed_ms,
-                "recorded_at": now,
-                "payload_sha256": c.digest,
-            }
-            for c in new
-        ]
+@dataclass(frozen=True)
+class StepBatch:
+    """One caller's batch for :func:`store_step_batches`, already through :func:`clean_steps`."""
+
+    trajectory_id: int
+    steps: Sequence[CleanStep]
+    #: The participant who must own the trajectory (a socket's); None when the caller knows.
+    owner_id: int | None = None
+
+
+def store_step_batches(session: Session, batches: Sequence[StepBatch]) -> list[StepsAck | AppError]:
+    """Store several batches in the caller's transaction; per batch its ack or its refusal.
+
+    Each batch is checked as if stored alone, in order (a later batch of the same trajectory
+    continues an earlier one), against the group's rows read once: the trajectories, their
+    participants and studies, and every trajectory's highest stored t in one query. The
+    accepted batches' steps then go in one bulk INSERT (executemany), not the unit of work's
+    per-object bookkeeping, and not a savepoint per batch: at forty sessions a group commit
+    stores ~240 steps, and per-batch queries cost more than the commit's fsync (issue 14).
+    """
+    group = _Group.load(session, {b.trajectory_id for b in batches})
+    outcomes: list[StepsAck | AppError] = []
+    accepted: list[tuple[int, StepBatch, list[CleanStep]]] = []
+    for batch in batches:
         try:
-            session.execute(insert(Step), rows)
-        except IntegrityError as exc:
-            raise Conflict(
+            ack, new = group.check(session, batch)
+        except AppError as exc:
+            outcomes.append(exc)
+            continue
+        if new:
+            accepted.append((len(outcomes), batch, new))
+        outcomes.append(ack)
+    if accepted:
+        now = utcnow()
+        for i in _insert(session, [(b.trajectory_id, new) for _, b, new in accepted], now):
+            outcomes[accepted[i][0]] = Conflict(
                 "a concurrent write stored these steps first; resend to compare"
-            ) from exc
-        top = new[-1].t
-        participant.last_activity_at = now
-    return StepsAck(trajectory_id, top, len(new), duplicates)
+            )
+        for at, batch, _ in accepted:
+            if not isinstance(outcomes[at], AppError):
+                group.participant_of(batch.trajectory_id).last_activity_at = now
+    return outcomes
+
+
+@dataclass
+class _Group:
+    """A group's rows, read once, and what its accepted batches added so far."""
+
+    trajectories: dict[int, Trajectory]
+    participants: dict[int, Participant]
+    horizons: dict[int, int]  # study id -> horizon
+    tops: dict[int, int]  # trajectory id -> highest t stored or accepted (-1: none)
+    digests: dict[tuple[int, int], str] = field(default_factory=dict)  # accepted in this group
+
+    @classmethod
+    def load(cls, session: Session, trajectory_ids: set[int]) -> _Group:
+        ids = sorted(trajectory_ids)
+        trajectories = {
+            t.id: t for t in session.scalars(select(Trajectory).where(Trajectory.id.in_(ids)))
+        }
+        participant_ids = sorted({t.participant_id for t in trajectories.values()})
+        participants = {
+            p.id: p
+            for p in session.scalars(select(Participant).where(Participant.id.in_(participant_ids)))
+        }
+        study_ids = sorted({p.study_id for p in participants.values()})
+        horizons = {
+            st.id: study_protocol(st).settings.horizon
+            for st in session.scalars(select(Study).where(Study.id.in_(study_ids)))
+        }
+        tops: dict[int, int] = {i: -1 for i in ids}
+        rows = session.execute(
+            select(Step.trajectory_id, func.max(Step.t))
+            .where(Step.trajectory_id.in_(ids))
+            .group_by(Step.trajectory_id)
+        )
+        for tid, top in rows:
+            tops[tid] = top
+        return cls(trajectories, participants, horizons, tops)
+
+    def participant_of(self, trajectory_id: int) -> Participant:
+        return self.participants[self.trajectories[trajectory_id].participant_id]
+
+    def check(self, session: Session, batch: StepBatch) -> tuple[StepsAck, list[CleanStep]]:
+        """The batch's ack and its new steps, or the refusal it would get stored alone."""
+        tid = batch.trajectory_id
+        traj = self.trajectories.get(tid)
+        if traj is None or batch.owner_id not in (None, traj.participant_id):
+            raise NotFound(f"trajectory {tid} does not exist")
+        participant = self.participants[traj.participant_id]
+        horizon = self.horizons[participant.study_id]
+        cleaned = batch.steps
+        for c in cleaned:
+            if c.t > horizon:
+                raise InvalidInput(f"t={c.t} is outside [0, {horizon}]")
+        top = self.tops[tid]
+        old = [c for c in cleaned if c.t <= top]
+        new = [c for c in cleaned if c.t > top]
+        if old:
+            self._check_duplicates(session, tid, old)
+        if new:
+            if traj.status != TrajectoryStatus.RECORDING:
+                raise Conflict(f"trajectory {tid} is {traj.status.value}; no more steps")
+            # A pause stops new input where the page hears of it (the teleop socket executes
+            # nothing after); steps executed before that are the participant's and are kept.
+            if participant.status != ParticipantStatus.PAUSED:
+                require_active(participant)
+            if new[0].t != top + 1:
+                raise Conflict(
+                    f"step t={new[0].t} would leave a gap: trajectory {tid} continues at "
+                    f"t={top + 1}"
+                )
+            if traj.kind in HUMAN_DRIVEN and any(c.driver != Driver.HUMAN for c in new):
+                raise InvalidInput(f"a {traj.kind.value} trajectory is driven by the human")
+            top = new[-1].t
+            self.tops[tid] = top
+            self.digests.update(((tid, c.t), c.digest) for c in new)
+        return StepsAck(tid, top, len(new), len(old)), new
+
+    def _check_duplicates(self, session: Session, tid: int, old: Sequence[CleanStep]) -> None:
+        """Steps at or below the top must repeat what is stored (or accepted in this group)."""
+        stored = {
+            t: digest
+            for t, digest in session.execute(
+                select(Step.t, Step.payload_sha256).where(
+                    Step.trajectory_id == tid, Step.t >= old[0].t, Step.t <= old[-1].t
+                )
+            )
+        }
+        for c in old:
+            existing = self.digests.get((tid, c.t), stored.get(c.t))
+            if existing != c.digest:
+                raise Conflict(
+                    f"step t={c.t} of trajectory {tid} was already stored with a different payload"
+                )
+
+
+def _insert(
+    session: Session, batches: Sequence[tuple[int, Sequence[CleanStep]]], now: dt.datetime
+) -> list[int]:
+    """Insert the batches' steps in one executemany; the indexes of batches refused.
+
+    A unique-key clash (another process wrote the same steps first) undoes the INSERT to its
+    savepoint, then each batch is retried in its own, so only the clashing ones are refused.
+    """
+    try:
+        with session.begin_nested():
+            session.execute(insert(Step), [row for b in batches for row in _rows(*b, now)])
+        return []
+    except IntegrityError:
+        if len(batches) == 1:
+            return [0]
+    refused = []
+    for i, batch in enumerate(batches):
+        try:
+            with session.begin_nested():
+                session.execute(insert(Step), _rows(*batch, now))
+        except IntegrityError:
+            refused.append(i)
+    return refused
+
+
+def _rows(trajectory_id: int, steps: Sequence[CleanStep], now: dt.datetime) -> list[dict[str, Any]]:
+    return [
+        {
+            "trajectory_id": trajectory_id,
+            "t": c.t,
+            "state": c.state,
+            "control_rotation": c.control[0],
+            "control_extension": c.control[1],
+            "raw_input": c.raw_input,
+            "driver": c.driver,
+            "client_time": c.client_time,
+            "server_time": c.server_time or now,
+            "client_frame_t": c.timing.client_frame_t,
+            "server_received_at": c.timing.server_received_at,
+            "server_step_ms": c.timing.server_step_ms,
+            "server_sent_at": c.timing.server_sent_at,
+            "round_trip_ms": c.timing.round_trip_ms,
+            "frame_displayed_ms": c.timing.frame_displayed_ms,
+            "recorded_at": now,
+            "payload_sha256": c.digest,
+        }
+        for c in steps
+    ]
