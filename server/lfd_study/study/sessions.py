@@ -156,7 +156,7 @@ def claim_live_session(
     return _open(session, participant, client_info, takeover=True)
 
 
-def require_live_session(session: Session, session_id: int) -> ParticipantSession:
+def require_live_session(session: Session, session_id: int) -> None:
     """The fence before every write of a socket: its session is still the active one.
 
     The row is locked (``FOR UPDATE``; SQLite has one writer anyway) so that a take-over
@@ -164,50 +164,43 @@ def require_live_session(session: Session, session_id: int) -> ParticipantSessio
     does not refuse it: the socket stops executing when it hears of the pause (`LiveWatch`),
     and the steps it executed before are the participant's and are kept.
     """
-    fence = lock_live_sessions(session, [session_id])[session_id]
-    if isinstance(fence, SessionEnded):
-        raise fence
-    return fence
+    refusal = lock_live_sessions(session, [session_id])[session_id]
+    if refusal is not None:
+        raise refusal
 
 
 def lock_live_sessions(
     session: Session, session_ids: Sequence[int]
-) -> dict[int, ParticipantSession | SessionEnded]:
-    """`require_live_session` for many sockets at once (a group commit): each session's row,
-    or the refusal its socket gets. Two queries whatever the number; the rows are locked in
-    id order, so two servers' groups never wait on each other in a cycle."""
+) -> dict[int, SessionEnded | None]:
+    """`require_live_session` for many sockets at once (a group commit): per session None
+    (live) or the refusal its socket gets. One query whatever the number; the rows are
+    locked in id order, so two servers' groups never wait on each other in a cycle."""
     ids = sorted(set(session_ids))
     if not ids:
         return {}
-    rows = {
-        ps.id: ps
-        for ps in session.scalars(
-            select(ParticipantSession)
-            .where(ParticipantSession.id.in_(ids))
-            .order_by(ParticipantSession.id)
-            .with_for_update()
+    rows = session.execute(
+        select(
+            ParticipantSession.id,
+            ParticipantSession.active_participant_id,
+            ParticipantSession.end_reason,
+            Participant.code,
+            Participant.status,
         )
-    }
-    participants = {
-        p.id: p
-        for p in session.scalars(
-            select(Participant).where(
-                Participant.id.in_(sorted({ps.participant_id for ps in rows.values()}))
-            )
-        )
-    }
-    out: dict[int, ParticipantSession | SessionEnded] = {}
-    for sid in ids:
-        ps = rows.get(sid)
-        if ps is None or ps.active_participant_id is None:
-            reason = ps.end_reason if ps is not None else "unknown"
-            out[sid] = SessionEnded(f"this connection's session has ended ({reason})")
-            continue
-        participant = participants[ps.participant_id]
-        if participant.status not in (ParticipantStatus.ACTIVE, ParticipantStatus.PAUSED):
-            out[sid] = SessionEnded(f"participant {participant.code} is {participant.status.value}")
-            continue
-        out[sid] = ps
+        .join(Participant, Participant.id == ParticipantSession.participant_id)
+        .where(ParticipantSession.id.in_(ids))
+        .order_by(ParticipantSession.id)
+        .with_for_update(of=ParticipantSession)
+    )
+    out: dict[int, SessionEnded | None] = dict.fromkeys(
+        ids, SessionEnded("this connection's session has ended (unknown)")
+    )
+    for sid, active, end_reason, code, status in rows:
+        if active is None:
+            out[sid] = SessionEnded(f"this connection's session has ended ({end_reason})")
+        elif status not in (ParticipantStatus.ACTIVE, ParticipantStatus.PAUSED):
+            out[sid] = SessionEnded(f"participant {code} is {status.value}")
+        else:
+            out[sid] = None
     return out
 
 

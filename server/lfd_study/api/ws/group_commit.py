@@ -111,11 +111,13 @@ def store_group(
         batches: list[StepBatch] = []
         at: list[int] = []
         for participant_id, session_id, trajectory_id, cleaned in prepared:
-            refusal = cleaned if isinstance(cleaned, AppError) else fences[session_id]
-            if isinstance(refusal, AppError):
+            if isinstance(cleaned, AppError):
+                outcomes.append(cleaned)
+                continue
+            refusal = fences[session_id]
+            if refusal is not None:
                 outcomes.append(refusal)
                 continue
-            assert not isinstance(cleaned, AppError)
             at.append(len(outcomes))
             outcomes.append(-1)  # replaced below
             batches.append(StepBatch(trajectory_id, cleaned, owner_id=participant_id))

@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import func, insert, select
+from sqlalchemy import func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -27,6 +27,7 @@ from lfd_study.db.models import (
     Step,
     Study,
     Trajectory,
+    TrajectoryKind,
     TrajectoryStatus,
     utcnow,
 )
@@ -42,7 +43,6 @@ from lfd_study.study.kernel.audit import (
 )
 from lfd_study.study.kernel.context import (
     HUMAN_DRIVEN,
-    require_active,
 )
 from lfd_study.study.kernel.plans import study_protocol
 
@@ -249,59 +249,76 @@ def store_step_batches(session: Session, batches: Sequence[StepBatch]) -> list[S
             outcomes[accepted[i][0]] = Conflict(
                 "a concurrent write stored these steps first; resend to compare"
             )
-        for at, batch, _ in accepted:
-            if not isinstance(outcomes[at], AppError):
-                group.participant_of(batch.trajectory_id).last_activity_at = now
+        touched = {
+            group.targets[b.trajectory_id].participant_id
+            for at, b, _ in accepted
+            if not isinstance(outcomes[at], AppError)
+        }
+        if touched:
+            session.execute(
+                update(Participant)
+                .where(Participant.id.in_(sorted(touched)))
+                .values(last_activity_at=now)
+            )
     return outcomes
+
+
+@dataclass(frozen=True)
+class _Target:
+    """What checking a batch needs of its trajectory, read in the group's one query."""
+
+    participant_id: int
+    status: TrajectoryStatus
+    kind: TrajectoryKind
+    study_id: int
+    participant_code: str
+    participant_status: ParticipantStatus
 
 
 @dataclass
 class _Group:
     """A group's rows, read once, and what its accepted batches added so far."""
 
-    trajectories: dict[int, Trajectory]
-    participants: dict[int, Participant]
-    horizons: dict[int, int]  # study id -> horizon
+    targets: dict[int, _Target]  # by trajectory id
+    horizons: dict[int, int]  # by study id
     tops: dict[int, int]  # trajectory id -> highest t stored or accepted (-1: none)
     digests: dict[tuple[int, int], str] = field(default_factory=dict)  # accepted in this group
 
     @classmethod
     def load(cls, session: Session, trajectory_ids: set[int]) -> _Group:
-        ids = sorted(trajectory_ids)
-        trajectories = {
-            t.id: t for t in session.scalars(select(Trajectory).where(Trajectory.id.in_(ids)))
-        }
-        participant_ids = sorted({t.participant_id for t in trajectories.values()})
-        participants = {
-            p.id: p
-            for p in session.scalars(select(Participant).where(Participant.id.in_(participant_ids)))
-        }
-        study_ids = sorted({p.study_id for p in participants.values()})
+        # A correlated max(t) per trajectory, not GROUP BY: both databases answer it from
+        # the (trajectory_id, t) index in one probe, where GROUP BY scans every stored step.
+        top = select(func.max(Step.t)).where(Step.trajectory_id == Trajectory.id)
+        rows = session.execute(
+            select(
+                Trajectory.id,
+                Trajectory.participant_id,
+                Trajectory.status,
+                Trajectory.kind,
+                Participant.study_id,
+                Participant.code,
+                Participant.status,
+                top.scalar_subquery(),
+            )
+            .join(Participant, Participant.id == Trajectory.participant_id)
+            .where(Trajectory.id.in_(sorted(trajectory_ids)))
+        ).all()
+        targets = {r[0]: _Target(*r[1:7]) for r in rows}
+        tops = {r[0]: -1 if r[7] is None else r[7] for r in rows}
+        study_ids = sorted({t.study_id for t in targets.values()})
         horizons = {
             st.id: study_protocol(st).settings.horizon
             for st in session.scalars(select(Study).where(Study.id.in_(study_ids)))
         }
-        tops: dict[int, int] = {i: -1 for i in ids}
-        rows = session.execute(
-            select(Step.trajectory_id, func.max(Step.t))
-            .where(Step.trajectory_id.in_(ids))
-            .group_by(Step.trajectory_id)
-        )
-        for tid, top in rows:
-            tops[tid] = top
-        return cls(trajectories, participants, horizons, tops)
-
-    def participant_of(self, trajectory_id: int) -> Participant:
-        return self.participants[self.trajectories[trajectory_id].participant_id]
+        return cls(targets, horizons, tops)
 
     def check(self, session: Session, batch: StepBatch) -> tuple[StepsAck, list[CleanStep]]:
         """The batch's ack and its new steps, or the refusal it would get stored alone."""
         tid = batch.trajectory_id
-        traj = self.trajectories.get(tid)
+        traj = self.targets.get(tid)
         if traj is None or batch.owner_id not in (None, traj.participant_id):
             raise NotFound(f"trajectory {tid} does not exist")
-        participant = self.participants[traj.participant_id]
-        horizon = self.horizons[participant.study_id]
+        horizon = self.horizons[traj.study_id]
         cleaned = batch.steps
         for c in cleaned:
             if c.t > horizon:
@@ -316,8 +333,10 @@ class _Group:
                 raise Conflict(f"trajectory {tid} is {traj.status.value}; no more steps")
             # A pause stops new input where the page hears of it (the teleop socket executes
             # nothing after); steps executed before that are the participant's and are kept.
-            if participant.status != ParticipantStatus.PAUSED:
-                require_active(participant)
+            if traj.participant_status not in (ParticipantStatus.ACTIVE, ParticipantStatus.PAUSED):
+                raise Conflict(
+                    f"participant {traj.participant_code} is {traj.participant_status.value}"
+                )
             if new[0].t != top + 1:
                 raise Conflict(
                     f"step t={new[0].t} would leave a gap: trajectory {tid} continues at "
