@@ -14,9 +14,9 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import func, insert, select, update
+from sqlalchemy import Table, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -367,6 +367,11 @@ class _Group:
                 )
 
 
+#: The steps table, written through Core: the ORM's bulk insert spent longer sorting the
+#: rows' attributes than the database took to store them (issue 14's profile).
+_STEPS = insert(cast(Table, Step.__table__))
+
+
 def _insert(
     session: Session, batches: Sequence[tuple[int, Sequence[CleanStep]]], now: dt.datetime
 ) -> list[int]:
@@ -377,7 +382,7 @@ def _insert(
     """
     try:
         with session.begin_nested():
-            session.execute(insert(Step), [row for b in batches for row in _rows(*b, now)])
+            session.execute(_STEPS, [row for b in batches for row in _rows(*b, now)])
         return []
     except IntegrityError:
         if len(batches) == 1:
@@ -386,7 +391,7 @@ def _insert(
     for i, batch in enumerate(batches):
         try:
             with session.begin_nested():
-                session.execute(insert(Step), _rows(*batch, now))
+                session.execute(_STEPS, _rows(*batch, now))
         except IntegrityError:
             refused.append(i)
     return refused
