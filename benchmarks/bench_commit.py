@@ -3,7 +3,7 @@
 On one temporary SQLite store (WAL, ``synchronous=FULL``), N "sessions" (asyncio tasks,
 default 40) each hand batches of K steps (default 6: 0.2 s at 30 Hz) to the product's
 :class:`~lfd_study.api.ws.group_commit.GroupCommitter` over the web process's database
-lanes — validation, savepoints, the ORM, everything a teleop socket's steps go through —
+lanes — validation, the take-over fence, SQLAlchemy, everything a teleop socket's steps go through —
 and wait for each acknowledgement (= the commit) before sending the next, as sockets do.
 The committer runs back to back (no tick), so the figure is the path's capacity.
 
