@@ -3,8 +3,8 @@
 On one temporary SQLite store (WAL, ``synchronous=FULL``), N "sessions" (asyncio tasks,
 default 40) each hand batches of K steps (default 6: 0.2 s at 30 Hz) to the product's
 :class:`~lfd_study.api.ws.group_commit.GroupCommitter` over the web process's database
-lanes — validation, the take-over fence, SQLAlchemy, everything a teleop socket's steps go through —
-and wait for each acknowledgement (= the commit) before sending the next, as sockets do.
+lanes — validation, the take-over fence, SQLAlchemy, everything a teleop socket's steps go
+through — and wait for each acknowledgement (= the commit) before sending the next, as sockets do.
 The committer runs back to back (no tick), so the figure is the path's capacity.
 
 Two baselines, measured in the same run and interleaved with it: plain ``sqlite3`` with

@@ -3,8 +3,9 @@
 A temporary SQLite store holds a study with 10 participants and >= 10,000 stored steps.
 Ten synthetic participants then teleoperate at 10 Hz, their steps stored the way the
 server stores them: every 200 ms (the default `commit_interval_s`) the group commit
-(`api.ws.group_commit.commit_group`: one transaction, the group's rows read once,
-one INSERT for every participant's steps, BEGIN IMMEDIATE, synchronous=FULL) takes each participant's new steps;
+(`api.ws.group_commit.commit_group`: one transaction, the group's rows read once, one
+INSERT for every participant's steps, BEGIN IMMEDIATE, synchronous=FULL) takes each
+participant's new steps;
 every step's latency is recorded, from its tick to the commit that made it durable (what
 a participant's acknowledgement waits for). Interleaved windows, repeated:
 
