@@ -7,12 +7,13 @@ import asyncio
 import dataclasses
 import datetime as dt
 import threading
+import time
 
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.api.ws.group_commit import GroupCommitter, commit_group
+from lfd_study.api.ws.group_commit import GroupCommitter, commit_group, prepare_group
 from lfd_study.api.ws.records import StepRecord
 from lfd_study.db.engine import unit_of_work
 from lfd_study.db.lanes import DatabaseLanes
@@ -20,7 +21,8 @@ from lfd_study.db.models import Participant, Step
 from lfd_study.sim.state import SceneState
 from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
-from lfd_study.study.errors import Conflict, NotFound, SessionEnded
+from lfd_study.study.errors import AppError, Conflict, NotFound, SessionEnded
+from lfd_study.study.kernel.steps import StepBatch, StepsAck, store_step_batches
 from lfd_study.study.protocol import parse_protocol
 from lfd_study.study.sessions import claim_live_session
 from lfd_study.study.teleop import start_trajectory
@@ -158,6 +160,51 @@ def test_a_group_refuses_exactly_its_bad_batches_and_stores_every_other(
     assert after[p0] == before[p0]
     assert after[p2] == before[p2]
     assert all(after[p] != before[p] for p in (p1, p3, p4))
+
+
+@pytest.mark.parametrize("db_url", ["postgres"], indirect=True)
+def test_steps_another_server_stored_first_refuse_only_their_batch(
+    factory: sessionmaker[Session],
+) -> None:
+    """Two servers' transactions can race for the same steps (PostgreSQL): the group's one
+    INSERT then clashes on the unique key, and only the batch that lost is refused."""
+    (p0, q0, t0, s0), (p1, q1, t1, s1) = _recording(factory, 2)
+    rival = factory()
+    rival_pid = rival.execute(text("SELECT pg_backend_pid()")).scalar_one()
+    rival_steps = prepare_group([(p0, q0, t0, _steps(s0, 0, 1))])[0][3]
+    assert isinstance(rival_steps, list)
+    [ack] = store_step_batches(rival, [StepBatch(t0, rival_steps)])  # inserted, not committed
+    assert isinstance(ack, StepsAck)
+    assert ack.inserted == 1
+    result: list[tuple[list[int | AppError], int]] = []
+    group = threading.Thread(
+        target=lambda: result.append(
+            commit_group(factory, [(p0, q0, t0, _steps(s0, 0, 2)), (p1, q1, t1, _steps(s1, 0, 2))])
+        )
+    )
+    group.start()
+    try:
+        # The group read no steps of t0 (the rival's are uncommitted) and now waits on them.
+        deadline = time.monotonic() + 30
+        blocked = (
+            f"SELECT count(*) FROM pg_stat_activity WHERE {rival_pid} = ANY(pg_blocking_pids(pid))"
+        )
+        with factory() as probe:
+            while not probe.execute(text(blocked)).scalar_one():
+                assert time.monotonic() < deadline, "the group never waited on the rival's steps"
+                time.sleep(0.05)
+        rival.commit()
+    finally:
+        rival.close()
+        group.join(30)
+    [(outcomes, stored)] = result
+    assert isinstance(outcomes[0], Conflict)
+    assert "concurrent write" in str(outcomes[0])
+    assert outcomes[1] == 1
+    assert stored == 2
+    with unit_of_work(factory) as s:
+        rows = s.execute(select(Step.trajectory_id, Step.t).order_by(Step.trajectory_id, Step.t))
+        assert [tuple(r) for r in rows] == [(t0, 0), (t1, 0), (t1, 1)]
 
 
 @pytest.mark.parametrize(
