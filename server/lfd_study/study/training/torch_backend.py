@@ -96,6 +96,10 @@ class TorchBackend:
     def __init__(self, threads: int = 1, device: torch.device | None = None) -> None:
         self.threads = threads
         self.device = device or torch.device("cpu")
+        # Inference too runs on `threads` intra-op threads (torch's default is one per core):
+        # a web server steps the robot's policy for many sessions at once, one small forward
+        # each, and a second intra-op thread only waits for a core the event loop needs.
+        torch.set_num_threads(threads)
         self.code_version = code_version()
 
     def train(
