@@ -57,6 +57,8 @@ def register(app: typer.Typer) -> None:
         logging.basicConfig(
             level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s"
         )
+        # The schema check at start would otherwise print alembic's plugin list each time.
+        logging.getLogger("alembic").setLevel(logging.WARNING)
         # Signals and the parent watch before the backend loads: importing torch takes
         # seconds, and a server killed meanwhile must not leave this worker behind.
         stop = threading.Event()

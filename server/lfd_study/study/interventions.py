@@ -41,6 +41,7 @@ from lfd_study.study.kernel.trajectories import (
     TrajectoryInfo,
     finish_result,
     trajectory_info,
+    trajectory_to_finish,
 )
 from lfd_study.study.progress import accept
 from lfd_study.study.protocol import HgIterationsPhase
@@ -126,21 +127,15 @@ def start_intervention(
 
 def finish_intervention(session: Session, trajectory_id: int, *, success: bool) -> FinishResult:
     """Close an intervention rollout; it fills its slot (idempotent for the same outcome)."""
-    traj = repo.get_trajectory(session, trajectory_id)
-    if traj is None:
-        raise NotFound(f"trajectory {trajectory_id} does not exist")
-    if not isinstance(success, bool):
-        raise InvalidInput("success must be true or false")
-    if traj.kind != TrajectoryKind.HG_ROLLOUT:
-        raise InvalidInput(f"a {traj.kind.value} trajectory is not an intervention rollout")
-    if traj.status == TrajectoryStatus.COMPLETE:
-        if traj.success != success:
-            raise Conflict(
-                f"trajectory {trajectory_id} was already finished with success={traj.success}"
-            )
-        return finish_result(traj, duplicate=True)
-    if traj.status == TrajectoryStatus.INCOMPLETE:
-        raise Conflict(f"trajectory {trajectory_id} was interrupted ({traj.discard_reason})")
+    traj = trajectory_to_finish(
+        session,
+        trajectory_id,
+        success,
+        kinds=(TrajectoryKind.HG_ROLLOUT,),
+        not_this_kind="a {kind} trajectory is not an intervention rollout",
+    )
+    if isinstance(traj, FinishResult):
+        return traj
     participant = get_participant(session, traj.participant_id)
     ctx = context_of(session, participant)
     planned = require_phase(ctx, traj.phase_index, INTERVENTION_PHASES)

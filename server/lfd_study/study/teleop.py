@@ -52,6 +52,7 @@ from lfd_study.study.kernel.trajectories import (
     mark_incomplete,
     pending_review,
     trajectory_info,
+    trajectory_to_finish,
 )
 from lfd_study.study.progress import (
     accept,
@@ -120,21 +121,15 @@ def preview_state(session: Session, participant_id: int, phase_index: int) -> st
 
 def finish_trajectory(session: Session, trajectory_id: int, *, success: bool) -> FinishResult:
     """Close a teleoperated trajectory; it fills its slot unless a redo is on offer."""
-    traj = repo.get_trajectory(session, trajectory_id)
-    if traj is None:
-        raise NotFound(f"trajectory {trajectory_id} does not exist")
-    if not isinstance(success, bool):
-        raise InvalidInput("success must be true or false")
-    if traj.kind not in HUMAN_DRIVEN:
-        raise InvalidInput(f"a {traj.kind.value} trajectory is not finished by the participant")
-    if traj.status == TrajectoryStatus.COMPLETE:
-        if traj.success != success:
-            raise Conflict(
-                f"trajectory {trajectory_id} was already finished with success={traj.success}"
-            )
-        return finish_result(traj, duplicate=True)
-    if traj.status == TrajectoryStatus.INCOMPLETE:
-        raise Conflict(f"trajectory {trajectory_id} was interrupted ({traj.discard_reason})")
+    traj = trajectory_to_finish(
+        session,
+        trajectory_id,
+        success,
+        kinds=HUMAN_DRIVEN,
+        not_this_kind="a {kind} trajectory is not finished by the participant",
+    )
+    if isinstance(traj, FinishResult):
+        return traj
     participant = get_participant(session, traj.participant_id)
     ctx = context_of(session, participant)
     planned = require_phase(ctx, traj.phase_index, TELEOP_PHASES)

@@ -6,18 +6,19 @@ at a slot is a trajectory row, and a slot is filled by the trajectory that is ``
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
     Trajectory,
+    TrajectoryKind,
     TrajectoryStatus,
     utcnow,
 )
 from lfd_study.study import repository as repo
-from lfd_study.study.errors import NotFound
+from lfd_study.study.errors import Conflict, InvalidInput, NotFound
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,39 @@ def finish_result(traj: Trajectory, *, duplicate: bool) -> FinishResult:
         and traj.discard_reason is None
     )
     return FinishResult(traj.id, traj.status.value, traj.success, traj.kept, awaiting, duplicate)
+
+
+def trajectory_to_finish(
+    session: Session,
+    trajectory_id: int,
+    success: object,
+    *,
+    kinds: Collection[TrajectoryKind],
+    not_this_kind: str,
+) -> Trajectory | FinishResult:
+    """The checks every finish starts with: the trajectory exists, `success` is a bool and the
+    trajectory is one of `kinds` (else `not_this_kind`, with ``{kind}``, is the refusal).
+
+    A trajectory already finished with the same outcome gives its `FinishResult` (a resent
+    finish is idempotent); one finished otherwise, or interrupted, is a conflict. What is
+    left to the caller is an open trajectory.
+    """
+    traj = repo.get_trajectory(session, trajectory_id)
+    if traj is None:
+        raise NotFound(f"trajectory {trajectory_id} does not exist")
+    if not isinstance(success, bool):
+        raise InvalidInput("success must be true or false")
+    if traj.kind not in kinds:
+        raise InvalidInput(not_this_kind.format(kind=traj.kind.value))
+    if traj.status == TrajectoryStatus.COMPLETE:
+        if traj.success != success:
+            raise Conflict(
+                f"trajectory {trajectory_id} was already finished with success={traj.success}"
+            )
+        return finish_result(traj, duplicate=True)
+    if traj.status == TrajectoryStatus.INCOMPLETE:
+        raise Conflict(f"trajectory {trajectory_id} was interrupted ({traj.discard_reason})")
+    return traj
 
 
 def mark_incomplete(traj: Trajectory, reason: str) -> None:
