@@ -139,6 +139,7 @@ STUDY_LAYERS: tuple[tuple[str, ...], ...] = (
         "protocol",
         "protocol_items",
         "protocol_remote",
+        "protocol_settings",
         "counterbalance",
         "repository",
         "sim_setup",
@@ -159,7 +160,15 @@ STUDY_LAYERS: tuple[tuple[str, ...], ...] = (
         "status",
         "interactions",
     ),
-    ("worker", "robots", "simulate", "recruitment", "completion", "checks"),
+    (
+        "worker",
+        "robots",
+        "simulate",
+        "simulation_results",
+        "recruitment",
+        "completion",
+        "checks",
+    ),
 )
 FEATURES = set(STUDY_LAYERS[4])
 

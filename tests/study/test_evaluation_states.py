@@ -19,7 +19,7 @@ from lfd_study.db import unit_of_work
 from lfd_study.db.models import Evaluation, Job, JobKind, Policy, Trajectory
 from lfd_study.sim.initial_states import HELD_OUT_SET, STATE_SET_VERSION, held_out_states
 from lfd_study.study import repository as repo
-from lfd_study.study.protocol import Settings
+from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import EpisodeResult, FeatureRidgeBackend
 from lfd_study.study.worker import WorkerContext, run_one

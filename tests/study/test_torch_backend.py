@@ -14,7 +14,7 @@ from lfd_study.learning.training import splits
 from lfd_study.sim.initial_states import training_states
 from lfd_study.sim.rollout import rollout
 from lfd_study.sim.state import SceneState
-from lfd_study.study.protocol import Settings
+from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import DemoTrajectory, TrainProgress
 from lfd_study.study.training.torch_backend import (

@@ -71,7 +71,7 @@ def test_invalid_parameters_are_rejected(make: object) -> None:
 
 
 def test_axis_gaussian_noise_is_zero_mean_with_its_own_sd_per_axis() -> None:
-    from lfd_study.learning.curves import make_noise
+    from lfd_study.learning.curve_supervisors import make_noise
 
     noise = make_noise("axes:0.05,0.2", np.random.default_rng(3))
     assert noise is not None

@@ -441,7 +441,8 @@ def load_analysis_input(
 
 def _latency_flag(snapshot: Mapping[str, Any]) -> float:
     """The protocol's round-trip p95 threshold (its default when unset or unreadable)."""
-    from lfd_study.study.protocol import DEFAULT_LATENCY_FLAG_MS, protocol_from_snapshot
+    from lfd_study.study.protocol import protocol_from_snapshot
+    from lfd_study.study.protocol_settings import DEFAULT_LATENCY_FLAG_MS
 
     try:
         return protocol_from_snapshot(dict(snapshot)).settings.latency_flag_ms

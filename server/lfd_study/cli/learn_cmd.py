@@ -83,7 +83,8 @@ def learn_curve(
         write_csv,
         write_summary,
     )
-    from lfd_study.learning.curves import ARMS, SUPERVISORS, CurveSettings, timed
+    from lfd_study.learning.curve_supervisors import SUPERVISORS
+    from lfd_study.learning.curves import ARMS, CurveSettings, timed
     from lfd_study.supervisors.intervention import InterventionParams
 
     if retrain not in ("scratch", "finetune"):

@@ -32,13 +32,13 @@ from typing import Any, Literal
 
 import torch
 
+from lfd_study.learning.curve_supervisors import SupervisorKind
 from lfd_study.learning.curves import (
     CurveCaches,
     CurveFitter,
     CurvePoint,
     CurveSettings,
     FitterFactory,
-    SupervisorKind,
     cnn_fitter_factory,
     run_learning_curves,
 )

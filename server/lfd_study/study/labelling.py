@@ -59,10 +59,8 @@ from lfd_study.study.kernel.trajectories import (
 from lfd_study.study.progress import (
     accept,
 )
-from lfd_study.study.protocol import (
-    ConsistencyRelabelPhase,
-    Settings,
-)
+from lfd_study.study.protocol import ConsistencyRelabelPhase
+from lfd_study.study.protocol_settings import Settings
 
 
 @dataclass(frozen=True)

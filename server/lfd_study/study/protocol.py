@@ -27,11 +27,9 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
-    field_validator,
     model_validator,
 )
 
-from lfd_study.sim.initial_states import HELD_OUT_SET
 from lfd_study.study.protocol_items import (
     TLX_ANCHORS,
     TLX_PERFORMANCE_ANCHORS,
@@ -43,11 +41,11 @@ from lfd_study.study.protocol_items import (
 )
 from lfd_study.study.protocol_remote import (
     CompletionSpec,
-    DeviceCheckSpec,
     ExclusionRules,
     QuizPhase,
     drop_unset_remote_fields,
 )
+from lfd_study.study.protocol_settings import Settings, drop_unset_later_settings
 
 Condition = Literal["hc", "rc", "hg"]
 #: Every condition there is; a protocol's own are `Protocol.conditions`.
@@ -56,72 +54,12 @@ CONDITIONS: tuple[Condition, ...] = ("hc", "rc", "hg")
 PAPER_CONDITIONS: tuple[Condition, ...] = ("hc", "rc")
 
 
-DEFAULT_LATENCY_FLAG_MS = 250.0
-#: Settings added after studies were stored: left out of the canonical JSON while unset,
-#: so that every stored snapshot keeps its hash.
-_LATER_SETTINGS = ("latency_p95_flag_ms",)
-
-
 class ProtocolError(ValueError):
     """A protocol file is unreadable or invalid; the message names file, field and problem."""
 
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class ControlBoundsSpec(_Model):
-    rotation_deg: float = Field(1.5, gt=0, le=45)
-    extension_cm: float = Field(1.0, gt=0, le=20)
-
-
-class JobRetryRule(_Model):
-    """How often a training or evaluation job is tried before it fails for good, and the
-    back-off before each retry (`backoff_s` · 2^(retry-1), at most 10 minutes). A job that
-    failed for good waits for the experimenter (dashboard Retry, `lfd-study jobs retry`)."""
-
-    max_attempts: int = Field(3, ge=1, le=20)
-    backoff_s: float = Field(5.0, ge=0, le=600)
-
-
-class LabellingRule(_Model):
-    """When an RC rollout counts as labelled: the fraction of its steps with a label."""
-
-    min_fraction: float = Field(1.0, gt=0, le=1)
-
-
-class Settings(_Model):
-    control_hz: float = Field(10.0, gt=0, le=60)
-    horizon: int = Field(100, ge=1, le=2000)
-    control_bounds: ControlBoundsSpec = ControlBoundsSpec()
-    playback_speed: float = Field(0.5, gt=0, le=4)
-    allow_hc_redo: bool = True
-    max_hc_attempts: int = Field(3, ge=1, le=20)
-    policy_preset: str = Field("fast", min_length=1)
-    #: The simulator's held-out set, the only evaluation set there is (named by the sim).
-    evaluation_set: str = HELD_OUT_SET
-    labelling: LabellingRule = LabellingRule()
-    device_check: DeviceCheckSpec = DeviceCheckSpec()
-    jobs: JobRetryRule = JobRetryRule()
-    seed: int = Field(2017, ge=0, lt=2**31)
-    #: A participant whose round trip per step has a 95th percentile above this (ms) is
-    #: flagged in the report (latency is a covariate of their data); unset: 250 ms.
-    latency_p95_flag_ms: float | None = Field(None, gt=0, le=10_000)
-
-    @property
-    def latency_flag_ms(self) -> float:
-        return (
-            DEFAULT_LATENCY_FLAG_MS
-            if self.latency_p95_flag_ms is None
-            else self.latency_p95_flag_ms
-        )
-
-    @field_validator("evaluation_set")
-    @classmethod
-    def _known_set(cls, value: str) -> str:
-        if value != HELD_OUT_SET:
-            raise ValueError(f"the evaluation set is {HELD_OUT_SET!r}")
-        return value
 
 
 class _Phase(_Model):
@@ -459,14 +397,8 @@ class Protocol(_Model):
     # --- identity --------------------------------------------------------------------
     def canonical_json(self) -> str:
         data = self.model_dump(mode="json")
-        for key in _LATER_SETTINGS:
-            if data["settings"].get(key) is None:
-                data["settings"].pop(key, None)
+        drop_unset_later_settings(data["settings"])
         drop_unset_remote_fields(data)
-        # The retry rule came after studies were stored: at its default it is left out, so
-        # a protocol that does not set it keeps its hash (and its stored snapshot).
-        if data["settings"].get("jobs") == JobRetryRule().model_dump(mode="json"):
-            data["settings"].pop("jobs")
         return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
     def sha256(self) -> str:

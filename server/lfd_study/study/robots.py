@@ -21,7 +21,7 @@ import numpy as np
 
 from lfd_study.sim.rollout import Policy, Rollout, rollout
 from lfd_study.sim.state import SceneState
-from lfd_study.study.protocol import Settings
+from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.rollouts import RobotRolloutPlan
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import LearningBackend

@@ -7,7 +7,7 @@ from __future__ import annotations
 from lfd_study.sim.config import ControlBounds, WorldConfig
 from lfd_study.sim.initial_states import STATE_SET_VERSION, held_out_states, training_state
 from lfd_study.study.errors import Conflict
-from lfd_study.study.protocol import Settings
+from lfd_study.study.protocol_settings import Settings
 
 SUBSTEPS = 20
 

@@ -31,7 +31,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
-from lfd_study.db.models import FINAL_STATUSES, Evaluation, Job, JobStatus, Participant, Policy
+from lfd_study.db.models import FINAL_STATUSES, Participant
 from lfd_study.sim.rollout import label_episode, rollout
 from lfd_study.sim.state import SceneState
 from lfd_study.study.checks import answer_key, answer_quiz
@@ -43,7 +43,8 @@ from lfd_study.study.kernel.steps import StepIn, record_steps
 from lfd_study.study.kernel.trajectories import TrajectoryInfo
 from lfd_study.study.labelling import finish_labelling, record_label, rollout_view, start_relabel
 from lfd_study.study.progress import complete_phase
-from lfd_study.study.protocol import Protocol, Settings
+from lfd_study.study.protocol import Protocol
+from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.questionnaires import answer_questionnaire
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.rollouts import (
@@ -52,6 +53,7 @@ from lfd_study.study.rollouts import (
     store_robot_rollout,
 )
 from lfd_study.study.sim_setup import world_config
+from lfd_study.study.simulation_results import JobsHook, report_jobs, success_table
 from lfd_study.study.status import study_status
 from lfd_study.study.tasks import (
     ConsentTask,
@@ -103,7 +105,6 @@ class SimulationReport:
 
 
 ProgressHook = Callable[[str, int, str], None]
-JobsHook = Callable[[int, int, str], None]
 
 
 class Simulation:
@@ -313,38 +314,6 @@ class Simulation:
                 if time.monotonic() - started > timeout_s:
                     raise TimeoutError("synthetic participants still waiting for training")
                 time.sleep(poll_s)
-
-
-def report_jobs(factory: sessionmaker[Session], hook: JobsHook | None) -> None:
-    """Tell `hook` how many jobs are done, how many exist, and what the running ones do."""
-    if hook is None:
-        return
-    with unit_of_work(factory) as s:
-        rows = s.execute(select(Job.status, Job.kind, Job.progress)).all()
-    done = sum(1 for status, _, _ in rows if status == JobStatus.DONE)
-    running = [
-        f"{kind.value}: epoch {(prog or {}).get('epoch', '-')}"
-        for status, kind, prog in rows
-        if status == JobStatus.RUNNING
-    ]
-    hook(done, len(rows), "; ".join(running))
-
-
-def success_table(session: Session, study_id: int) -> dict[str, dict[str, dict[int, float]]]:
-    """Success rate on the held-out set per participant code, condition and n_demos."""
-    rows = session.execute(
-        select(Participant.code, Policy.condition, Policy.n_demos, Evaluation.success)
-        .join(Policy, Policy.participant_id == Participant.id)
-        .join(Evaluation, Evaluation.policy_id == Policy.id)
-        .where(Participant.study_id == study_id)
-    ).all()
-    counts: dict[tuple[str, str, int], list[int]] = {}
-    for code, condition, n, success in rows:
-        counts.setdefault((code, condition, n), []).append(int(success))
-    table: dict[str, dict[str, dict[int, float]]] = {}
-    for (code, condition, n), values in sorted(counts.items()):
-        table.setdefault(code, {}).setdefault(condition, {})[n] = sum(values) / len(values)
-    return table
 
 
 def _driver_main(

@@ -38,7 +38,7 @@ from lfd_study.sim.initial_states import HELD_OUT_SIZE
 from lfd_study.study import repository as repo
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.progress import on_evaluations_recorded
-from lfd_study.study.protocol import Settings
+from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.sim_setup import held_out_state_jsons, require_state_set, world_config
 from lfd_study.study.training.backends import DemoTrajectory, LearningBackend, TrainProgress
 from lfd_study.study.training.jobs import after_policies, create_policies

@@ -26,18 +26,14 @@ from lfd_study.api.admin.schemas import (
     EvaluateOut,
     FailedJobOut,
     JobOut,
-    LiveOut,
     ParticipantDetailOut,
     ParticipantProgressOut,
     PolicyOut,
     ProgressOut,
-    ReplayFrameOut,
-    ReplayOut,
     StudyDetailOut,
     StudyOut,
     TrajectoryRowOut,
 )
-from lfd_study.api.scene import pose_frame, scene_spec
 from lfd_study.db.models import (
     Job,
     JobKind,
@@ -45,11 +41,9 @@ from lfd_study.db.models import (
     OrderAssignment,
     Participant,
     ParticipantStatus,
-    Step,
     Study,
     utcnow,
 )
-from lfd_study.sim.state import SceneState
 from lfd_study.study import enrolment
 from lfd_study.study import repository as study_repo
 from lfd_study.study.enrolment import set_participant_status
@@ -57,14 +51,9 @@ from lfd_study.study.errors import Conflict, InvalidInput, NotFound
 from lfd_study.study.kernel.audit import audit
 from lfd_study.study.kernel.context import get_study
 from lfd_study.study.kernel.plans import study_protocol
-from lfd_study.study.sim_setup import world_config
 from lfd_study.study.status import order_key, participant_progress
 from lfd_study.study.training.jobs import request_evaluation
 from lfd_study.study.training.queue import retry_job as queue_retry_job
-
-MAX_LIVE_FRAMES = 300
-MAX_REPLAY_STEPS = 5000
-
 
 # ---------------------------------------------------------------------------------- studies
 
@@ -260,7 +249,7 @@ def progress(session: Session, study_id: int, live_ids: Collection[int]) -> Prog
     )
 
 
-def _participant(session: Session, participant_id: int) -> tuple[Participant, Study]:
+def participant_and_study(session: Session, participant_id: int) -> tuple[Participant, Study]:
     p = study_repo.get_participant(session, participant_id)
     if p is None:
         raise NotFound(f"participant {participant_id} does not exist")
@@ -271,7 +260,7 @@ def _participant(session: Session, participant_id: int) -> tuple[Participant, St
 def participant_detail(
     session: Session, participant_id: int, live_ids: Collection[int]
 ) -> ParticipantDetailOut:
-    p, _ = _participant(session, participant_id)
+    p, _ = participant_and_study(session, participant_id)
     jobs = study_repo.participant_jobs(session, p.id)
     trajectories = study_repo.participant_trajectories(session, p.id)
     ids = [t.id for t in trajectories]
@@ -354,7 +343,7 @@ def delete_withdrawn_data(
     Only after withdrawal, only with the participant's code typed as confirmation, and not
     while one of their jobs is running (a worker would write results back afterwards).
     """
-    p, _ = _participant(session, participant_id)
+    p, _ = participant_and_study(session, participant_id)
     if p.status != ParticipantStatus.WITHDRAWN:
         raise Conflict(f"participant {p.code} must be withdrawn before their data is deleted")
     if confirm_code != p.code:
@@ -373,95 +362,6 @@ def delete_withdrawn_data(
     )
     session.flush()
     return counts
-
-
-# ---------------------------------------------------------------------------------- replays
-
-
-def _frames(
-    steps: Sequence[Step], config: Any, labels: dict[int, tuple[float, float]]
-) -> list[ReplayFrameOut]:
-    frames = []
-    for st in steps:
-        state = SceneState.from_json(st.state)
-        pose = pose_frame(state, config)
-        frames.append(
-            ReplayFrameOut(
-                t=st.t,
-                arm=pose.arm,
-                bodies=pose.bodies,
-                success=pose.success,
-                u=(st.control_rotation, st.control_extension),
-                driver=st.driver.value,
-                label=labels.get(st.t),
-            )
-        )
-    return frames
-
-
-def replay(session: Session, trajectory_id: int) -> ReplayOut:
-    traj = study_repo.get_trajectory(session, trajectory_id)
-    if traj is None:
-        raise NotFound(f"trajectory {trajectory_id} does not exist")
-    _, study = _participant(session, traj.participant_id)
-    settings = study_protocol(study).settings
-    config = world_config(settings)
-    steps = study_repo.trajectory_steps(session, traj.id)[:MAX_REPLAY_STEPS]
-    labels = {
-        t: (lab.rotation, lab.extension)
-        for t, lab in study_repo.latest_labels(session, traj.id).items()
-    }
-    initial = SceneState.from_json(traj.initial_state)
-    return ReplayOut(
-        trajectory_id=traj.id,
-        participant_id=traj.participant_id,
-        kind=traj.kind.value,
-        status=traj.status.value,
-        success=traj.success,
-        control_hz=settings.control_hz,
-        scene=scene_spec(config, initial),
-        frames=_frames(steps, config, labels),
-    )
-
-
-def live(session: Session, participant_id: int, trajectory_id: int | None, after_t: int) -> LiveOut:
-    """New committed steps of the participant's open (else latest) trajectory since `after_t`.
-
-    Polled by the dashboard: it sees what is durable, a fraction of a second behind the
-    participant (steps are committed in ~200 ms batches), and never touches their socket.
-    """
-    p, study = _participant(session, participant_id)
-    traj = repo.recording_trajectory(session, p.id) or repo.latest_trajectory(session, p.id)
-    if traj is None:
-        return LiveOut(
-            participant_id=p.id,
-            trajectory_id=None,
-            kind=None,
-            status=None,
-            scene=None,
-            frames=[],
-            next_t=0,
-        )
-    config = world_config(study_protocol(study).settings)
-    if traj.id != trajectory_id:
-        after_t = -1  # a new episode: send its shapes and its steps from the start
-    steps = repo.steps_after(session, traj.id, after_t, MAX_LIVE_FRAMES)
-    if traj.id != trajectory_id:
-        # Start close to now rather than replaying a long episode from its first step.
-        newest = study_repo.max_step_t(session, traj.id)
-        if newest is not None and newest >= MAX_LIVE_FRAMES:
-            steps = repo.steps_after(session, traj.id, newest - 30, MAX_LIVE_FRAMES)
-    return LiveOut(
-        participant_id=p.id,
-        trajectory_id=traj.id,
-        kind=traj.kind.value,
-        status=traj.status.value,
-        scene=scene_spec(config, SceneState.from_json(traj.initial_state))
-        if traj.id != trajectory_id
-        else None,
-        frames=_frames(steps, config, {}),
-        next_t=steps[-1].t if steps else after_t,
-    )
 
 
 # ------------------------------------------------------------------------------ evaluations

@@ -15,7 +15,7 @@ from fastapi import APIRouter, BackgroundTasks, Depends, Path, Query, Request, R
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, StreamingResponse
 
 from lfd_study.api.admin import analysis as analysis_service
-from lfd_study.api.admin import auth, exports, protocols, recruitment, service
+from lfd_study.api.admin import auth, exports, protocols, recruitment, replays, service
 from lfd_study.api.admin.auth import AdminSessionDep, CurrentAdmin
 from lfd_study.api.admin.schemas import (
     AnalysisOut,
@@ -292,13 +292,13 @@ def live_view(
     after_t: Annotated[int, Query(ge=-1, le=100_000)] = -1,
 ) -> LiveOut:
     """Read-only live view: committed steps of the open trajectory after `after_t`."""
-    return service.live(session, participant_id, trajectory_id, after_t)
+    return replays.live(session, participant_id, trajectory_id, after_t)
 
 
 @api_router.get("/trajectories/{trajectory_id}/replay", operation_id="adminReplay")
 def replay(trajectory_id: Id, session: AdminSessionDep) -> ReplayOut:
     """A stored trajectory, step by step, with its controls and labels."""
-    return service.replay(session, trajectory_id)
+    return replays.replay(session, trajectory_id)
 
 
 @api_router.post("/policies/{policy_id}/evaluate", operation_id="adminEvaluatePolicy")

@@ -64,10 +64,10 @@ from lfd_study.api.ws.records import (
     Socket,
     StepRecord,
     TeleopStore,
+    command_step,
 )
 from lfd_study.sim.world import SingulationWorld
 from lfd_study.study.errors import AppError, SessionEnded
-from lfd_study.study.kernel.steps import StepTiming
 
 log = logging.getLogger(__name__)
 
@@ -368,29 +368,15 @@ class TeleopConnection:
             human=human and self.gate is not None,
         )
         sent_at = dt.datetime.now(dt.UTC)
-        raw = {
-            "device": self._input.device,
-            "id": self._input.id,
-            "mapping": self._input.mapping,
-            "values": list(msg.raw),
-        }
         self._pending.append(
-            StepRecord(
-                t=msg.t,
+            command_step(
+                msg,
                 state=before,
                 control=control,
-                raw_input=raw if human else None,
-                server_time=sent_at,
-                driver="human" if human else "robot",
-                timing=StepTiming(
-                    client_frame_t=msg.frame_t,
-                    server_received_at=received_at,
-                    server_step_ms=(sent_at - received_at).total_seconds() * 1e3,
-                    server_sent_at=sent_at,
-                    round_trip_ms=msg.rtt_ms,
-                    frame_displayed_ms=msg.shown_ms,
-                ),
-                client_time=msg.client_ms,
+                human=human,
+                device=self._input,
+                received_at=received_at,
+                sent_at=sent_at,
             )
         )
         self._last_step_at = received

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from lfd_study.api.ws.protocol import CommandMessage
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.rollout import Policy
 from lfd_study.sim.state import SceneState
@@ -60,6 +61,38 @@ class StepRecord:
     timing: StepTiming | None = None
     #: The browser's clock when it sent the command (ms, performance.now).
     client_time: float | None = None
+
+
+def command_step(
+    msg: CommandMessage,
+    *,
+    state: SceneState,
+    control: tuple[float, float],
+    human: bool,
+    device: InputInfo,
+    received_at: dt.datetime,
+    sent_at: dt.datetime,
+) -> StepRecord:
+    """The record of the step a command led to: `state` before it, the executed `control`,
+    the participant's raw input when they drove it, and the browser's and server's times."""
+    raw = {"device": device.device, "id": device.id, "mapping": device.mapping}
+    return StepRecord(
+        t=msg.t,
+        state=state,
+        control=control,
+        raw_input={**raw, "values": list(msg.raw)} if human else None,
+        server_time=sent_at,
+        driver="human" if human else "robot",
+        timing=StepTiming(
+            client_frame_t=msg.frame_t,
+            server_received_at=received_at,
+            server_step_ms=(sent_at - received_at).total_seconds() * 1e3,
+            server_sent_at=sent_at,
+            round_trip_ms=msg.rtt_ms,
+            frame_displayed_ms=msg.shown_ms,
+        ),
+        client_time=msg.client_ms,
+    )
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from lfd_study.study.errors import WrongPhase
 from lfd_study.study.interventions import finish_intervention, start_intervention
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.trajectories import owned_trajectory
-from lfd_study.study.protocol import Settings
+from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.sessions import claim_live_session, require_live_session
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.tasks import InterventionTask, TeleopTask, get_current_task

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from lfd_study.sim.rollout import Control, Policy, StatewisePolicy, rollout
 from lfd_study.sim.state import SceneState
-from lfd_study.study.protocol import Settings
+from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.sim_setup import world_config
 
 

@@ -30,7 +30,7 @@ from lfd_study.learning.reference import ReferenceDemos
 from lfd_study.learning.training import TrainingProgress, splits, train_policy
 from lfd_study.sim.config import ControlBounds, WorldConfig
 from lfd_study.sim.state import SceneState
-from lfd_study.study.protocol import Settings
+from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.sim_setup import world_config
 from lfd_study.study.training.backends import (
     DemoTrajectory,
