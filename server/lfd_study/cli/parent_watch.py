@@ -64,11 +64,10 @@ def exit_with_parent(stop: threading.Event) -> threading.Thread:
             time.sleep(PARENT_POLL_S)
         if os.getppid() == parent:
             return  # an ordinary stop: the main thread finishes by itself
-        deadline = time.monotonic() + ORPHAN_GRACE_S
-        while time.monotonic() < deadline:
-            if not threading.main_thread().is_alive():
-                return
-            time.sleep(0.1)
+        # The process normally ends within the grace, taking this daemon thread with it. If
+        # it does not (a job running on, or a non-daemon thread holding the exit after the
+        # main thread finished), it ends here.
+        time.sleep(ORPHAN_GRACE_S)
         log.warning("a job outlived the server by %.0f s; exiting", ORPHAN_GRACE_S)
         os._exit(3)
 
