@@ -177,22 +177,36 @@ def test_steps_another_server_stored_first_refuse_only_their_batch(
     assert isinstance(ack, StepsAck)
     assert ack.inserted == 1
     result: list[tuple[list[int | AppError], int]] = []
-    group = threading.Thread(
-        target=lambda: result.append(
-            commit_group(factory, [(p0, q0, t0, _steps(s0, 0, 2)), (p1, q1, t1, _steps(s1, 0, 2))])
-        )
-    )
+    failure: list[BaseException] = []
+
+    def run_group() -> None:
+        try:
+            result.append(
+                commit_group(
+                    factory, [(p0, q0, t0, _steps(s0, 0, 2)), (p1, q1, t1, _steps(s1, 0, 2))]
+                )
+            )
+        except BaseException as exc:  # shown by the waiting loop, not lost in the thread
+            failure.append(exc)
+
+    group = threading.Thread(target=run_group)
     group.start()
     try:
         # The group read no steps of t0 (the rival's are uncommitted) and now waits on them.
+        # Each probe is its own transaction: PostgreSQL snapshots pg_stat_activity at a
+        # transaction's first look, and the group's backend may connect after that.
         deadline = time.monotonic() + 30
         blocked = (
             f"SELECT count(*) FROM pg_stat_activity WHERE {rival_pid} = ANY(pg_blocking_pids(pid))"
         )
-        with factory() as probe:
-            while not probe.execute(text(blocked)).scalar_one():
-                assert time.monotonic() < deadline, "the group never waited on the rival's steps"
-                time.sleep(0.05)
+        while True:
+            with factory() as probe:
+                if probe.execute(text(blocked)).scalar_one():
+                    break
+            assert not failure, f"the group failed before waiting: {failure[0]!r}"
+            assert not result, f"the group finished without waiting: {result[0]!r}"
+            assert time.monotonic() < deadline, "the group never waited on the rival's steps"
+            time.sleep(0.05)
         rival.commit()
     finally:
         rival.close()

@@ -70,9 +70,11 @@ def test_three_arm_simulation_uses_every_order_and_stores_who_drove(
             policies = {(x.condition, x.n_demos) for x in repo.participant_policies(s, p.id)}
             assert {("hg", 2), ("hg", 3), ("hg", 4)} <= policies
             rollouts = s.scalars(
-                select(Trajectory).where(
+                select(Trajectory)
+                .where(
                     Trajectory.participant_id == p.id, Trajectory.kind == TrajectoryKind.HG_ROLLOUT
                 )
+                .order_by(Trajectory.iteration, Trajectory.id)
             ).all()
             assert [(r.iteration, r.kept) for r in rollouts] == [(0, True), (1, True)]
             for r in rollouts:
