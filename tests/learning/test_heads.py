@@ -50,3 +50,25 @@ def test_binned_predict_is_batch_invariant() -> None:
     assert np.abs(batch).max() <= 1.0
     for i in range(20):
         assert np.array_equal(policy.predict(obs[i : i + 1])[0], batch[i])
+
+
+def test_a_single_image_runs_traced_and_gives_the_eager_bits() -> None:
+    """A live rollout's one-image forward pass is one TorchScript call (it waits for the GIL
+    once, not per op: issue 15), from its very first call on; it answers what the op-by-op
+    head answers, to the bit."""
+    config = CnnConfig(name="bins-random", resolution=32, input_scale=8.0, head="bins")
+    net = Net6(config)
+    init_net6(net, config, torch.Generator().manual_seed(2))
+    policy = CnnPolicy(net, config, PolicyMetadata(config.to_dict(), None, 0, 0, 1))
+    obs = (np.random.default_rng(3).random((12, 32, 32)) < 0.2).astype(np.uint8)
+    singles = [policy.predict(obs[i : i + 1])[0] for i in range(12)]
+    head = policy._head
+    assert head is not None
+    assert isinstance(head._single, torch.jit.ScriptModule)
+    with torch.inference_mode():
+        eager = head.eager(torch.from_numpy(obs)).numpy()
+    assert all(np.array_equal(s, e) for s, e in zip(singles, eager, strict=True))
+    fresh = CnnPolicy(net, config, PolicyMetadata(config.to_dict(), None, 0, 0, 1))
+    fresh.warm()
+    assert fresh._head is not None
+    assert fresh._head._single is not None

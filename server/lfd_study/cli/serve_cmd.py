@@ -24,10 +24,12 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
 
     assert isinstance(settings, ApiSettings)
     configure_logging(settings.log_level, settings.log_format)
-    # Database commits run on worker threads; a short GIL switch interval lets the event
-    # loop (the per-step path) take the interpreter back within a fraction of a millisecond
-    # instead of the default 5 ms.
-    sys.setswitchinterval(0.0005)
+    # Database commits run on worker threads. A step's every call into C (torch, chipmunk
+    # through cffi, OpenCV) releases the GIL, and when one of those threads takes it the
+    # step waits up to a switch interval to get it back: the default 5 ms, and still 0.5 ms,
+    # made a robot step's p99 10–12 ms (benchmarks/bench_ws.py --intervention, 10 sessions:
+    # 0.5 ms 9.6–12.6, 0.1 ms 9.1, 0.05 ms 7.5 before the single-image forward was traced).
+    sys.setswitchinterval(0.00005)
     settings = settings.model_copy(update={"host": host, "port": port})
     study_server(create_app(settings), settings, host, port).run()
 

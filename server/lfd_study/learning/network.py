@@ -13,6 +13,9 @@ it keeps one mode rather than averaging two. Axes are decoded independently.
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
+
 import torch
 from torch import nn
 
@@ -145,10 +148,66 @@ class TiledHead:
         self.out_weight = net.out.weight.detach().T.contiguous()
         self.out_bias = net.out.bias.detach()
 
+        self._single: Callable[[torch.Tensor], torch.Tensor] | None = None
+
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
-        h = self.net.features(images)
-        z = torch.relu(_tiled_addmm(self.fc_bias, h, self.fc_weight))
-        return decode(self.net.config, _tiled_addmm(self.out_bias, z, self.out_weight))
+        if images.shape[0] == 1 and images.device.type == "cpu":
+            return self._one(images)
+        return self.eager(images)
+
+    def eager(self, images: torch.Tensor) -> torch.Tensor:
+        """The head op by op (any batch, any device): the definition the traced path matches."""
+        return _head(self.net, self.fc_bias, self.fc_weight, self.out_bias, self.out_weight, images)
+
+    def _one(self, images: torch.Tensor) -> torch.Tensor:
+        """One image on the CPU (a live intervention rollout's step): the same ops, traced.
+
+        Called op by op from Python, the ~30 small ops of one forward pass each release and
+        retake the GIL; when a database thread of the web process is running Python at
+        that moment, every retake waits up to a switch interval, and one 0.7 ms forward
+        pass took 8–15 ms (issue 15's p99 server time per robot step). Traced, the pass is
+        one call into the TorchScript interpreter: a test checks that it gives the eager
+        path's bits. `torch.jit.trace` is deprecated in favour of torch.compile/export, which
+        either compile for seconds or run the graph op by op from Python again.
+        """
+        if self._single is None:
+            example = torch.zeros((1, *images.shape[1:]), dtype=images.dtype)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                self._single = torch.jit.trace(  # type: ignore[no-untyped-call]
+                    _Traceable(self), (example,), check_trace=False
+                )
+        return self._single(images)
+
+
+class _Traceable(nn.Module):
+    """`TiledHead.eager` as a module, so that tracing keeps the weights as parameters."""
+
+    def __init__(self, head: TiledHead) -> None:
+        super().__init__()
+        self.net = head.net
+        self.tensors = nn.ParameterList(
+            [
+                nn.Parameter(t, requires_grad=False)
+                for t in (head.fc_bias, head.fc_weight, head.out_bias, head.out_weight)
+            ]
+        )
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        fc_bias, fc_weight, out_bias, out_weight = self.tensors
+        return _head(self.net, fc_bias, fc_weight, out_bias, out_weight, images)
+
+
+def _head(
+    net: Net6,
+    fc_bias: torch.Tensor,
+    fc_weight: torch.Tensor,
+    out_bias: torch.Tensor,
+    out_weight: torch.Tensor,
+    images: torch.Tensor,
+) -> torch.Tensor:
+    z = torch.relu(_tiled_addmm(fc_bias, net.features(images), fc_weight))
+    return decode(net.config, _tiled_addmm(out_bias, z, out_weight))
 
 
 def init_net6(net: Net6, config: CnnConfig, generator: torch.Generator) -> None:

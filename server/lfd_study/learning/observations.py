@@ -71,6 +71,10 @@ class StatePolicy:
     def reset(self) -> None:
         """Stateless: nothing to forget between episodes."""
 
+    @property
+    def nbytes(self) -> int:
+        return self.policy.nbytes
+
     def select_actions(self, states: Sequence[SceneState]) -> NDArray[np.float64]:
         if not states:
             return np.zeros((0, 2))

@@ -105,6 +105,11 @@ class ImagePolicy(Protocol):
 
     def save(self, path: str | os.PathLike[str]) -> Path: ...
 
+    @property
+    def nbytes(self) -> int:
+        """Memory its weights hold (what a server's policy cache budgets)."""
+        ...
+
 
 def _check_observations(observations: NDArray[np.uint8], resolution: int) -> None:
     if observations.ndim != 3 or observations.shape[1:] != (resolution, resolution):
@@ -133,6 +138,19 @@ class CnnPolicy:
     @property
     def device(self) -> torch.device:
         return self.net.conv.weight.device
+
+    @property
+    def nbytes(self) -> int:
+        # Twice the parameters: the dense layers' transposed copies of `TiledHead`.
+        return 2 * sum(p.numel() * p.element_size() for p in self.net.parameters())
+
+    def warm(self) -> None:
+        """Run one blank image through the single-image path twice: its first call traces it
+        (~10 ms) and its second optimises the trace (~3 ms). A server does this when it loads
+        the policy, so that the cost never lands on a live rollout's step."""
+        blank = np.zeros((1, self._config.resolution, self._config.resolution), np.uint8)
+        for _ in range(2):
+            self.predict(blank)
 
     def predict(self, observations: NDArray[np.uint8]) -> NDArray[np.float32]:
         _check_observations(observations, self._config.resolution)
@@ -168,6 +186,10 @@ class LinearPolicy:
     @property
     def config(self) -> LinearConfig:
         return self._config
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.weights.nbytes)
 
     @property
     def metadata(self) -> PolicyMetadata:

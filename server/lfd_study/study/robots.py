@@ -29,6 +29,8 @@ from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors import GaussianLabelNoise, NoisyPolicy, ScriptedSupervisor
 
 PRACTICE_NOISE_STD = 0.6
+#: Weights a server keeps loaded: ~100 `fast` policies (5 MB each) or one `paper` one (305 MB).
+CACHE_BYTES = 512 * 2**20
 
 
 class SimRuntime:
@@ -38,16 +40,22 @@ class SimRuntime:
         self,
         backend: LearningBackend | Callable[[], LearningBackend],
         weights: LocalWeights,
-        cache_size: int = 8,
+        cache_size: int = 64,
+        cache_bytes: int = CACHE_BYTES,
     ) -> None:
         """`backend`, or a function that makes it when the first learned policy is needed:
         the web server passes one, so that torch is imported only by the first RC rollout
         (the supervisor's rollouts need no learner; torch costs ~250 MB of RSS). `weights`
-        fetches a policy's stored weights into this host's cache."""
+        fetches a policy's stored weights into this host's cache.
+
+        The loaded policies are kept by recent use, up to `cache_size` of them and
+        `cache_bytes` of weights: every live RC or HG session drives its own θ, and a cache
+        smaller than the sessions reloads (and re-warms) a policy at every episode start."""
         self._backend = backend
         self.weights = weights
         self._policies: OrderedDict[tuple[str, str], Policy] = OrderedDict()
         self._cache_size = cache_size
+        self._cache_bytes = cache_bytes
 
     def learned(
         self, sha256: str, preset: str, settings: Settings, legacy_path: str | None = None
@@ -63,9 +71,14 @@ class SimRuntime:
         path = self.weights.path(sha256, legacy_path)
         policy = self._backend.policy(path, preset=preset, settings=settings)
         self._policies[key] = policy
-        while len(self._policies) > self._cache_size:
+        while len(self._policies) > 1 and (
+            len(self._policies) > self._cache_size or self._held_bytes() > self._cache_bytes
+        ):
             self._policies.popitem(last=False)
         return policy
+
+    def _held_bytes(self) -> int:
+        return sum(int(getattr(p, "nbytes", 0)) for p in self._policies.values())
 
     def policy(self, plan: RobotRolloutPlan) -> Policy:
         """The robot that drives `plan`'s rollout."""

@@ -171,4 +171,8 @@ class TorchBackend:
         return [EpisodeResult(r.success, r.steps) for r in result.results]
 
     def policy(self, weights: Path, *, preset: str, settings: Settings) -> StatePolicy:
-        return StatePolicy(self._load(weights, preset, settings), world_config(settings))
+        """A policy to drive live rollouts with, warmed (see `CnnPolicy.warm`)."""
+        policy = self._load(weights, preset, settings)
+        if isinstance(policy, CnnPolicy):
+            policy.warm()
+        return StatePolicy(policy, world_config(settings))
