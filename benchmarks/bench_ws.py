@@ -26,7 +26,7 @@ pass per robot-driven step; `ws_intervention.py`).
 
     python benchmarks/bench_ws.py [--seconds S] [--json]
     python benchmarks/bench_ws.py --scaling [--quick] [--repeats R] [--seconds S] [--json]
-    python benchmarks/bench_ws.py --intervention [--seconds S] [--json]
+    python benchmarks/bench_ws.py --intervention [--repeats R] [--seconds S] [--json]
 """
 
 from __future__ import annotations
@@ -397,7 +397,9 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument("--scaling", action="store_true", help="the scaling mode (ws_scaling.py)")
     parser.add_argument("--quick", action="store_true", help="with --scaling: a short run")
-    parser.add_argument("--repeats", type=int, default=None, help="with --scaling")
+    parser.add_argument(
+        "--repeats", type=int, default=None, help="with --scaling or --intervention"
+    )
     parser.add_argument(
         "--intervention", action="store_true", help="intervention rollouts (ws_intervention.py)"
     )

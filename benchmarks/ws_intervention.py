@@ -7,11 +7,12 @@ forward pass for every robot-driven step), and in every episode the participant 
 over for steps 30–39 and hands back. Reported, from the server's own per-frame
 `server_us`: p50 / p99 server time of robot-driven steps and, as the same-run baseline,
 of the participant-driven ones (no forward pass), and their ratio; the load average
-before and after. Target (issue 15, this 2-core machine): p99 server time per robot step
-<= 5 ms at 10 sessions with the `fast` preset; a figure measured at a load average above
-3 is printed but not claimed.
+before and after. Medians over `--repeats` runs (default 3, each on a fresh server with
+the same trained policies), with every run's p99 printed beside them. Target (issue 15,
+this 2-core machine): p99 server time per robot step <= 5 ms at 10 sessions with the
+`fast` preset; a figure measured at a load average above 3 is printed but not claimed.
 
-    python benchmarks/bench_ws.py --intervention [--seconds S] [--json]
+    python benchmarks/bench_ws.py --intervention [--repeats R] [--seconds S] [--json]
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -170,8 +172,27 @@ async def run_sessions(base: str, tokens: list[str], seconds: float) -> dict[str
     return out
 
 
+def measure(db_url: str, tmp: Path, tokens: list[str], seconds: float) -> dict[str, Any]:
+    """One run: a fresh server, every session for `seconds`; its percentiles and load."""
+    load_before = os.getloadavg()[0]
+    with server_process(db_url, free_port(), tmp) as base:
+        out = asyncio.run(run_sessions(base, tokens, seconds))
+    return {
+        "robot_steps": len(out["robot"]),
+        "human_steps": len(out["human"]),
+        "robot_server_p50_ms": pct(out["robot"], 50),
+        "robot_server_p99_ms": pct(out["robot"], 99),
+        "human_server_p50_ms": pct(out["human"], 50),
+        "human_server_p99_ms": pct(out["human"], 99),
+        "rtt_p99_ms": pct(out["rtt"], 99),
+        "load_before": load_before,
+        "load_after": os.getloadavg()[0],
+    }
+
+
 def run(args: Any) -> None:
     seconds = args.seconds or 20.0
+    repeats = args.repeats or 3
     sessions = 10
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
@@ -184,34 +205,30 @@ def run(args: Any) -> None:
                 if time.monotonic() > deadline:
                     raise RuntimeError("θ_0 was not trained in 15 minutes")
                 time.sleep(1.0)
-        load_before = os.getloadavg()[0]
-        with server_process(db_url, free_port(), tmp) as base:
-            print(f"{sessions} intervention sessions, {seconds:.0f} s...", file=sys.stderr)
-            out = asyncio.run(run_sessions(base, tokens, seconds))
-        load_after = os.getloadavg()[0]
-    result = {
-        "sessions": sessions,
-        "robot_steps": len(out["robot"]),
-        "human_steps": len(out["human"]),
-        "robot_server_p50_ms": pct(out["robot"], 50),
-        "robot_server_p99_ms": pct(out["robot"], 99),
-        "human_server_p50_ms": pct(out["human"], 50),
-        "human_server_p99_ms": pct(out["human"], 99),
-        "rtt_p99_ms": pct(out["rtt"], 99),
-        "load_before": load_before,
-        "load_after": load_after,
-    }
+        runs = []
+        for k in range(repeats):
+            print(
+                f"run {k + 1}/{repeats}: {sessions} sessions, {seconds:.0f} s...", file=sys.stderr
+            )
+            runs.append(measure(db_url, tmp, tokens, seconds))
+    result: dict[str, Any] = {"sessions": sessions, "repeats": repeats}
+    for key in runs[0]:
+        result[key] = statistics.median(r[key] for r in runs)
+    result["robot_server_p99_ms_runs"] = [round(r["robot_server_p99_ms"], 2) for r in runs]
+    result["load_max"] = max(max(r["load_before"], r["load_after"]) for r in runs)
     if args.json:
         print(json.dumps(result, indent=1))
         return
+    print(f"medians over {repeats} runs of {seconds:.0f} s (a fresh server each):")
     for key, value in result.items():
-        print(f"{key:<22}{value:>10.2f}" if isinstance(value, float) else f"{key:<22}{value:>10}")
+        print(f"{key:<26}{value:>10.2f}" if isinstance(value, float) else f"{key:<26}{value!s:>10}")
     ratio = result["robot_server_p99_ms"] / max(result["human_server_p99_ms"], 1e-9)
     print(f"robot vs participant-driven steps, p99 server time: {ratio:.1f}x")
     ok = result["robot_server_p99_ms"] <= 5.0
-    loaded = max(load_before, load_after) > 3.0
-    verdict = "not claimed: load average > 3" if loaded else ("OK" if ok else "MISSED")
+    verdict = (
+        "not claimed: load average > 3" if result["load_max"] > 3.0 else ("OK" if ok else "MISSED")
+    )
     print(
-        f"target p99 server time per robot step <= 5 ms (10 sessions, fast): "
+        f"target p99 server time per robot step <= 5 ms (10 sessions, fast), median of runs: "
         f"{result['robot_server_p99_ms']:.2f} ms {verdict}"
     )

@@ -27,9 +27,10 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
     # Database commits run on worker threads. A step's every call into C (torch, chipmunk
     # through cffi, OpenCV) releases the GIL, and when one of those threads takes it the
     # step waits up to a switch interval to get it back: the default 5 ms, and still 0.5 ms,
-    # made a robot step's p99 10–12 ms (benchmarks/bench_ws.py --intervention, 10 sessions:
-    # 0.5 ms 9.6–12.6, 0.1 ms 9.1, 0.05 ms 7.5 before the single-image forward was traced).
-    sys.setswitchinterval(0.00005)
+    # made a robot step's p99 10–12 ms (benchmarks/bench_ws.py --intervention, 10 sessions,
+    # load ~1). With the traced forward pass: 0.05 ms 3.9–5.0 ms, 0.02 ms 3.9–4.5 ms, and
+    # teleop (bench_ws.py, 10 sessions) p99 server 1.3 ms, RTT p99 5.6 ms.
+    sys.setswitchinterval(0.00002)
     settings = settings.model_copy(update={"host": host, "port": port})
     study_server(create_app(settings), settings, host, port).run()
 
