@@ -138,6 +138,8 @@ tables:
       labelled_at: {description: "RC: when the retroactive labelling was finished; empty otherwise.", unit: "UTC timestamp"}
       started_at: {description: "When recording began.", unit: "UTC timestamp"}
       finished_at: {description: "When recording ended; empty while recording.", unit: "UTC timestamp"}
+      paused_seconds: {type: number, description: "How long the trajectory stood still between its start and its end: reloads, dropped connections, another tab taking over, the experimenter's pause (0 when it never did).", unit: "s", derived: "sum of teleop_pauses.seconds of the trajectory"}
+      active_seconds: {type: number, description: "The trajectory's own clock: finished_at minus started_at minus paused_seconds, the time the participant spent on it; empty while recording.", unit: "s", derived: "finished_at − started_at − paused_seconds"}
 
   steps:
     description: >-

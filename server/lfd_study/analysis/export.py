@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from sqlalchemy import Select, select
+from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 import lfd_study
@@ -222,13 +222,22 @@ def flat_state(state_json: str) -> dict[str, Any]:
     return {"state_step": int(data["step"]), **dict(zip(names, map(float, values), strict=True))}
 
 
+#: Derived columns of `trajectories`, right after `finished_at`: how long the trajectory
+#: stood paused (reloads, reconnects, take-overs, the experimenter's pause) and its own
+#: clock without those stand-stills, which is the time a participant spent on it.
+TRAJECTORY_CLOCK_COLUMNS = ("paused_seconds", "active_seconds")
+
+
 def table_columns(table: TableExport, n_objects: int) -> list[str]:
-    """The header of one flat table: the owner's code, the documented stored columns, and
-    for steps the flattened state right after `state`."""
+    """The header of one flat table: the owner's code, the documented stored columns, for
+    steps the flattened state right after `state`, for trajectories their clock."""
     columns = exported_columns(table.name, table.model)
     if table.name == "steps":
         at = columns.index("state") + 1
         columns = [*columns[:at], *state_columns(n_objects), *columns[at:]]
+    if table.name == "trajectories":
+        at = columns.index("finished_at") + 1
+        columns = [*columns[:at], *TRAJECTORY_CLOCK_COLUMNS, *columns[at:]]
     extra = [] if table.name in WITHOUT_CODE else ["participant_code"]
     return [*extra, *columns]
 
@@ -236,6 +245,7 @@ def table_columns(table: TableExport, n_objects: int) -> list[str]:
 def table_rows(session: Session, table: TableExport, study_id: int) -> Iterator[dict[str, Any]]:
     """One study's rows of `table`, streamed, as typed Python values keyed by column."""
     columns = [c.name for c in table.model.__table__.columns]
+    paused = _paused_seconds(session, study_id) if table.name == "trajectories" else {}
     result = session.execute(table.query(study_id).execution_options(yield_per=2000))
     for row in result:
         obj = row[0]
@@ -246,7 +256,26 @@ def table_rows(session: Session, table: TableExport, study_id: int) -> Iterator[
             record["participant_code"] = obj.code
         if table.name == "steps":
             record.update(flat_state(record["state"]))
+        if table.name == "trajectories":
+            record.update(trajectory_clock(obj, paused.get(obj.id, 0.0)))
         yield record
+
+
+def _paused_seconds(session: Session, study_id: int) -> dict[int, float]:
+    rows = session.execute(
+        select(TeleopPause.trajectory_id, func.sum(TeleopPause.seconds))
+        .where(TeleopPause.trajectory_id.in_(_trajectory_ids(study_id)))
+        .group_by(TeleopPause.trajectory_id)
+    )
+    return {trajectory_id: float(total) for trajectory_id, total in rows}
+
+
+def trajectory_clock(trajectory: Trajectory, paused_s: float) -> dict[str, float | None]:
+    """`TRAJECTORY_CLOCK_COLUMNS` of one trajectory; no active time while it is recording."""
+    if trajectory.finished_at is None:
+        return {"paused_seconds": paused_s, "active_seconds": None}
+    wall = (trajectory.finished_at - trajectory.started_at).total_seconds()
+    return {"paused_seconds": paused_s, "active_seconds": max(0.0, wall - paused_s)}
 
 
 def model_rows(session: Session, name: str, study_id: int) -> Iterator[Any]:
