@@ -150,3 +150,25 @@ def test_pilot_simulation_and_export(
         assert all(t.startswith("redacted-") for t in tokens)
     finally:
         copy.close()
+
+
+def test_driver_processes_report_every_participant_done(
+    factory: sessionmaker[Session], policy_dir: Path
+) -> None:
+    """With `drivers > 1` progress is polled from the store; the last poll comes after the
+    drivers exit, so the last participants to finish are reported done (the CLI's bars
+    used to stop a phase short)."""
+    protocol, source = load_protocol(PROTOCOLS / "pilot.yaml")
+    backend = FeatureRidgeBackend()
+    ctx = WorkerContext(factory, backend, policy_dir, lease_s=10)
+    last: dict[str, str] = {}
+    jobs: list[tuple[int, int]] = []
+    with background_worker(ctx):
+        report = simulate_study(
+            factory, protocol, source, n_participants=2, drivers=2, seed=2, timeout_s=300,
+            progress=lambda code, _i, phase: last.__setitem__(code, phase),
+            jobs_progress=lambda done, total, _running: jobs.append((done, total)),
+        )  # fmt: skip
+    assert last == {p["code"]: "done" for p in report.participants}
+    assert jobs
+    assert jobs[-1][0] == jobs[-1][1]

@@ -374,20 +374,24 @@ def _run_in_processes(
     for proc in procs:
         proc.start()
     ids = {p.participant_id: p for p in participants}
+
+    def report() -> None:
+        with unit_of_work(factory) as s:
+            rows = s.execute(
+                select(Participant.id, Participant.phase_index, Participant.status).where(
+                    Participant.id.in_(ids)
+                )
+            ).all()
+        for pid, phase_index, status in rows:
+            p = ids[pid]
+            done = status in FINAL_STATUSES
+            if progress:
+                progress(p.code, phase_index, "done" if done else f"phase {phase_index}")
+        report_jobs(factory, jobs_progress)
+
     try:
         while any(proc.is_alive() for proc in procs):
-            with unit_of_work(factory) as s:
-                rows = s.execute(
-                    select(Participant.id, Participant.phase_index, Participant.status).where(
-                        Participant.id.in_(ids)
-                    )
-                ).all()
-            for pid, phase_index, status in rows:
-                p = ids[pid]
-                done = status in FINAL_STATUSES
-                if progress:
-                    progress(p.code, phase_index, "done" if done else f"phase {phase_index}")
-            report_jobs(factory, jobs_progress)
+            report()
             time.sleep(1.0)
     finally:
         for proc in procs:
@@ -397,6 +401,7 @@ def _run_in_processes(
     failed = [proc.exitcode for proc in procs if proc.exitcode != 0]
     if failed:
         raise RuntimeError(f"{len(failed)} simulation driver process(es) failed: {failed}")
+    report()  # the last participants and jobs finished after the last poll
 
 
 def simulate_study(
