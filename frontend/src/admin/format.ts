@@ -1,5 +1,15 @@
 /** How the dashboard writes times, numbers and the server's QR codes. */
 import { h } from "../dom.js";
+import type { ParticipantProgress } from "./api.js";
+
+export function errorText(e: unknown): string {
+  return e instanceof Error ? e.message : String(e);
+}
+
+export function connectionBadge(c: ParticipantProgress["connection"]): HTMLElement {
+  const label = c === "teleop" ? "teleoperating" : c === "session" ? "connected" : "offline";
+  return h("span", { class: `badge ${c}` }, label);
+}
 
 export function fmtTime(iso: string | null): string {
   if (iso === null) return "—";
