@@ -28,8 +28,8 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
     # through cffi, OpenCV) releases the GIL, and when one of those threads takes it the
     # step waits up to a switch interval to get it back: the default 5 ms, and still 0.5 ms,
     # made a robot step's p99 10–12 ms (benchmarks/bench_ws.py --intervention, 10 sessions,
-    # load ~1). With the traced forward pass: 0.05 ms 3.9–5.0 ms, 0.02 ms 3.9–4.5 ms, and
-    # teleop (bench_ws.py, 10 sessions) p99 server 1.3 ms, RTT p99 5.6 ms.
+    # load ~1). With the traced forward pass: 0.5 ms 7.6–8.2 ms, 0.05 ms 3.9–5.0 ms,
+    # 0.02 ms 3.9–4.8 ms. The price, past capacity only: docs/operations.md.
     sys.setswitchinterval(0.00002)
     settings = settings.model_copy(update={"host": host, "port": port})
     study_server(create_app(settings), settings, host, port).run()
