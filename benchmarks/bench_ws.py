@@ -236,18 +236,22 @@ async def to_teleop(client: httpx.AsyncClient, token: str) -> None:
         r.raise_for_status()
 
 
+def teleop_socket(base: str, token: str) -> Any:
+    """The participant's teleop WebSocket (`async with`), opened as the page opens it."""
+    return ws_connect(
+        base.replace("http", "ws") + "/ws/teleop",
+        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
+        additional_headers={"Cookie": f"lfd_participant={token}"},
+        max_size=2**20,
+    )
+
+
 async def session(
     base: str, token: str, seconds: float, warmup: float, out: dict[str, list[float]]
 ) -> None:
     async with httpx.AsyncClient(base_url=base, timeout=30) as client:
         await to_teleop(client, token)
-    ws_url = base.replace("http", "ws") + "/ws/teleop"
-    async with ws_connect(
-        ws_url,
-        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-        additional_headers={"Cookie": f"lfd_participant={token}"},
-        max_size=2**20,
-    ) as ws:
+    async with teleop_socket(base, token) as ws:
         period = 0.1
         start = time.perf_counter()
         measure_from = start + warmup

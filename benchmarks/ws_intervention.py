@@ -28,10 +28,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from websockets.asyncio.client import connect as ws_connect
 
-from bench_ws import KEYBOARD, free_port, pct, server_process
-from lfd_study.api.ws.protocol import SUBPROTOCOL, decode_frame
+from bench_ws import KEYBOARD, free_port, pct, server_process, teleop_socket
+from lfd_study.api.ws.protocol import decode_frame
 from lfd_study.cli.workers import worker_processes
 
 PROTOCOL_YAML = """
@@ -103,13 +102,7 @@ def policies_trained(db_url: str, participants: int) -> bool:
 
 
 async def session(base: str, token: str, seconds: float, out: dict[str, list[float]]) -> None:
-    ws_url = base.replace("http", "ws") + "/ws/teleop"
-    async with ws_connect(
-        ws_url,
-        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-        additional_headers={"Cookie": f"lfd_participant={token}"},
-        max_size=2**20,
-    ) as ws:
+    async with teleop_socket(base, token) as ws:
         stop_at = time.perf_counter() + 1.0 + seconds
         measure_from = time.perf_counter() + 1.0
         episode: dict[str, Any] | None = None

@@ -44,8 +44,8 @@ import numpy as np
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
 from websockets.asyncio.client import connect as ws_connect
 
-from bench_ws import KEYBOARD, free_port, make_study, pct, to_teleop
-from lfd_study.api.ws.protocol import SUBPROTOCOL, decode_frame
+from bench_ws import KEYBOARD, free_port, make_study, pct, teleop_socket, to_teleop
+from lfd_study.api.ws.protocol import decode_frame
 
 FRAME_BYTES = 92  # a frame of the bench protocol's scene (bench_ws.py prints "frame B")
 EVICTION_TTL_S = 5
@@ -161,12 +161,7 @@ async def echo_session(port: int, hz: int, seconds: float, out: Samples) -> None
 async def teleop_session(base: str, token: str, seconds: float, out: Samples) -> None:
     async with httpx.AsyncClient(base_url=base, timeout=30) as client:
         await to_teleop(client, token)
-    async with ws_connect(
-        base.replace("http", "ws") + "/ws/teleop",
-        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-        additional_headers={"Cookie": f"lfd_participant={token}"},
-        max_size=2**20,
-    ) as ws:
+    async with teleop_socket(base, token) as ws:
         warm_until = time.perf_counter() + 1.0
         stop = warm_until + seconds
         steps, active = 0, 0.0

@@ -18,7 +18,7 @@ import {
 } from "../input/source.js";
 import { SUBPROTOCOL, type DriverMessage, type InputMapping } from "../protocol/teleop.js";
 import { browserSocketFactory, TeleopClient } from "../teleop/client.js";
-import { TeleopCanvas } from "./teleop-episode.js";
+import { startEpisode, TeleopCanvas } from "./teleop-episode.js";
 
 /** Standard-mapping gamepad buttons that take over: LB, RB (shoulders), LT, RT (triggers). */
 const TAKEOVER_BUTTONS = [4, 5, 6, 7];
@@ -168,19 +168,7 @@ export function intervenePage(root: HTMLElement, t: TaskOf<"intervene">, ctx: Ap
     const want = button.held();
     if (want !== human && requested !== want && client.requestDriver(want ? "takeover" : "handback")) requested = want;
   }, 30);
-  client.connect();
-  begin.addEventListener("click", () => {
-    begin.disabled = true;
-    client.begin();
-  });
-  cont.addEventListener("click", () => {
-    cont.disabled = true;
-    client.release();
-  });
-  if (t.resume_t !== null && t.resume_t > 0) {
-    actions.replaceChildren();
-    client.begin(true);
-  } else begin.focus();
+  startEpisode(client, { begin, cont, actions }, t.resume_t !== null && t.resume_t > 0);
   return {
     dispose() {
       clearInterval(poll);

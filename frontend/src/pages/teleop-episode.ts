@@ -92,6 +92,33 @@ export class TeleopCanvas {
   }
 }
 
+/** An episode page's Begin and Continue buttons and the box that holds them. */
+export interface EpisodeButtons {
+  begin: HTMLButtonElement;
+  cont: HTMLButtonElement;
+  actions: HTMLElement;
+}
+
+/** Connect `client` and wire the page's buttons to it: Begin starts the episode, Continue
+ * releases a held one. A resumed episode is fetched at once (its last position drawn) and
+ * held for Continue; otherwise Begin takes the focus. */
+export function startEpisode(client: TeleopClient, buttons: EpisodeButtons, resuming: boolean): void {
+  const { begin, cont, actions } = buttons;
+  client.connect();
+  begin.addEventListener("click", () => {
+    begin.disabled = true;
+    client.begin();
+  });
+  cont.addEventListener("click", () => {
+    cont.disabled = true;
+    client.release();
+  });
+  if (resuming) {
+    actions.replaceChildren();
+    client.begin(true);
+  } else begin.focus();
+}
+
 export interface EpisodeSetup {
   root: HTMLElement;
   panel: HTMLElement;
@@ -245,20 +272,7 @@ export function runEpisode(e: EpisodeSetup): () => void {
     },
     sample: (s) => e.canvas.showSample(s),
   });
-  client.connect();
-  begin.addEventListener("click", () => {
-    begin.disabled = true;
-    client.begin();
-  });
-  cont.addEventListener("click", () => {
-    cont.disabled = true;
-    client.release();
-  });
-  if (resuming) {
-    // The episode is fetched at once (its last position drawn) and held for Continue.
-    actions.replaceChildren();
-    client.begin(true);
-  } else begin.focus();
+  startEpisode(client, { begin, cont, actions }, resuming);
   return () => {
     disposed = true;
     client.dispose();
