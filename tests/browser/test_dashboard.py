@@ -29,12 +29,18 @@ from lfd_study.api.admin import auth
 from lfd_study.api.app import create_app
 from lfd_study.api.settings import ApiSettings
 from lfd_study.db import make_engine, make_session_factory, unit_of_work
-from lfd_study.db.models import AuditEvent, Participant
+from lfd_study.db.models import AuditEvent, Participant, ParticipantStatus, Step
+from lfd_study.sim.state import SceneState
 from lfd_study.study import repository as study_repo
+from lfd_study.study.consent import give_consent
+from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.kernel.context import get_study
 from lfd_study.study.kernel.plans import study_protocol
+from lfd_study.study.kernel.steps import StepIn, record_steps
+from lfd_study.study.protocol import parse_protocol
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
+from lfd_study.study.teleop import start_trajectory
 from lfd_study.study.training.registry import load_backend
 from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors.participants import ParticipantParams
@@ -244,3 +250,92 @@ def test_experimenter_runs_a_study_from_the_dashboard(
     with server.factory() as s:
         actions = {a for (a,) in s.query(AuditEvent.action).filter_by(study_id=study_id)}
     assert {"study.create", "participant.enrol", "export.csv"} <= actions
+
+
+PAGE_PROTOCOL = """
+name: participant_page
+version: "1"
+title: "participant page"
+settings: {control_hz: 10, horizon: 50, allow_hc_redo: false, max_hc_attempts: 1}
+phases:
+  - {kind: consent, id: consent, version: "d1", text: "test"}
+  - {kind: hc_demos, id: demos, n: 2}
+"""
+
+
+def test_participant_page_pauses_resumes_withdraws_and_deletes(
+    server: Server, browser: Browser
+) -> None:
+    """Every status control of a participant's page, as the experimenter uses them: each
+    wants a reason first; withdrawal asks for confirmation, deletion for the typed code."""
+    protocol = parse_protocol(PAGE_PROTOCOL, "participant-page.yaml")
+    with unit_of_work(server.factory) as s:
+        study = create_study(s, protocol, PAGE_PROTOCOL)
+        s.flush()
+        [enrolled] = enrol(s, study.id, 1)
+    pid, code = enrolled.participant_id, enrolled.code
+    with unit_of_work(server.factory) as s:
+        give_consent(s, pid, 0, "d1")
+        info = start_trajectory(s, pid, 1)
+        state = SceneState.from_json(info.initial_state).to_json()
+        steps = [StepIn(t=t, state=state, control=(0.1, 0.2)) for t in range(3)]
+        record_steps(s, info.trajectory_id, steps)
+
+    def status() -> ParticipantStatus:
+        with unit_of_work(server.factory) as s:
+            return s.get_one(Participant, pid).status
+
+    context = browser.new_context(viewport={"width": 1366, "height": 900})
+    try:
+        page = context.new_page()
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(f"{server.base_url}/admin#/participant/{pid}")
+        page.fill("#login-username", "alice")
+        page.fill("#login-password", PASSWORD)
+        page.click("button[type=submit]")
+        expect(page.get_by_role("heading", name=f"Participant {code}")).to_be_visible()
+        expect(page.get_by_test_id("trajectories")).to_contain_text("hc_demo")
+
+        pause = page.get_by_role("button", name="Pause", exact=True)
+        pause.click()
+        expect(page.get_by_role("status").first).to_have_text("Give a reason first.")
+        assert status() == ParticipantStatus.ACTIVE
+        page.fill("#status-reason", "asked for a break")
+        pause.click()
+        expect(page.get_by_role("button", name="Resume", exact=True)).to_be_visible()
+        assert status() == ParticipantStatus.PAUSED
+
+        page.fill("#status-reason", "back from the break")
+        page.get_by_role("button", name="Resume", exact=True).click()
+        expect(page.get_by_role("button", name="Pause", exact=True)).to_be_enabled()
+        assert status() == ParticipantStatus.ACTIVE
+
+        # Withdrawal asks first: dismissed, nothing changes; accepted, they are withdrawn.
+        page.fill("#status-reason", "changed their mind")
+        page.once("dialog", lambda d: d.dismiss())
+        page.get_by_role("button", name="Withdraw", exact=True).click()
+        expect(page.get_by_role("button", name="Withdraw", exact=True)).to_be_enabled()
+        assert status() == ParticipantStatus.ACTIVE
+        page.once("dialog", lambda d: d.accept())
+        page.get_by_role("button", name="Withdraw", exact=True).click()
+        expect(page.locator("#delete-confirm")).to_be_visible()
+        assert status() == ParticipantStatus.WITHDRAWN
+
+        # Deletion needs the typed code; a wrong one deletes nothing.
+        delete = page.get_by_role("button", name="Delete their data")
+        page.fill("#status-reason", "asked for deletion")
+        page.fill("#delete-confirm", "P999")
+        delete.click()
+        expect(page.get_by_role("status").first).not_to_be_empty()
+        with unit_of_work(server.factory) as s:
+            assert s.query(Step).count() == 3
+        page.fill("#delete-confirm", code)
+        delete.click()
+        expect(page.get_by_test_id("trajectories")).not_to_contain_text("hc_demo")
+        with unit_of_work(server.factory) as s:
+            assert s.query(Step).count() == 0
+            assert s.get_one(Participant, pid).status == ParticipantStatus.WITHDRAWN
+        assert errors == []
+    finally:
+        context.close()
