@@ -21,7 +21,7 @@ from lfd_study.db.models import Participant
 from lfd_study.study.protocol import load_protocol
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
-from lfd_study.study.tasks import InterventionTask, get_current_task
+from lfd_study.study.tasks import InterventionTask
 from lfd_study.study.training.backends import FeatureRidgeBackend
 from lfd_study.study.training.weights import LocalWeights
 from lfd_study.supervisors.participants import ParticipantParams
@@ -178,9 +178,11 @@ def to_intervention(server: LiveServer, protocol: Path) -> None:
     sim = Simulation(server.factory, runtime, settings)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        with unit_of_work(server.factory) as s:
-            if isinstance(get_current_task(s, pid), InterventionTask):
-                return
-        if not sim.step(synthetic):
+        # The task looked at is the one done: θ_0 may finish training between two reads,
+        # and the bot must not then take the first rollout the test means to drive.
+        task = sim.current_task(synthetic)
+        if isinstance(task, InterventionTask):
+            return
+        if not sim.do(synthetic, task):
             time.sleep(0.1)
     raise AssertionError("never reached the intervention phase")

@@ -65,6 +65,7 @@ from lfd_study.study.tasks import (
     QuizTask,
     ReviewTask,
     StoppedTask,
+    Task,
     TeleopTask,
     WaitingTask,
     WatchRobotTask,
@@ -131,8 +132,15 @@ class Simulation:
 
     def step(self, p: SyntheticParticipant) -> bool:
         """Do the participant's current task; False when they must wait (training)."""
+        return self.do(p, self.current_task(p))
+
+    def current_task(self, p: SyntheticParticipant) -> Task:
         with unit_of_work(self.factory) as s:
-            task = get_current_task(s, p.participant_id)
+            return get_current_task(s, p.participant_id)
+
+    def do(self, p: SyntheticParticipant, task: Task) -> bool:
+        """Do `task`, the participant's current one as read by `current_task` (a caller that
+        stops before some task acts on the task it looked at, not on a later read)."""
         match task:
             case DoneTask() | StoppedTask(reason="withdrawn" | "screened_out"):
                 p.done = True
