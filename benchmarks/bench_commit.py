@@ -7,6 +7,10 @@ lanes — validation, the take-over fence, SQLAlchemy, everything a teleop socke
 through — and wait for each acknowledgement (= the commit) before sending the next, as sockets do.
 The committer runs back to back (no tick), so the figure is the path's capacity.
 
+Each session's steps carry the states of a real episode (the arm pushing into its pile from
+the session's initial state, objects moving), not one state repeated: the product's state
+encoder keeps what did not change since the step before, so a frozen scene would flatter it.
+
 Two baselines, measured in the same run and interleaved with it: plain ``sqlite3`` with
 the same pragmas inserting the same rows (already serialised: state JSON, digest) into the
 same table with ``executemany``,
@@ -46,7 +50,9 @@ from lfd_study.db import lanes as lanes_module
 from lfd_study.db.engine import make_engine, make_session_factory, unit_of_work
 from lfd_study.db.lanes import DatabaseLanes
 from lfd_study.db.migrate import upgrade
+from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.state import SceneState
+from lfd_study.sim.world import SingulationWorld
 from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.kernel.audit import canonical_json, sha256_hex
@@ -63,12 +69,18 @@ phases:
   - {kind: consent, id: consent, version: "c1", text: "benchmark"}
   - {kind: hc_demos, id: demos, n: 10}
 """
-RAW_INPUT = {
-    "device": "keyboard",
-    "id": "bench",
-    "mapping": {"rotation": "a", "extension": "b"},
-    "values": [0.4, 1.0],
-}
+MAPPING = {"rotation": "a", "extension": "b"}
+
+
+def raw_input(t: int) -> dict[str, object]:
+    """Step t's raw input as a socket records it: a new dict per step, the stick's values
+    changing (`command_step`)."""
+    return {
+        "device": "gamepad",
+        "id": "bench",
+        "mapping": MAPPING,
+        "values": [0.4 + (t % 7) / 100, 1.0 - (t % 5) / 100],
+    }
 
 
 @dataclass
@@ -93,10 +105,28 @@ def loadavg() -> float:
     return os.getloadavg()[0]
 
 
-def recording_trajectories(
-    factory: sessionmaker[Session], study_id: int, n: int
-) -> list[tuple[int, int, int, SceneState]]:
-    """`n` fresh participants, each with a trajectory recording (2000 steps of room)."""
+EPISODE_STEPS = 300
+CONTROL = (0.4, 1.0)
+
+
+def episode_states(initial: SceneState) -> list[SceneState]:
+    """The states of pushing `CONTROL` for `EPISODE_STEPS` steps from `initial`: the arm
+    sweeps into the pile and objects move, as in a participant's demonstration."""
+    world = SingulationWorld(WorldConfig())
+    world.reset_to(initial)
+    states = []
+    for _ in range(EPISODE_STEPS):
+        states.append(world.state())
+        world.step(CONTROL)
+    return states
+
+
+Sessions = list[tuple[int, int, int, list[SceneState]]]
+
+
+def recording_trajectories(factory: sessionmaker[Session], study_id: int, n: int) -> Sessions:
+    """`n` fresh participants, each with a trajectory recording (2000 steps of room) and the
+    states its steps will carry (step t: state t mod `EPISODE_STEPS`)."""
     with unit_of_work(factory) as s:
         ids = [e.participant_id for e in enrol(s, study_id, n)]
     out = []
@@ -105,13 +135,14 @@ def recording_trajectories(
             give_consent(s, pid, 0, "c1")
             info = start_trajectory(s, pid, 1)
             sid = claim_live_session(s, pid).session_id
-        out.append((pid, sid, info.trajectory_id, SceneState.from_json(info.initial_state)))
+        initial = SceneState.from_json(info.initial_state)
+        out.append((pid, sid, info.trajectory_id, episode_states(initial)))
     return out
 
 
 def product_run(
     factory: sessionmaker[Session],
-    sessions: list[tuple[int, int, int, SceneState]],
+    sessions: Sessions,
     batch: int,
     seconds: float,
 ) -> Run:
@@ -128,13 +159,16 @@ def product_run(
         stored += steps
 
     async def one(
-        committer: GroupCommitter, pid: int, sid: int, tid: int, state: SceneState
+        committer: GroupCommitter, pid: int, sid: int, tid: int, states: list[SceneState]
     ) -> None:
         t = 0
         stop = time.perf_counter() + seconds
         while time.perf_counter() < stop and t + batch <= 2000:
             now = dt.datetime.now(dt.UTC)
-            steps = [StepRecord(t + i, state, (0.4, 1.0), RAW_INPUT, now) for i in range(batch)]
+            steps = [
+                StepRecord(t + i, states[(t + i) % len(states)], CONTROL, raw_input(t + i), now)
+                for i in range(batch)
+            ]
             await committer.record(pid, sid, tid, steps)
             t += batch
 
@@ -158,28 +192,26 @@ def product_run(
     return Run("product (group commit)", stored, took, commits, time.process_time() - cpu)
 
 
-def raw_rows(
-    sessions: list[tuple[int, int, int, SceneState]], batch: int, per_session: int
-) -> list[list[tuple[object, ...]]]:
+def raw_rows(sessions: Sessions, batch: int, per_session: int) -> list[list[tuple[object, ...]]]:
     """Per session, its rows already serialised as the product would store them."""
     now = dt.datetime.now(dt.UTC).replace(tzinfo=None).isoformat(sep=" ")
-    raw = canonical_json(RAW_INPUT)
-    out = []
-    for _, _, tid, state in sessions:
-        text = canonical_json(state.to_dict())
-        digest = sha256_hex(canonical_json([text, 0.4, 1.0, "human", RAW_INPUT]))
-        out.append(
-            [
-                (tid, t, text, 0.4, 1.0, raw, "human", None, now, now, digest)
-                for t in range(per_session)
-            ]
-        )
+    out: list[list[tuple[object, ...]]] = []
+    for _, _, tid, states in sessions:
+        texts = [canonical_json(state.to_dict()) for state in states]
+        rows: list[tuple[object, ...]] = []
+        for t in range(per_session):
+            raw = raw_input(t)
+            digest = sha256_hex(canonical_json([texts[t % len(texts)], *CONTROL, "human", raw]))
+            stored_raw = json.dumps(raw, sort_keys=True)  # what the product stores
+            row = (tid, t, texts[t % len(texts)], *CONTROL, stored_raw, "human", None)
+            rows.append((*row, now, now, digest))
+        out.append(rows)
     return out
 
 
 def raw_run(
     db_path: Path,
-    sessions: list[tuple[int, int, int, SceneState]],
+    sessions: Sessions,
     batch: int,
     per_session: int,
     group_size: int,

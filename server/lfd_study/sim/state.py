@@ -9,10 +9,20 @@ read back from disk restores bit for bit.
 from __future__ import annotations
 
 import json
+import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
 Vec2 = tuple[float, float]
+
+_repr = float.__repr__
+#: id(vertices tuple) -> (the tuple, its JSON, the last pose, that object's JSON): a world
+#: hands out the same vertices tuple for an object at every step of an episode, and the
+#: vertices are most of a state's numbers.
+_OBJECT_JSON: dict[int, tuple[tuple[Vec2, ...], str, bytes, str]] = {}
+_POSE = struct.Struct("6d")
+_OBJECT_JSON_MAX = 4096
 
 
 def _vec2(value: Any) -> Vec2:
@@ -119,6 +129,24 @@ class SceneState:
         """Compact JSON; floats round-trip exactly."""
         return json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=False)
 
+    def to_canonical_json(self) -> str:
+        """``json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"),
+        allow_nan=False)``, byte for byte, in a fifth of the time.
+
+        The study stores every executed step's state in this form and hashes it, so it must
+        equal the generic encoder's bytes exactly (a resend is compared by digest): it is
+        written out with the same float repr, and any state it cannot vouch for (a number
+        that is not a float, NaN or infinity) goes through `json.dumps` itself. At 40 live
+        sessions serialising states was half the write path's CPU (issue 14).
+        ``tests/sim/test_state_canonical_json.py`` checks it against `json.dumps`.
+        """
+        try:
+            return _canonical_scene(self)
+        except _NotPlainError:
+            return json.dumps(
+                self.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False
+            )
+
     @classmethod
     def from_json(cls, text: str) -> SceneState:
         """Inverse of `to_json`."""
@@ -131,3 +159,62 @@ class SceneState:
     def centers(self) -> list[Vec2]:
         """Object centres of mass, in order."""
         return [o.position for o in self.objects]
+
+
+class _NotPlainError(Exception):
+    """A state the fast encoder does not write itself (see `SceneState.to_canonical_json`)."""
+
+
+def _floats(*values: float) -> list[str]:
+    for x in values:
+        if type(x) is not float or not math.isfinite(x):
+            raise _NotPlainError
+    return [_repr(x) for x in values]
+
+
+def _object_json(o: ObjectState) -> str:
+    """One object's JSON; the vertices' text is kept per object, and so is the last pose's
+    (an object at rest, most of them at most steps, has the same pose as one step before)."""
+    vertices = o.vertices
+    pose = (o.angle, o.angular_velocity, *o.position, *o.velocity)
+    if len(pose) != 6 or not all(type(x) is float for x in pose):
+        raise _NotPlainError
+    # Compared as bytes, not as floats: 0.0 == -0.0, but they are written differently.
+    key = _POSE.pack(*pose)
+    entry = _OBJECT_JSON.get(id(vertices))
+    if entry is not None and entry[0] is vertices:
+        if entry[2] == key:
+            return entry[3]
+        vertices_text = entry[1]
+    else:
+        pairs = []
+        for pair in vertices:
+            if type(pair) is not tuple or len(pair) != 2:
+                raise _NotPlainError
+            x, y = _floats(*pair)
+            pairs.append(f"[{x},{y}]")
+        vertices_text = "[" + ",".join(pairs) + "]"
+    a, w, px, py, vx, vy = _floats(*pose)
+    text = (
+        f'{{"angle":{a},"angular_velocity":{w},"position":[{px},{py}],'
+        f'"velocity":[{vx},{vy}],"vertices":{vertices_text}}}'
+    )
+    if len(_OBJECT_JSON) >= _OBJECT_JSON_MAX:
+        _OBJECT_JSON.clear()
+    # The entry holds the tuple, so its id cannot be reused by another while it is here.
+    _OBJECT_JSON[id(vertices)] = (vertices, vertices_text, key, text)
+    return text
+
+
+def _canonical_scene(state: SceneState) -> str:
+    if type(state.step) is not int:
+        raise _NotPlainError
+    parts = [_object_json(o) for o in state.objects]
+    r = state.robot
+    (gx, gy), (gvx, gvy) = r.gripper_position, r.gripper_velocity
+    e, gx_, gy_, gvx_, gvy_, rot = _floats(r.extension, gx, gy, gvx, gvy, r.rotation)
+    return (
+        f'{{"objects":[{",".join(parts)}],"robot":{{"extension":{e},'
+        f'"gripper_position":[{gx_},{gy_}],"gripper_velocity":[{gvx_},{gvy_}],'
+        f'"rotation":{rot}}},"step":{int.__repr__(state.step)}}}'
+    )

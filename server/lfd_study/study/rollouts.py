@@ -193,7 +193,7 @@ def store_robot_rollout(
         [
             StepIn(
                 t=t,
-                state=state.to_json(),
+                state=state,
                 control=(float(u[0]), float(u[1])),
                 driver=Driver.ROBOT.value,
             )

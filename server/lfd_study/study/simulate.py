@@ -202,7 +202,7 @@ class Simulation:
             batch.append(
                 StepIn(
                     t=t,
-                    state=state.to_json(),
+                    state=state,
                     control=control,
                     raw_input={"device": "synthetic", "axes": list(control)},
                 )
@@ -234,7 +234,7 @@ class Simulation:
             human = gated.drivers[t] == "human"
             raw = {"device": "synthetic", "axes": list(control)} if human else None
             batch.append(
-                StepIn(t=t, state=state.to_json(), control=control,
+                StepIn(t=t, state=state, control=control,
                        driver=gated.drivers[t], raw_input=raw)
             )  # fmt: skip
             if len(batch) >= STEP_BATCH:

@@ -35,7 +35,6 @@ from lfd_study.study.errors import AppError
 from lfd_study.study.kernel.steps import (
     CleanStep,
     StepBatch,
-    StepIn,
     clean_steps,
     store_step_batches,
 )
@@ -57,19 +56,6 @@ class _Batch:
     future: asyncio.Future[int]
 
 
-def _step_in(r: StepRecord) -> StepIn:
-    return StepIn(
-        t=r.t,
-        state=r.state.to_dict(),  # a dict: serialised once, canonically, by the kernel
-        control=r.control,
-        raw_input=r.raw_input,
-        server_time=r.server_time,
-        driver=r.driver,
-        client_time=r.client_time,
-        timing=r.timing,
-    )
-
-
 #: (participant, the socket's session row, trajectory, steps)
 Batch = tuple[int, int, int, Sequence[StepRecord]]
 Prepared = tuple[int, int, int, list[CleanStep] | AppError]
@@ -81,7 +67,7 @@ def prepare_group(batches: Sequence[Batch]) -> list[Prepared]:
     out: list[Prepared] = []
     for participant_id, session_id, trajectory_id, steps in batches:
         try:
-            cleaned: list[CleanStep] | AppError = clean_steps([_step_in(r) for r in steps])
+            cleaned: list[CleanStep] | AppError = clean_steps(steps)  # records are StepLike
         except AppError as exc:
             cleaned = exc
         out.append((participant_id, session_id, trajectory_id, cleaned))

@@ -14,9 +14,9 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any, Protocol
 
-from sqlalchemy import Table, func, insert, select, update
+from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -31,6 +31,7 @@ from lfd_study.db.models import (
     TrajectoryStatus,
     utcnow,
 )
+from lfd_study.sim.state import SceneState
 from lfd_study.study.errors import (
     AppError,
     Conflict,
@@ -45,6 +46,7 @@ from lfd_study.study.kernel.context import (
     HUMAN_DRIVEN,
 )
 from lfd_study.study.kernel.plans import study_protocol
+from lfd_study.study.kernel.step_rows import insert_step_rows, row_values
 
 CONTROL_TOLERANCE = 1e-9
 
@@ -53,12 +55,13 @@ CONTROL_TOLERANCE = 1e-9
 class StepIn:
     """One executed control step as the server's simulation recorded it.
 
-    ``state`` is the scene *before* the control (SceneState JSON or its dict); ``control``
+    ``state`` is the scene *before* the control (a SceneState, its JSON or its dict; the
+    server's own steps hand the SceneState, which serialises fastest); ``control``
     is the normalised control actually executed, in [-1, 1]².
     """
 
     t: int
-    state: str | Mapping[str, Any]
+    state: str | Mapping[str, Any] | SceneState
     control: tuple[float, float]
     driver: str = Driver.HUMAN.value
     raw_input: Mapping[str, Any] | None = None
@@ -97,6 +100,28 @@ class StepTiming:
 NO_TIMING = StepTiming()
 
 
+class StepLike(Protocol):
+    """What :func:`clean_steps` reads of a step: a `StepIn`, or the socket's own record of
+    it (`api.ws.records.StepRecord`, the same fields), taken as it is rather than copied."""
+
+    @property
+    def t(self) -> int: ...
+    @property
+    def state(self) -> str | Mapping[str, Any] | SceneState: ...
+    @property
+    def control(self) -> tuple[float, float]: ...
+    @property
+    def driver(self) -> str: ...
+    @property
+    def raw_input(self) -> Mapping[str, Any] | None: ...
+    @property
+    def client_time(self) -> float | None: ...
+    @property
+    def server_time(self) -> dt.datetime | None: ...
+    @property
+    def timing(self) -> StepTiming | None: ...
+
+
 @dataclass(frozen=True)
 class StepsAck:
     trajectory_id: int
@@ -124,7 +149,17 @@ def control_pair(value: Any, what: str) -> tuple[float, float]:
     )
 
 
-def _parse_state(value: str | Mapping[str, Any]) -> str:
+def _parse_state(value: str | Mapping[str, Any] | SceneState) -> tuple[str, str]:
+    """The state's canonical JSON, and that text as a JSON string (what the digest hashes)."""
+    if isinstance(value, SceneState):
+        # The server's own simulation: its encoder writes canonical_json's bytes directly,
+        # and its text holds fixed keys and numbers only, so quoting it escapes the quotes
+        # and nothing else (a test compares it with json.dumps).
+        try:
+            text = value.to_canonical_json()
+        except ValueError as exc:
+            raise InvalidInput(f"state is not JSON without NaN/Infinity: {exc}") from exc
+        return text, '"' + text.replace('"', '\\"') + '"'
     if isinstance(value, str):
         try:
             parsed = json.loads(value)
@@ -136,7 +171,8 @@ def _parse_state(value: str | Mapping[str, Any]) -> str:
         raise InvalidInput("state must be a JSON object")
     if not isinstance(parsed, dict):
         raise InvalidInput("state must be a JSON object")
-    return canonical_json(parsed)
+    text = canonical_json(parsed)
+    return text, json.dumps(text)
 
 
 @dataclass(frozen=True)
@@ -154,18 +190,25 @@ class CleanStep:
     digest: str
 
 
-def _clean_step(step: StepIn) -> CleanStep:
+def _clean_step(step: StepLike, raw_inputs: dict[str, dict[str, Any]]) -> CleanStep:
     if isinstance(step.t, bool) or not isinstance(step.t, int):
         raise InvalidInput("t must be an integer")
     if step.t < 0:
         raise InvalidInput(f"t={step.t} is outside [0, horizon]")
-    state = _parse_state(step.state)
+    state, quoted_state = _parse_state(step.state)
     control = control_pair(step.control, f"step {step.t} control")
     try:
         driver = Driver(step.driver)
     except ValueError as exc:
         raise InvalidInput(f"driver must be 'human' or 'robot', got {step.driver!r}") from exc
-    raw = json.loads(canonical_json(dict(step.raw_input))) if step.raw_input is not None else None
+    raw_text = canonical_json(dict(step.raw_input)) if step.raw_input is not None else None
+    raw = None
+    if raw_text is not None:
+        # A batch's steps mostly share one raw input (a device and its mapping): one parsed
+        # copy each, which the insert then serialises once (`step_rows`). Nothing mutates it.
+        raw = raw_inputs.get(raw_text)
+        if raw is None:
+            raw = raw_inputs[raw_text] = json.loads(raw_text)
     client_time = step.client_time
     if client_time is not None and (
         isinstance(client_time, bool)
@@ -173,7 +216,7 @@ def _clean_step(step: StepIn) -> CleanStep:
         or not math.isfinite(client_time)
     ):
         raise InvalidInput("client_time must be a finite number")
-    digest = sha256_hex(canonical_json([state, control[0], control[1], driver.value, raw]))
+    digest = step_digest(quoted_state, control, driver, raw_text)
     return CleanStep(
         step.t,
         state,
@@ -187,12 +230,28 @@ def _clean_step(step: StepIn) -> CleanStep:
     )
 
 
-def clean_steps(steps: Sequence[StepIn]) -> list[CleanStep]:
+def step_digest(
+    quoted_state: str, control: tuple[float, float], driver: Driver, raw_text: str | None
+) -> str:
+    """A step's payload digest: sha256 of ``canonical_json([state, rotation, extension,
+    driver, raw_input])``, composed from the parts already serialised (the state's text as a
+    JSON string, ``json.dumps(state)``, and the raw input's canonical JSON) rather than
+    encoding them again; the same bytes, since the controls are finite floats and the driver
+    a plain word (``tests/study/test_step_digest.py`` compares the two)."""
+    rotation, extension = control
+    return sha256_hex(
+        f"[{quoted_state},{float.__repr__(rotation)},{float.__repr__(extension)},"
+        f'"{driver.value}",{"null" if raw_text is None else raw_text}]'
+    )
+
+
+def clean_steps(steps: Sequence[StepLike]) -> list[CleanStep]:
     """Check and serialise a batch (no database: a caller may run it off the writer thread).
 
     Steps within a batch must have consecutive t.
     """
-    cleaned = [_clean_step(s) for s in steps]
+    raw_inputs: dict[str, dict[str, Any]] = {}
+    cleaned = [_clean_step(s, raw_inputs) for s in steps]
     for a, b in itertools.pairwise(cleaned):
         if b.t != a.t + 1:
             raise InvalidInput("steps in a batch must have consecutive t")
@@ -367,11 +426,6 @@ class _Group:
                 )
 
 
-#: The steps table, written through Core: the ORM's bulk insert spent longer sorting the
-#: rows' attributes than the database took to store them (issue 14's profile).
-_STEPS = insert(cast(Table, Step.__table__))
-
-
 def _insert(
     session: Session, batches: Sequence[tuple[int, Sequence[CleanStep]]], now: dt.datetime
 ) -> list[int]:
@@ -382,7 +436,7 @@ def _insert(
     """
     try:
         with session.begin_nested():
-            session.execute(_STEPS, [row for b in batches for row in _rows(*b, now)])
+            insert_step_rows(session, [row for b in batches for row in _rows(*b, now)])
         return []
     except IntegrityError:
         if len(batches) == 1:
@@ -391,32 +445,26 @@ def _insert(
     for i, batch in enumerate(batches):
         try:
             with session.begin_nested():
-                session.execute(_STEPS, _rows(*batch, now))
+                insert_step_rows(session, _rows(*batch, now))
         except IntegrityError:
             refused.append(i)
     return refused
 
 
-def _rows(trajectory_id: int, steps: Sequence[CleanStep], now: dt.datetime) -> list[dict[str, Any]]:
+def _rows(trajectory_id: int, steps: Sequence[CleanStep], now: dt.datetime) -> list[list[Any]]:
     return [
-        {
-            "trajectory_id": trajectory_id,
-            "t": c.t,
-            "state": c.state,
-            "control_rotation": c.control[0],
-            "control_extension": c.control[1],
-            "raw_input": c.raw_input,
-            "driver": c.driver,
-            "client_time": c.client_time,
-            "server_time": c.server_time or now,
-            "client_frame_t": c.timing.client_frame_t,
-            "server_received_at": c.timing.server_received_at,
-            "server_step_ms": c.timing.server_step_ms,
-            "server_sent_at": c.timing.server_sent_at,
-            "round_trip_ms": c.timing.round_trip_ms,
-            "frame_displayed_ms": c.timing.frame_displayed_ms,
-            "recorded_at": now,
-            "payload_sha256": c.digest,
-        }
+        row_values(
+            trajectory_id,
+            c.t,
+            c.state,
+            c.control,
+            c.raw_input,
+            c.driver,
+            c.client_time,
+            c.server_time or now,
+            c.timing,
+            now,
+            c.digest,
+        )
         for c in steps
     ]
