@@ -80,7 +80,9 @@ def create_app(settings: ApiSettings) -> FastAPI:
             hub=hub,
             watch=watch,
             committer=committer,
-            teleop_store=StudyTeleopStore(session_factory, committer, runtime.learned),
+            teleop_store=StudyTeleopStore(
+                session_factory, committer, runtime.learned, lanes.background
+            ),
             metrics=metrics,
             runtime=runtime,
         )

@@ -58,7 +58,10 @@ def _configure_sqlite(engine: Engine) -> None:
 
     @event.listens_for(engine, "begin")
     def do_begin(conn: Any) -> None:
-        conn.exec_driver_sql("BEGIN IMMEDIATE")
+        # Writers take the lock up front (a deferred transaction that read first cannot
+        # wait for it later); a read-only unit of work reads its WAL snapshot beside them.
+        read_only = conn.get_execution_options().get(READ_ONLY_OPTION, False)
+        conn.exec_driver_sql("BEGIN" if read_only else "BEGIN IMMEDIATE")
 
 
 def check_postgres_durability(engine: Engine) -> None:
@@ -115,6 +118,29 @@ def unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
         session.rollback()
         raise
     finally:
+        session.close()
+
+
+#: The connection execution option `read_only_unit_of_work` sets (see `_configure_sqlite`).
+READ_ONLY_OPTION = "lfd_read_only"
+
+
+@contextlib.contextmanager
+def read_only_unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
+    """A transaction that only reads, and is always rolled back.
+
+    On SQLite every other unit of work begins IMMEDIATE, taking the database's one write
+    lock, so a read from another thread would queue behind the writer thread's commits
+    (and SQLite's busy handler sleeps in steps of up to 100 ms while it waits); this one
+    begins deferred and reads its WAL snapshot without the lock. Anything written in it is
+    discarded. On PostgreSQL it is a plain transaction, rolled back.
+    """
+    session = factory()
+    try:
+        session.connection(execution_options={READ_ONLY_OPTION: True})
+        yield session
+    finally:
+        session.rollback()
         session.close()
 
 

@@ -22,6 +22,9 @@ checked at upload: the streams depend on participants not yet enrolled.)
 
 from __future__ import annotations
 
+import collections
+import threading
+
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.reach import pile_gap_cm
 from lfd_study.sim.state import SceneState
@@ -49,6 +52,8 @@ BLOCK_SLOT_BASE = 900_000
 RESAMPLE_STRIDE = 10_000_000
 #: Draws before a slot's pile is declared out of the protocol's reach.
 MAX_DRAWS = 50
+#: Piles kept by `reachable_state_json` (~1.6 KB each).
+STATE_CACHE_SIZE = 2048
 
 
 #: Piles drawn at upload to check a protocol's reach, and the share that must be reachable.
@@ -87,7 +92,48 @@ def check_protocol_reach(config: WorldConfig) -> tuple[int, float]:
 
 
 def reachable_state_json(config: WorldConfig, stream: int, index: int) -> tuple[str, int]:
-    """Member `index` of `stream`, or its first redraw the gripper can reach in time."""
+    """Member `index` of `stream`, or its first redraw the gripper can reach in time.
+
+    A pure function of its arguments (and of this build's state set), so it is kept: a draw
+    costs 7-30 ms of rejection sampling, and an episode's start runs it on the database's
+    writer thread, where every socket's group commit waits behind it (issue 14: a quarter
+    of the web process's CPU at 40 sessions). The page's preview of the next pile and
+    `StudyTeleopStore.begin`'s warm-up of the slot after draw it beforehand, off the writer;
+    a start that comes while that draw is still running waits for it rather than drawing
+    the same pile twice.
+    """
+    key = (config, stream, index)
+    while True:
+        with _piles_lock:
+            if key in _piles:
+                _piles.move_to_end(key)
+                return _piles[key]
+            drawing = _drawing.get(key)
+            if drawing is None:
+                _drawing[key] = threading.Event()
+        if drawing is None:
+            break
+        drawing.wait()  # then read it (or, if that draw failed, draw it here)
+    try:
+        pile = _draw_reachable(config, stream, index)
+        with _piles_lock:
+            _piles[key] = pile
+            while len(_piles) > STATE_CACHE_SIZE:
+                _piles.popitem(last=False)
+        return pile
+    finally:
+        with _piles_lock:
+            _drawing.pop(key).set()
+
+
+_piles: collections.OrderedDict[tuple[WorldConfig, int, int], tuple[str, int]] = (
+    collections.OrderedDict()
+)
+_drawing: dict[tuple[WorldConfig, int, int], threading.Event] = {}
+_piles_lock = threading.Lock()
+
+
+def _draw_reachable(config: WorldConfig, stream: int, index: int) -> tuple[str, int]:
     best = float("inf")
     for k in range(MAX_DRAWS):
         drawn = index + k * RESAMPLE_STRIDE
