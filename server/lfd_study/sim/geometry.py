@@ -72,19 +72,33 @@ def world_vertices(obj: ObjectState) -> FloatArray:
     return world_polygons([obj])[0]
 
 
-def _edge_normals(polygon: FloatArray) -> FloatArray:
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)
-    return np.asarray(normals / np.linalg.norm(normals, axis=1, keepdims=True))
+def edge_normals(polygon: FloatArray) -> FloatArray:
+    """Unit outward normals of a counter-clockwise polygon's edges, edge i = (p_i, p_i+1).
+
+    Written out element by element rather than with `np.roll`, `np.stack` and
+    `np.linalg.norm`, whose call overhead on 4-8 vertices made up most of the initial-state
+    sampler's time; the arithmetic is the same operations in the same order (each edge's
+    difference, then sqrt(n_x² + n_y²)), so the normals are the same bits and every state
+    set is drawn as before (`test_older_sets_are_drawn_bit_for_bit_as_they_were`).
+    """
+    edges = np.empty_like(polygon)
+    np.subtract(polygon[1:], polygon[:-1], out=edges[:-1])
+    np.subtract(polygon[:1], polygon[-1:], out=edges[-1:])
+    normals = np.empty_like(edges)
+    normals[:, 0] = edges[:, 1]
+    np.negative(edges[:, 0], out=normals[:, 1])
+    nx, ny = normals[:, 0], normals[:, 1]
+    return normals / np.sqrt(nx * nx + ny * ny)[:, None]
 
 
-def penetration_depth(a: FloatArray, b: FloatArray) -> float:
+def penetration_depth(a: FloatArray, b: FloatArray, b_normals: FloatArray | None = None) -> float:
     """Depth of overlap of two convex polygons (0 when they do not overlap).
 
     By the separating-axis theorem the minimum overlap over all edge normals is the
-    smallest translation that separates them.
+    smallest translation that separates them. `b_normals` is `edge_normals(b)`, for a
+    caller that tests many polygons against the same `b`.
     """
-    axes = np.concatenate([_edge_normals(a), _edge_normals(b)])
+    axes = np.concatenate([edge_normals(a), edge_normals(b) if b_normals is None else b_normals])
     proj_a = a @ axes.T
     proj_b = b @ axes.T
     overlap = np.minimum(proj_a.max(axis=0), proj_b.max(axis=0)) - np.maximum(
@@ -122,7 +136,7 @@ def point_polygon_distance(point: FloatArray, polygon: FloatArray) -> float:
     """Distance from a point to a convex polygon's boundary, negative inside."""
     nxt = np.roll(polygon, -1, axis=0)
     d = float(_point_segment_distances(point.reshape(1, 2), polygon, nxt).min())
-    normals = _edge_normals(polygon)
+    normals = edge_normals(polygon)
     inside = bool(np.all(((point - polygon) * normals).sum(axis=1) <= 0.0))
     return -d if inside else d
 

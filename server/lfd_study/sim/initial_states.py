@@ -28,6 +28,7 @@ import numpy.typing as npt
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import (
+    edge_normals,
     forward_kinematics,
     penetration_depth,
     point_polygon_distance,
@@ -69,21 +70,25 @@ class _Pile:
 
     def __init__(self) -> None:
         self.polygons: list[FloatArray] = []
+        #: Each placed polygon's edge normals, computed once (a slide tests it many times).
+        self.normals: list[FloatArray] = []
         self.centers: list[FloatArray] = []
         self.radii: list[float] = []
 
     def add(self, polygon: FloatArray, center: FloatArray, radius: float) -> None:
-        self.polygons.append(polygon + center)
+        placed = polygon + center
+        self.polygons.append(placed)
+        self.normals.append(edge_normals(placed))
         self.centers.append(center)
         self.radii.append(radius)
 
     def overlaps(self, shape: FloatArray, center: FloatArray, radius: float) -> bool:
-        for polygon, other, other_radius in zip(
-            self.polygons, self.centers, self.radii, strict=True
+        for polygon, normals, other, other_radius in zip(
+            self.polygons, self.normals, self.centers, self.radii, strict=True
         ):
             if float(np.hypot(*(center - other))) >= radius + other_radius:
                 continue
-            if penetration_depth(shape + center, polygon) > 0.0:
+            if penetration_depth(shape + center, polygon, normals) > 0.0:
                 return True
         return False
 
