@@ -135,3 +135,19 @@ def test_the_store_refuses_another_participants_trajectory(server: LiveServer) -
         traj = s.get(Trajectory, ep.trajectory_id)
         assert traj is not None
         assert traj.finished_at is None
+
+
+def test_the_socket_declines_compression(server: LiveServer) -> None:
+    """Frames are ~90-byte binary messages: the server declines permessage-deflate, which
+    the client offers (as browsers do), rather than deflating every step on its event loop
+    (`api.serving`)."""
+    token = server.tokens[0]
+    to_teleop(server, token)
+    ws = open_socket(server.ws_url, token)
+    try:
+        assert ws.request is not None
+        assert ws.response is not None
+        assert "permessage-deflate" in ws.request.headers.get("Sec-WebSocket-Extensions", "")
+        assert ws.response.headers.get("Sec-WebSocket-Extensions") is None
+    finally:
+        ws.close()

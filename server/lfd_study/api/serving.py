@@ -30,6 +30,10 @@ def uvicorn_config(
         "log_config": None,
         "ws_max_size": 1 << 20,
         "ws_ping_interval": 10,
+        # No permessage-deflate: a step's frame is a ~90-byte binary message, and deflating
+        # every one cost the event loop ~7 % of its time at 40 sessions; off, the 10-session
+        # round trip's p99 fell from 5.3-5.9 ms to 3.7-4.5 ms (benchmarks/bench_ws.py).
+        "ws_per_message_deflate": False,
         "timeout_graceful_shutdown": 5,
         "proxy_headers": bool(trusted),
         "forwarded_allow_ips": trusted or "",
