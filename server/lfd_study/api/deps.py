@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from lfd_study.api.services import AppServices, services_of
 from lfd_study.api.settings import ApiSettings
-from lfd_study.db.engine import unit_of_work
+from lfd_study.db.engine import read_only_unit_of_work, unit_of_work
 from lfd_study.db.models import Participant
 from lfd_study.study.enrolment import participant_for_token
 from lfd_study.study.errors import NotAuthenticated, NotFound
@@ -37,14 +37,25 @@ def get_session(request: Request) -> Iterator[Session]:
         yield session
 
 
+def get_read_session(request: Request) -> Iterator[Session]:
+    """A read-only transaction for a request that only reads, always rolled back.
+
+    On SQLite it reads its WAL snapshot beside the writer thread instead of taking the one
+    write lock (`db.engine.read_only_unit_of_work`), so a slow read (a pile's preview draws
+    it: 7-30 ms) does not hold every socket's group commit. Only for handlers whose every
+    call is a read: anything written in it is discarded.
+    """
+    with read_only_unit_of_work(services_of(request.app).session_factory) as session:
+        yield session
+
+
 SettingsDep = Annotated[ApiSettings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+ReadSessionDep = Annotated[Session, Depends(get_read_session, scope="function")]
 ServicesDep = Annotated[AppServices, Depends(get_services)]
 
 
-def get_current_participant(
-    request: Request, session: SessionDep, settings: SettingsDep
-) -> Participant:
+def _participant_of(request: Request, session: Session, settings: ApiSettings) -> Participant:
     token = request.cookies.get(settings.cookie_name)
     if not token:
         raise NotAuthenticated("open your participant link to continue", 401)
@@ -54,4 +65,18 @@ def get_current_participant(
         raise NotAuthenticated("this participant link is not valid; open it again", 401) from None
 
 
+def get_current_participant(
+    request: Request, session: SessionDep, settings: SettingsDep
+) -> Participant:
+    return _participant_of(request, session, settings)
+
+
+def get_reading_participant(
+    request: Request, session: ReadSessionDep, settings: SettingsDep
+) -> Participant:
+    """`get_current_participant` in the request's read-only transaction."""
+    return _participant_of(request, session, settings)
+
+
 CurrentParticipant = Annotated[Participant, Depends(get_current_participant)]
+ReadingParticipant = Annotated[Participant, Depends(get_reading_participant)]

@@ -10,7 +10,14 @@ from __future__ import annotations
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import RedirectResponse
 
-from lfd_study.api.deps import CurrentParticipant, ServicesDep, SessionDep, SettingsDep
+from lfd_study.api.deps import (
+    CurrentParticipant,
+    ReadingParticipant,
+    ReadSessionDep,
+    ServicesDep,
+    SessionDep,
+    SettingsDep,
+)
 from lfd_study.api.errors import ErrorBody
 from lfd_study.api.participant import service
 from lfd_study.api.participant.schemas import (
@@ -115,8 +122,14 @@ def teleop_decision(
 
 
 @router.get("/teleop/preview", operation_id="getTeleopPreview")
-def get_teleop_preview(participant: CurrentParticipant, session: SessionDep) -> TeleopPreviewOut:
-    """The pile the next demonstration starts from, to look at before Begin."""
+def get_teleop_preview(
+    participant: ReadingParticipant, session: ReadSessionDep
+) -> TeleopPreviewOut:
+    """The pile the next demonstration starts from, to look at before Begin.
+
+    Read-only (a teleoperation phase's task writes nothing, and neither does the preview):
+    it draws the pile without SQLite's write lock, and the episode's start then finds it
+    drawn (`reachable_state_json`)."""
     return service.teleop_preview(session, participant)
 
 
