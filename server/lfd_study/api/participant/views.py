@@ -125,11 +125,10 @@ def teleop_decision(
 def get_teleop_preview(
     participant: ReadingParticipant, session: ReadSessionDep
 ) -> TeleopPreviewOut:
-    """The pile the next demonstration starts from, to look at before Begin.
-
-    Read-only (a teleoperation phase's task writes nothing, and neither does the preview):
-    it draws the pile without SQLite's write lock, and the episode's start then finds it
-    drawn (`reachable_state_json`)."""
+    """The pile the next demonstration starts from, to look at before Begin."""
+    # Read-only (a teleoperation phase's task writes nothing, and neither does the
+    # preview): it draws the pile without SQLite's write lock, and the episode's start
+    # then finds it drawn (`reachable_state_json`).
     return service.teleop_preview(session, participant)
 
 
