@@ -1,17 +1,15 @@
 """An episode's pile is drawn once and off the writer thread.
 
 `reachable_state_json` keeps what it drew (a pure function of the study seed, the stream
-and the slot), so a start finds the pile the page's preview or the warm-up drew; two
-threads asking for the same pile at once draw it once; and `StudyTeleopStore.begin` warms
-the slot after the one it starts, so the next start draws nothing on the writer.
+and the slot), so a start finds the pile the page's preview drew; two
+threads asking for the same pile at once draw it once; and an episode's start draws
+nothing on the writer thread once the page's preview drew the pile.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
-from typing import Any
 
 import pytest
 from sqlalchemy.orm import Session, sessionmaker
@@ -20,11 +18,13 @@ from tests.study.helpers import make_study, synthetic, walk_to
 from lfd_study.api.ws.records import InputInfo
 from lfd_study.api.ws.step_store import StudyTeleopStore
 from lfd_study.db import unit_of_work
+from lfd_study.db.engine import read_only_unit_of_work
 from lfd_study.sim.config import WorldConfig
 from lfd_study.study.errors import InvalidInput
 from lfd_study.study.kernel import streams
 from lfd_study.study.kernel.steps import StepIn, record_steps
-from lfd_study.study.teleop import finish_trajectory
+from lfd_study.study.tasks import get_current_task
+from lfd_study.study.teleop import finish_trajectory, preview_state
 
 
 @pytest.fixture
@@ -102,31 +102,30 @@ def test_when_the_draw_fails_the_waiters_draw_for_themselves(
     assert streams._drawing == {}
 
 
-def test_begin_warms_the_next_slot_so_the_next_start_draws_nothing(
+def test_after_the_preview_the_start_draws_nothing(
     factory: sessionmaker[Session], draws: list[tuple[int, int]]
 ) -> None:
+    """The page's preview (read-only, off the writer) draws the pile; the episode's start,
+    on the writer thread, finds it, and so does the next slot's after its own preview."""
     _, enrolments = make_study(factory, 1, "tiny.yaml")
     participant = synthetic(enrolments[0])
     walk_to(factory, participant, "hc_demos", "tiny.yaml")
-    later: list[tuple[Callable[..., Any], tuple[Any, ...]]] = []
-    store = StudyTeleopStore(
-        factory,
-        committer=None,
-        background=lambda fn, *args: later.append((fn, args)),  # type: ignore[arg-type]
-    )
     pid = participant.participant_id
+    store = StudyTeleopStore(factory, committer=None)  # type: ignore[arg-type]  # begin only
     session_id = store.claim(pid)
     device = InputInfo("keyboard", "kb", {})
-    start = store.begin(pid, session_id, device)
-    assert len(draws) == 1  # slot 0's pile, drawn by the start itself
-    assert len(later) == 1  # slot 1's warm-up, handed to the background thread
-    fn, args = later.pop()
-    fn(*args)
+    seen = []
+    for _ in range(2):
+        with read_only_unit_of_work(factory) as s:
+            task = get_current_task(s, pid)
+            preview = preview_state(s, pid, task.phase_index)
+        drawn = len(draws)
+        start = store.begin(pid, session_id, device)
+        assert len(draws) == drawn  # the start drew nothing: the preview had
+        assert start.initial_state.to_json() == preview
+        seen.append(preview)
+        with unit_of_work(factory) as s:
+            record_steps(s, start.trajectory_id, [StepIn(0, start.initial_state, (0.0, 1.0))])
+            finish_trajectory(s, start.trajectory_id, success=True)
     assert len(draws) == 2
-    with unit_of_work(factory) as s:
-        record_steps(s, start.trajectory_id, [StepIn(0, start.initial_state, (0.0, 1.0))])
-        finish_trajectory(s, start.trajectory_id, success=True)
-    second = store.begin(pid, session_id, device)
-    assert second.trajectory_id != start.trajectory_id
-    assert second.initial_state != start.initial_state
-    assert len(draws) == 2  # slot 1 came from the warm-up: nothing drawn on this start
+    assert seen[0] != seen[1]

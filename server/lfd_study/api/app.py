@@ -80,9 +80,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
             hub=hub,
             watch=watch,
             committer=committer,
-            teleop_store=StudyTeleopStore(
-                session_factory, committer, runtime.learned, lanes.background
-            ),
+            teleop_store=StudyTeleopStore(session_factory, committer, runtime.learned),
             metrics=metrics,
             runtime=runtime,
         )

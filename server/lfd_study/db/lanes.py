@@ -27,7 +27,6 @@ import asyncio
 import collections
 import contextlib
 import functools
-import logging
 import os
 import threading
 import time
@@ -36,7 +35,6 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
 T = TypeVar("T")
-log = logging.getLogger(__name__)
 
 #: How much nicer than the event loop the database threads run (Linux: a per-thread nice).
 DB_THREAD_NICENESS = 5
@@ -46,12 +44,6 @@ POSTGRES_INTERACTIVE_THREADS = 4
 _INTERACTIVE, _BULK = 0, 1
 #: The longest a bulk job waits while interactive work keeps coming (two ticks' worth).
 BULK_MAX_WAIT_S = 0.1
-
-
-def _log_failure(future: Future[Any]) -> None:
-    exc = future.exception()
-    if exc is not None:
-        log.warning("background work failed: %s", exc, exc_info=exc)
 
 
 def _yield_to_the_event_loop() -> None:
@@ -153,16 +145,6 @@ class DatabaseLanes:
     async def prepare(self, fn: Callable[..., T], *args: Any) -> T:
         """Run a bulk job's CPU-only part (no database) off the writer thread."""
         return await asyncio.wrap_future(self._prepare.submit(functools.partial(fn, *args)))
-
-    def background(self, fn: Callable[..., Any], *args: Any) -> None:
-        """Run `fn` on the prepare thread and forget it: CPU work that only warms a cache
-        (it may read in a read-only unit of work, never write). Callable from any thread;
-        an error is logged, and ignored once the lanes are shutting down."""
-        try:
-            future = self._prepare.submit(functools.partial(fn, *args))
-        except RuntimeError:  # shut down: nothing to warm any more
-            return
-        future.add_done_callback(_log_failure)
 
     def shutdown(self) -> None:
         self._prepare.shutdown(wait=True)

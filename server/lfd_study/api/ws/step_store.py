@@ -7,7 +7,6 @@ socket's batch in one transaction per tick.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import datetime as dt
 from collections.abc import Callable, Sequence
@@ -16,17 +15,15 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from lfd_study.api.ws.group_commit import GroupCommitter
 from lfd_study.api.ws.records import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
-from lfd_study.db.engine import read_only_unit_of_work, unit_of_work
+from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import TrajectoryKind
 from lfd_study.sim.rollout import Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.study import repository as repo
 from lfd_study.study.enrolment import participant_for_token
-from lfd_study.study.errors import AppError, WrongPhase
+from lfd_study.study.errors import WrongPhase
 from lfd_study.study.interventions import finish_intervention, start_intervention
-from lfd_study.study.kernel.context import context_of
 from lfd_study.study.kernel.plans import study_protocol
-from lfd_study.study.kernel.streams import initial_state
 from lfd_study.study.kernel.trajectories import owned_trajectory
 from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.sessions import claim_live_session, require_live_session
@@ -36,8 +33,6 @@ from lfd_study.study.teleop import finish_trajectory, record_pause, start_trajec
 
 #: θ_k by its weights: (sha256, preset, the protocol's settings, a legacy file) → policy.
 PolicyLoader = Callable[[str, str, Settings, str | None], Policy]
-#: Runs a function with its arguments later, on another thread (fire and forget).
-Background = Callable[..., None]
 
 
 def participant_id_for_token(session_factory: sessionmaker[Session], token: str) -> int:
@@ -58,14 +53,11 @@ class StudyTeleopStore:
         session_factory: sessionmaker[Session],
         committer: GroupCommitter,
         policies: PolicyLoader | None = None,
-        background: Background | None = None,
     ) -> None:
         self.session_factory = session_factory
         self.committer = committer
         #: Loads θ_k for intervention rollouts (weights path, preset, settings).
         self.policies = policies
-        #: Where `begin` warms the next episode's pile (`DatabaseLanes.background`).
-        self.background = background
 
     def claim(self, participant_id: int) -> int:
         with unit_of_work(self.session_factory) as s:
@@ -82,8 +74,6 @@ class StudyTeleopStore:
                 robot = (run.policy_sha256, run.policy_legacy_path, run.policy_preset, run.speed)
             elif isinstance(task, TeleopTask):
                 info = start_trajectory(s, participant_id, task.phase_index)
-                if self.background is not None:
-                    self.background(self.warm_pile, participant_id, task.phase_index, info.slot + 1)
             else:
                 raise WrongPhase("there is no demonstration to give now")
             traj = repo.get_trajectory(s, info.trajectory_id)
@@ -139,19 +129,6 @@ class StudyTeleopStore:
             else:
                 result = finish_trajectory(s, trajectory_id, success=success)
             return EpisodeEnd(success=bool(result.success), can_redo=result.awaiting_decision)
-
-    def warm_pile(self, participant_id: int, phase_index: int, slot: int) -> None:
-        """Draw the pile slot `slot` of the phase starts from while the participant is still
-        demonstrating the one before, so that the next `begin` finds it cached
-        (`reachable_state_json`) instead of sampling it on the writer thread while every
-        socket's steps wait. Reads only; a slot past the phase's end draws a pile nobody
-        uses, which costs the prepare thread one draw."""
-        with read_only_unit_of_work(self.session_factory) as s:
-            participant = repo.get_participant(s, participant_id)
-            if participant is None:
-                return
-            with contextlib.suppress(AppError):
-                initial_state(context_of(s, participant), phase_index, slot)
 
     def record_pause(
         self,

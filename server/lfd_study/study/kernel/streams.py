@@ -97,10 +97,12 @@ def reachable_state_json(config: WorldConfig, stream: int, index: int) -> tuple[
     A pure function of its arguments (and of this build's state set), so it is kept: a draw
     costs 7-30 ms of rejection sampling, and an episode's start runs it on the database's
     writer thread, where every socket's group commit waits behind it (issue 14: a quarter
-    of the web process's CPU at 40 sessions). The page's preview of the next pile and
-    `StudyTeleopStore.begin`'s warm-up of the slot after draw it beforehand, off the writer;
-    a start that comes while that draw is still running waits for it rather than drawing
-    the same pile twice.
+    of the web process's CPU at 40 sessions). The participant's page asks for a preview of
+    the pile before Begin (`GET /api/participant/teleop/preview`, read-only, off the
+    writer), so the start finds it drawn; a start that comes while that draw is still
+    running waits for it rather than drawing the same pile twice. (Drawing the next slot's
+    pile while the participant demonstrates was measured and dropped: on the GIL it slowed
+    40 sessions' steps more than it sped their starts.)
     """
     key = (config, stream, index)
     while True:
