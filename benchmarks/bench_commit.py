@@ -317,6 +317,7 @@ def main() -> None:
         "raw_one_tx_per_batch_steps_per_s": med(per_batch),
         "ratio_product_vs_raw_one_tx_per_batch": ratio,
         "ratio_product_vs_raw_same_groups": ceiling,
+        "raw_transactions_per_s": statistics.median(r.commits / r.seconds for r in per_batch),
         "runs": [asdict(r) | {"steps_per_s": r.steps_per_s} for r in product + grouped + per_batch],
     }
     if args.json:
@@ -339,6 +340,11 @@ def main() -> None:
         spc = statistics.median(r.steps_per_commit for r in runs)
         cpu = statistics.median(r.cpu_seconds / r.steps * 1e6 for r in runs)
         print(f"{name:<34}{med(runs):>10.0f}{spc:>14.1f}{cpu:>19.0f}")
+    tx_rate = statistics.median(r.commits / r.seconds for r in per_batch)
+    print(
+        f"raw sqlite3 committed {tx_rate:.0f} transactions/s one batch at a time: this disk's "
+        "fsync rate, which sets the baseline (issue 14 measured 275-344/s on its machine)"
+    )
     verdict = "OK" if ratio >= 0.8 else "MISSED"
     note = "" if max(load_before, load_after) <= 3 else " (load > 3: not a verdict)"
     print(f"target product >= 0.8x raw sqlite3 (one tx per batch): {ratio:.2f}x {verdict}{note}")
