@@ -9,8 +9,10 @@ the URL, so subprocesses and Alembic land in it too), tables truncated before ea
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sqlite3
+import threading
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,7 +21,8 @@ import pytest
 from sqlalchemy import Engine, create_engine, inspect, text
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.db import make_engine, make_session_factory, migrate
+from lfd_study.db import make_engine, make_session_factory, migrate, unit_of_work
+from lfd_study.db.models import AuditEvent
 
 PG_URL = os.environ.get("LFD_TEST_POSTGRES_URL")
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -115,3 +118,27 @@ def policy_dir(tmp_path: Path) -> Path:
     path = tmp_path / "policies"
     path.mkdir()
     return path
+
+
+@contextlib.contextmanager
+def holding_write_lock(factory: sessionmaker[Session]) -> Iterator[None]:
+    """Another thread's open write transaction for the block: it has flushed one audit event
+    (so on SQLite it holds the write lock, and the row is not committed), and it commits
+    when the block ends."""
+    held, release = threading.Event(), threading.Event()
+
+    def writer() -> None:
+        with unit_of_work(factory) as s:
+            s.add(AuditEvent(actor="test", action="holding the write lock", details={}))
+            s.flush()
+            held.set()
+            release.wait(30)
+
+    thread = threading.Thread(target=writer)
+    thread.start()
+    try:
+        assert held.wait(30)
+        yield
+    finally:
+        release.set()
+        thread.join()

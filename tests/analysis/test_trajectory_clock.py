@@ -10,6 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from sqlalchemy.orm import Session, sessionmaker
+from tests.study.helpers import protocol_path
 
 from lfd_study.analysis.export import export_study
 from lfd_study.analysis.export_parquet import read_parquet_frame
@@ -19,18 +20,9 @@ from lfd_study.sim.state import SceneState
 from lfd_study.study.consent import give_consent
 from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.kernel.steps import StepIn, record_steps
-from lfd_study.study.protocol import parse_protocol
+from lfd_study.study.protocol import load_protocol
 from lfd_study.study.teleop import finish_trajectory, start_trajectory
 
-PROTOCOL = """
-name: clock
-version: "1"
-title: "trajectory clock"
-settings: {control_hz: 10, horizon: 50, allow_hc_redo: false, max_hc_attempts: 1}
-phases:
-  - {kind: consent, id: consent, version: "k1", text: "test"}
-  - {kind: hc_demos, id: demos, n: 2}
-"""
 T0 = dt.datetime(2026, 12, 15, 9, 0, 0, tzinfo=dt.UTC)
 
 
@@ -69,15 +61,15 @@ def _demo(factory: sessionmaker[Session], pid: int, pauses: list[float], finish:
 def test_active_seconds_leave_out_the_pauses(
     factory: sessionmaker[Session], tmp_path: Path, fmt: str
 ) -> None:
-    protocol = parse_protocol(PROTOCOL, "clock.yaml")
+    protocol, source = load_protocol(protocol_path("two_demos.yaml"))
     with unit_of_work(factory) as s:
-        study = create_study(s, protocol, PROTOCOL)
+        study = create_study(s, protocol, source)
         s.flush()
         study_id = study.id
         pids = [e.participant_id for e in enrol(s, study.id, 2)]
     for pid in pids:
         with unit_of_work(factory) as s:
-            give_consent(s, pid, 0, "k1")
+            give_consent(s, pid, 0, "t2")
     paused = _demo(factory, pids[0], [12.5, 7.5], finish=True)
     plain = _demo(factory, pids[1], [], finish=True)
     export_study(factory, study_id, tmp_path, fmt=fmt, sqlite_copy=False)  # type: ignore[arg-type]

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import threading
 import time
 
 import pytest
+from tests.conftest import holding_write_lock
 
 from api.bots import open_socket, start, to_teleop
 from api.live import LiveServer
-from lfd_study.db import unit_of_work
-from lfd_study.db.models import AuditEvent
 
 
 def test_preview_is_the_episodes_first_frame_and_writes_nothing(server: LiveServer) -> None:
@@ -50,23 +48,8 @@ def test_preview_answers_while_a_writer_holds_the_database(server: LiveServer) -
     """The preview reads in a read-only transaction: on SQLite it does not queue for the
     write lock (its pile's draw would otherwise hold every socket's group commit)."""
     c = to_teleop(server, server.tokens[0])
-    held, release = threading.Event(), threading.Event()
-
-    def writer() -> None:
-        with unit_of_work(server.factory) as s:
-            s.add(AuditEvent(actor="test", action="holding the write lock", details={}))
-            s.flush()
-            held.set()
-            release.wait(30)
-
-    thread = threading.Thread(target=writer)
-    thread.start()
-    try:
-        assert held.wait(30)
+    with holding_write_lock(server.factory):
         began = time.perf_counter()
         r = c.get("/api/participant/teleop/preview", timeout=5.0)
         assert r.status_code == 200, r.text
         assert time.perf_counter() - began < 3.0
-    finally:
-        release.set()
-        thread.join()

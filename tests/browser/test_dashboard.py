@@ -21,6 +21,7 @@ import pytest
 from argon2 import PasswordHasher
 from playwright.sync_api import Browser, expect
 from sqlalchemy.orm import Session, sessionmaker
+from tests.study.helpers import protocol_path
 
 from api.live import FRONTEND_DIST, free_port, start_uvicorn, stop_uvicorn
 from browser.axe import assert_accessible
@@ -37,7 +38,7 @@ from lfd_study.study.enrolment import create_study, enrol
 from lfd_study.study.kernel.context import get_study
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.steps import StepIn, record_steps
-from lfd_study.study.protocol import parse_protocol
+from lfd_study.study.protocol import load_protocol
 from lfd_study.study.robots import SimRuntime
 from lfd_study.study.simulate import Simulation, SyntheticParticipant
 from lfd_study.study.teleop import start_trajectory
@@ -252,30 +253,19 @@ def test_experimenter_runs_a_study_from_the_dashboard(
     assert {"study.create", "participant.enrol", "export.csv"} <= actions
 
 
-PAGE_PROTOCOL = """
-name: participant_page
-version: "1"
-title: "participant page"
-settings: {control_hz: 10, horizon: 50, allow_hc_redo: false, max_hc_attempts: 1}
-phases:
-  - {kind: consent, id: consent, version: "d1", text: "test"}
-  - {kind: hc_demos, id: demos, n: 2}
-"""
-
-
 def test_participant_page_pauses_resumes_withdraws_and_deletes(
     server: Server, browser: Browser
 ) -> None:
     """Every status control of a participant's page, as the experimenter uses them: each
     wants a reason first; withdrawal asks for confirmation, deletion for the typed code."""
-    protocol = parse_protocol(PAGE_PROTOCOL, "participant-page.yaml")
+    protocol, source = load_protocol(protocol_path("two_demos.yaml"))
     with unit_of_work(server.factory) as s:
-        study = create_study(s, protocol, PAGE_PROTOCOL)
+        study = create_study(s, protocol, source)
         s.flush()
         [enrolled] = enrol(s, study.id, 1)
     pid, code = enrolled.participant_id, enrolled.code
     with unit_of_work(server.factory) as s:
-        give_consent(s, pid, 0, "d1")
+        give_consent(s, pid, 0, "t2")
         info = start_trajectory(s, pid, 1)
         state = SceneState.from_json(info.initial_state).to_json()
         steps = [StepIn(t=t, state=state, control=(0.1, 0.2)) for t in range(3)]

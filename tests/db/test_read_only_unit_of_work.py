@@ -4,12 +4,12 @@ plain unit of work (BEGIN IMMEDIATE) waits for the lock, and it never keeps a wr
 from __future__ import annotations
 
 import sqlite3
-import threading
 import time
 
 import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
+from tests.conftest import holding_write_lock
 
 from lfd_study.db import unit_of_work
 from lfd_study.db.engine import make_engine, make_session_factory, read_only_unit_of_work
@@ -22,19 +22,7 @@ def _count(s: Session) -> int:
 
 def test_a_read_only_unit_reads_while_the_writer_holds_the_lock(sqlite_url: str) -> None:
     factory = make_session_factory(make_engine(sqlite_url))
-    held, release = threading.Event(), threading.Event()
-
-    def writer() -> None:
-        with unit_of_work(factory) as s:
-            s.add(AuditEvent(actor="test", action="uncommitted", details={}))
-            s.flush()  # the write lock is held, and the row is not committed
-            held.set()
-            release.wait(30)
-
-    thread = threading.Thread(target=writer)
-    thread.start()
-    try:
-        assert held.wait(30)
+    with holding_write_lock(factory):
         started = time.perf_counter()
         with read_only_unit_of_work(factory) as s:
             assert _count(s) == 0  # its snapshot: the writer's row is not committed yet
@@ -46,9 +34,6 @@ def test_a_read_only_unit_reads_while_the_writer_holds_the_lock(sqlite_url: str)
         with pytest.raises(sqlite3.OperationalError, match="locked"):
             other.execute("BEGIN IMMEDIATE")
         other.close()
-    finally:
-        release.set()
-        thread.join()
     with read_only_unit_of_work(factory) as s:
         assert _count(s) == 1
 

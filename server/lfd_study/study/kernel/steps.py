@@ -204,8 +204,9 @@ def _clean_step(step: StepLike, raw_inputs: dict[str, dict[str, Any]]) -> CleanS
     raw_text = canonical_json(dict(step.raw_input)) if step.raw_input is not None else None
     raw = None
     if raw_text is not None:
-        # A batch's steps mostly share one raw input (a device and its mapping): one parsed
-        # copy each, which the insert then serialises once (`step_rows`). Nothing mutates it.
+        # Steps with the same reading (a held key: the keyboard's values are -1, 0 or 1)
+        # share one parsed copy, which the insert then serialises once (`step_rows`); a
+        # stick's readings mostly differ. Nothing mutates the copy.
         raw = raw_inputs.get(raw_text)
         if raw is None:
             raw = raw_inputs[raw_text] = json.loads(raw_text)
