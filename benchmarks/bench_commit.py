@@ -5,7 +5,8 @@ default 40) each hand batches of K steps (default 6: 0.2 s at 30 Hz) to the prod
 :class:`~lfd_study.api.ws.group_commit.GroupCommitter` over the web process's database
 lanes — validation, the take-over fence, SQLAlchemy, everything a teleop socket's steps go
 through — and wait for each acknowledgement (= the commit) before sending the next, as sockets do.
-The committer runs back to back (no tick), so the figure is the path's capacity.
+The committer runs back to back (no tick), so the figure is the path's capacity, under the
+web server's GIL switch interval (`SWITCH_INTERVAL_S`).
 
 Each session's steps carry the states of a real episode (the arm pushing into its pile from
 the session's initial state, objects moving), not one state repeated: the product's state
@@ -44,6 +45,7 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from lfd_study.api.serving import SWITCH_INTERVAL_S
 from lfd_study.api.ws.group_commit import GroupCommitter
 from lfd_study.api.ws.records import StepRecord
 from lfd_study.db import lanes as lanes_module
@@ -149,6 +151,11 @@ def product_run(
     # The web server runs its database threads nicer than its event loop; here nothing else
     # runs, and the raw baseline runs at normal priority: the same priority for both.
     lanes_module.DB_THREAD_NICENESS = 0
+    # The web server's GIL switch interval (`lfd-study serve` sets it): the write path's
+    # threads hand the interpreter over as often as they do in the server. The raw
+    # baselines run one thread and are not affected by it.
+    previous_interval = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     lanes = DatabaseLanes(single_writer=True)
     commits = 0
     stored = 0
@@ -189,6 +196,7 @@ def product_run(
         took = asyncio.run(main())
     finally:
         lanes.shutdown()
+        sys.setswitchinterval(previous_interval)
     return Run("product (group commit)", stored, took, commits, time.process_time() - cpu)
 
 

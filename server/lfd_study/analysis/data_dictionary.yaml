@@ -161,7 +161,7 @@ tables:
       "object_{i}_angle": {type: number, description: "Object i's orientation.", unit: "rad", derived: "state.objects[i].angle"}
       control_rotation: {description: "Executed control, rotation, normalised.", unit: "× the protocol's rotation bound per step (1.5° by default)", allowed: "[-1, 1]"}
       control_extension: {description: "Executed control, extension, normalised.", unit: "× the protocol's extension bound per step (1 cm by default)", allowed: "[-1, 1]"}
-      raw_input: {description: "The input device's raw reading for human steps (JSON: device, id, mapping, values); empty for robot steps."}
+      raw_input: {description: "The input device's raw reading for human steps (JSON: device, id, mapping, values); empty for robot steps. The database holds it as canonical JSON text (sorted keys, no spaces: the text the step's payload digest hashes); rows stored before 2026-12-15 hold the same value with spaces after separators."}
       driver: {description: "Who chose the executed control (in an hg_rollout the participant's take-overs are human steps, and their control is the participant's command, the label HG-DAgger trains on).", allowed: "human, robot"}
       client_time: {description: "The browser's clock when the command was sent; empty for robot steps.", unit: "ms (performance.now)"}
       server_time: {description: "When the server simulated the step.", unit: "UTC timestamp"}

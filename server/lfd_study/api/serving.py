@@ -19,6 +19,16 @@ import uvicorn
 
 from lfd_study.api.settings import ApiSettings
 
+#: The interpreter's thread switch interval for the web process (`sys.setswitchinterval`).
+#: Database commits run on worker threads. A step's every call into C (torch, chipmunk
+#: through cffi, OpenCV) releases the GIL, and when one of those threads takes it the step
+#: waits up to a switch interval to get it back: the default 5 ms, and still 0.5 ms, made a
+#: robot step's p99 10–12 ms (benchmarks/bench_ws.py --intervention, 10 sessions, load ~1).
+#: With the traced forward pass: 0.5 ms 7.6–8.2 ms, 0.05 ms 3.9–5.0 ms, 0.02 ms 3.9–4.8 ms.
+#: The price, past capacity only: docs/operations.md. `benchmarks/bench_commit.py` runs the
+#: write path under it too.
+SWITCH_INTERVAL_S = 0.00002
+
 
 def uvicorn_config(
     app: Any, settings: ApiSettings, host: str, port: int, **extra: Any

@@ -19,18 +19,12 @@ REPO_ROOT = Path(__file__).resolve().parents[3]
 def _uvicorn(settings: object, host: str, port: int) -> None:
     from lfd_study.api.app import create_app
     from lfd_study.api.logging_setup import configure_logging
-    from lfd_study.api.serving import study_server
+    from lfd_study.api.serving import SWITCH_INTERVAL_S, study_server
     from lfd_study.api.settings import ApiSettings
 
     assert isinstance(settings, ApiSettings)
     configure_logging(settings.log_level, settings.log_format)
-    # Database commits run on worker threads. A step's every call into C (torch, chipmunk
-    # through cffi, OpenCV) releases the GIL, and when one of those threads takes it the
-    # step waits up to a switch interval to get it back: the default 5 ms, and still 0.5 ms,
-    # made a robot step's p99 10–12 ms (benchmarks/bench_ws.py --intervention, 10 sessions,
-    # load ~1). With the traced forward pass: 0.5 ms 7.6–8.2 ms, 0.05 ms 3.9–5.0 ms,
-    # 0.02 ms 3.9–4.8 ms. The price, past capacity only: docs/operations.md.
-    sys.setswitchinterval(0.00002)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     settings = settings.model_copy(update={"host": host, "port": port})
     study_server(create_app(settings), settings, host, port).run()
 

@@ -176,11 +176,25 @@ def _object_json(o: ObjectState) -> str:
     """One object's JSON; the vertices' text is kept per object, and so is the last pose's
     (an object at rest, most of them at most steps, has the same pose as one step before)."""
     vertices = o.vertices
-    pose = (o.angle, o.angular_velocity, *o.position, *o.velocity)
-    if len(pose) != 6 or not all(type(x) is float for x in pose):
+    angle, spin = o.angle, o.angular_velocity
+    try:
+        (px, py), (vx, vy) = o.position, o.velocity
+    except (TypeError, ValueError):
+        raise _NotPlainError from None
+    # Spelled out rather than all(...) over a generator: this runs for every object of every
+    # stored step, and the generator cost as much as the rest of a cache hit.
+    if not (
+        type(angle) is float
+        and type(spin) is float
+        and type(px) is float
+        and type(py) is float
+        and type(vx) is float
+        and type(vy) is float
+    ):
         raise _NotPlainError
+    pose = (angle, spin, px, py, vx, vy)
     # Compared as bytes, not as floats: 0.0 == -0.0, but they are written differently.
-    key = _POSE.pack(*pose)
+    key = _POSE.pack(angle, spin, px, py, vx, vy)
     entry = _OBJECT_JSON.get(id(vertices))
     if entry is not None and entry[0] is vertices:
         if entry[2] == key:
@@ -194,10 +208,10 @@ def _object_json(o: ObjectState) -> str:
             x, y = _floats(*pair)
             pairs.append(f"[{x},{y}]")
         vertices_text = "[" + ",".join(pairs) + "]"
-    a, w, px, py, vx, vy = _floats(*pose)
+    a, w, x, y, u, v = _floats(*pose)
     text = (
-        f'{{"angle":{a},"angular_velocity":{w},"position":[{px},{py}],'
-        f'"velocity":[{vx},{vy}],"vertices":{vertices_text}}}'
+        f'{{"angle":{a},"angular_velocity":{w},"position":[{x},{y}],'
+        f'"velocity":[{u},{v}],"vertices":{vertices_text}}}'
     )
     if len(_OBJECT_JSON) >= _OBJECT_JSON_MAX:
         _OBJECT_JSON.clear()

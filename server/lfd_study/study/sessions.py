@@ -18,9 +18,10 @@ import json
 import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import Select, bindparam, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -169,6 +170,24 @@ def require_live_session(session: Session, session_id: int) -> None:
         raise refusal
 
 
+@cache
+def _lock_statement() -> Select[int, int | None, str | None, str, ParticipantStatus]:
+    # Built once, with an expanding parameter: a group commit runs it every tick (issue 14).
+    return (
+        select(
+            ParticipantSession.id,
+            ParticipantSession.active_participant_id,
+            ParticipantSession.end_reason,
+            Participant.code,
+            Participant.status,
+        )
+        .join(Participant, Participant.id == ParticipantSession.participant_id)
+        .where(ParticipantSession.id.in_(bindparam("ids", expanding=True)))
+        .order_by(ParticipantSession.id)
+        .with_for_update(of=ParticipantSession)
+    )
+
+
 def lock_live_sessions(
     session: Session, session_ids: Sequence[int]
 ) -> dict[int, SessionEnded | None]:
@@ -178,19 +197,8 @@ def lock_live_sessions(
     ids = sorted(set(session_ids))
     if not ids:
         return {}
-    rows = session.execute(
-        select(
-            ParticipantSession.id,
-            ParticipantSession.active_participant_id,
-            ParticipantSession.end_reason,
-            Participant.code,
-            Participant.status,
-        )
-        .join(Participant, Participant.id == ParticipantSession.participant_id)
-        .where(ParticipantSession.id.in_(ids))
-        .order_by(ParticipantSession.id)
-        .with_for_update(of=ParticipantSession)
-    )
+    session.flush()  # what the ORM's autoflush would do before its own query
+    rows = session.connection().execute(_lock_statement(), {"ids": ids})
     out: dict[int, SessionEnded | None] = dict.fromkeys(
         ids, SessionEnded("this connection's session has ended (unknown)")
     )

@@ -33,9 +33,14 @@ def token_hash(token: str) -> str:
     return sha256_hex(token)
 
 
+#: What ``json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)`` builds
+#: on every call; kept, since every stored step's raw input goes through it.
+_CANONICAL = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
 def canonical_json(value: Any) -> str:
     try:
-        return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return _CANONICAL.encode(value)
     except (TypeError, ValueError) as exc:
         raise InvalidInput(f"not JSON-serialisable without NaN/Infinity: {exc}") from exc
 

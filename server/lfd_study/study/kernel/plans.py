@@ -55,6 +55,13 @@ def _parsed(study: Study) -> _ParsedProtocol:
     return parsed
 
 
+def parsed_protocol_by_sha(protocol_sha256: str) -> Protocol | None:
+    """The protocol with this hash if this process has parsed it (and it matched its hash),
+    else None: a caller that read only the hash loads the study on a miss."""
+    parsed = _PARSED_BY_SHA.get(protocol_sha256)
+    return None if parsed is None else parsed.protocol
+
+
 def study_protocol(study: Study) -> Protocol:
     """The study's protocol, parsed once per process (checked against its stored hash)."""
     return _parsed(study).protocol

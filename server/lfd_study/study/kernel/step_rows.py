@@ -7,12 +7,16 @@ the database's own work on the rows. Here the columns' processors are looked up 
 dialect (the same ones SQLAlchemy would apply: `TypeEngine.dialect_impl(d).bind_processor(d)`),
 applied only to the columns that have one, and the rows go to the driver's executemany
 through `Connection.exec_driver_sql`. What is stored is what the Core insert stored, byte for
-byte (``tests/study/test_step_rows.py`` compares the two on SQLite and PostgreSQL).
+byte (``tests/study/test_step_rows.py`` compares the two on SQLite and PostgreSQL), except the
+raw input: it arrives as its canonical JSON text (what the step's digest hashes), and that
+text is what the JSON column gets, not the column type's own ``json.dumps`` of the parsed value
+(the same JSON value; docs/data-dictionary.md says so).
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, cast
@@ -76,6 +80,29 @@ class InsertPlan:
 
 
 _PLANS: dict[tuple[str, str], InsertPlan | None] = {}
+#: JSON columns whose values arrive as JSON text (canonical), not as Python values.
+JSON_TEXT_COLUMNS = frozenset({"raw_input"})
+
+
+def _verbatim(text: str) -> str:
+    return text
+
+
+def _json_text_binder(dialect: Dialect, process: Processor | None) -> Processor:
+    """What the driver needs for a JSON column given the value's JSON text, or None for the
+    value None (which the column's processor writes as JSON ``null``, as it always did)."""
+    if process is None:  # no dialect known here leaves JSON unconverted; parse to be safe
+        return lambda text: None if text is None else json.loads(text)
+    encode = process
+    if dialect.name == "sqlite":
+        # SQLite's JSON column holds its serialiser's text: JSON text goes in as it is.
+        return lambda text: encode(None) if text is None else text
+    if dialect.driver == "psycopg":
+        from psycopg.types.json import Json
+
+        # PostgreSQL's `json` keeps the text it is given; psycopg's wrapper sends it unchanged.
+        return lambda text: encode(None) if text is None else Json(text, dumps=_verbatim)
+    return lambda text: encode(None if text is None else json.loads(text))
 
 
 def insert_plan(dialect: Dialect) -> InsertPlan | None:
@@ -94,7 +121,11 @@ def insert_plan(dialect: Dialect) -> InsertPlan | None:
             processors = []
             for i, name in enumerate(COLUMNS):
                 column_type = table.c[name].type
-                process = column_type.dialect_impl(dialect).bind_processor(dialect)
+                process: Processor | None = column_type.dialect_impl(dialect).bind_processor(
+                    dialect
+                )
+                if name in JSON_TEXT_COLUMNS:
+                    process = _json_text_binder(dialect, process)
                 if process is not None:
                     processors.append((i, process))
             _PLANS[key] = InsertPlan(
@@ -109,10 +140,12 @@ def insert_step_rows(session: Session, values: Sequence[list[Any]]) -> None:
     connection = session.connection()
     plan = insert_plan(connection.dialect)
     if plan is None:
-        session.execute(
-            cast(Table, Step.__table__).insert(),
-            [dict(zip(COLUMNS, row, strict=True)) for row in values],
-        )
+        rows = [dict(zip(COLUMNS, row, strict=True)) for row in values]
+        for row in rows:
+            for name in JSON_TEXT_COLUMNS:
+                text = row[name]
+                row[name] = None if text is None else json.loads(text)
+        session.execute(cast(Table, Step.__table__).insert(), rows)
         return
     connection.exec_driver_sql(plan.sql, plan.rows(values))
 
@@ -122,7 +155,7 @@ def row_values(
     t: int,
     state: str,
     control: tuple[float, float],
-    raw_input: dict[str, Any] | None,
+    raw_input: str | None,
     driver: Any,
     client_time: float | None,
     server_time: dt.datetime,

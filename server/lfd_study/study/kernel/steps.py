@@ -14,20 +14,16 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
-from sqlalchemy import func, select, update
+from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from lfd_study.db.models import (
     Driver,
-    Participant,
     ParticipantStatus,
     Step,
-    Study,
-    Trajectory,
-    TrajectoryKind,
     TrajectoryStatus,
     utcnow,
 )
@@ -45,8 +41,8 @@ from lfd_study.study.kernel.audit import (
 from lfd_study.study.kernel.context import (
     HUMAN_DRIVEN,
 )
-from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.step_rows import insert_step_rows, row_values
+from lfd_study.study.kernel.step_targets import StepTarget, read_targets, touch_participants
 
 CONTROL_TOLERANCE = 1e-9
 
@@ -142,6 +138,17 @@ def finite_control(name: str, value: Any) -> float:
 
 
 def control_pair(value: Any, what: str) -> tuple[float, float]:
+    if type(value) is tuple and len(value) == 2:
+        # The common case, a socket's own pair of floats in bounds (NaN fails the
+        # comparisons), without building the error messages' names; the same result.
+        rotation, extension = value
+        if (
+            type(rotation) is float
+            and type(extension) is float
+            and -1.0 <= rotation <= 1.0
+            and -1.0 <= extension <= 1.0
+        ):
+            return value
     if not isinstance(value, list | tuple) or len(value) != 2:
         raise InvalidInput(f"{what} must be a pair (rotation, extension)")
     return finite_control(f"{what}.rotation", value[0]), finite_control(
@@ -175,22 +182,25 @@ def _parse_state(value: str | Mapping[str, Any] | SceneState) -> tuple[str, str]
     return text, json.dumps(text)
 
 
-@dataclass(frozen=True)
-class CleanStep:
-    """A step checked and serialised (:func:`clean_steps`), ready for :func:`store_step_batches`."""
+class CleanStep(NamedTuple):
+    """A step checked and serialised (:func:`clean_steps`), ready for :func:`store_step_batches`.
+
+    A named tuple, not a frozen dataclass: one is built per stored step, and a frozen
+    dataclass's ``__init__`` sets each field through ``object.__setattr__``."""
 
     t: int
     state: str
     control: tuple[float, float]
     driver: Driver
-    raw_input: dict[str, Any] | None
+    #: The raw input's canonical JSON (what the digest hashes and the column stores).
+    raw_input: str | None
     client_time: float | None
     server_time: dt.datetime | None
     timing: StepTiming
     digest: str
 
 
-def _clean_step(step: StepLike, raw_inputs: dict[str, dict[str, Any]]) -> CleanStep:
+def _clean_step(step: StepLike) -> CleanStep:
     if isinstance(step.t, bool) or not isinstance(step.t, int):
         raise InvalidInput("t must be an integer")
     if step.t < 0:
@@ -201,15 +211,9 @@ def _clean_step(step: StepLike, raw_inputs: dict[str, dict[str, Any]]) -> CleanS
         driver = Driver(step.driver)
     except ValueError as exc:
         raise InvalidInput(f"driver must be 'human' or 'robot', got {step.driver!r}") from exc
+    # Stored as the text the digest hashes: parsing it back for the JSON column to encode
+    # again cost a tenth of the write path (issue 14); the values are the same.
     raw_text = canonical_json(dict(step.raw_input)) if step.raw_input is not None else None
-    raw = None
-    if raw_text is not None:
-        # Steps with the same reading (a held key: the keyboard's values are -1, 0 or 1)
-        # share one parsed copy, which the insert then serialises once (`step_rows`); a
-        # stick's readings mostly differ. Nothing mutates the copy.
-        raw = raw_inputs.get(raw_text)
-        if raw is None:
-            raw = raw_inputs[raw_text] = json.loads(raw_text)
     client_time = step.client_time
     if client_time is not None and (
         isinstance(client_time, bool)
@@ -223,7 +227,7 @@ def _clean_step(step: StepLike, raw_inputs: dict[str, dict[str, Any]]) -> CleanS
         state,
         control,
         driver,
-        raw,
+        raw_text,
         None if client_time is None else float(client_time),
         step.server_time,
         step.timing or NO_TIMING,
@@ -251,8 +255,7 @@ def clean_steps(steps: Sequence[StepLike]) -> list[CleanStep]:
 
     Steps within a batch must have consecutive t.
     """
-    raw_inputs: dict[str, dict[str, Any]] = {}
-    cleaned = [_clean_step(s, raw_inputs) for s in steps]
+    cleaned = [_clean_step(s) for s in steps]
     for a, b in itertools.pairwise(cleaned):
         if b.t != a.t + 1:
             raise InvalidInput("steps in a batch must have consecutive t")
@@ -315,61 +318,22 @@ def store_step_batches(session: Session, batches: Sequence[StepBatch]) -> list[S
             if not isinstance(outcomes[at], AppError)
         }
         if touched:
-            session.execute(
-                update(Participant)
-                .where(Participant.id.in_(sorted(touched)))
-                .values(last_activity_at=now)
-            )
+            touch_participants(session, touched, now)
     return outcomes
-
-
-@dataclass(frozen=True)
-class _Target:
-    """What checking a batch needs of its trajectory, read in the group's one query."""
-
-    participant_id: int
-    status: TrajectoryStatus
-    kind: TrajectoryKind
-    study_id: int
-    participant_code: str
-    participant_status: ParticipantStatus
 
 
 @dataclass
 class _Group:
-    """A group's rows, read once, and what its accepted batches added so far."""
+    """A group's rows, read once (`step_targets`), and what its accepted batches added."""
 
-    targets: dict[int, _Target]  # by trajectory id
+    targets: dict[int, StepTarget]  # by trajectory id
     horizons: dict[int, int]  # by study id
     tops: dict[int, int]  # trajectory id -> highest t stored or accepted (-1: none)
     digests: dict[tuple[int, int], str] = field(default_factory=dict)  # accepted in this group
 
     @classmethod
     def load(cls, session: Session, trajectory_ids: set[int]) -> _Group:
-        # A correlated max(t) per trajectory, not GROUP BY: both databases answer it from
-        # the (trajectory_id, t) index in one probe, where GROUP BY scans every stored step.
-        top = select(func.max(Step.t)).where(Step.trajectory_id == Trajectory.id)
-        rows = session.execute(
-            select(
-                Trajectory.id,
-                Trajectory.participant_id,
-                Trajectory.status,
-                Trajectory.kind,
-                Participant.study_id,
-                Participant.code,
-                Participant.status,
-                top.scalar_subquery(),
-            )
-            .join(Participant, Participant.id == Trajectory.participant_id)
-            .where(Trajectory.id.in_(sorted(trajectory_ids)))
-        ).all()
-        targets = {r[0]: _Target(*r[1:7]) for r in rows}
-        tops = {r[0]: -1 if r[7] is None else r[7] for r in rows}
-        study_ids = sorted({t.study_id for t in targets.values()})
-        horizons = {
-            st.id: study_protocol(st).settings.horizon
-            for st in session.scalars(select(Study).where(Study.id.in_(study_ids)))
-        }
+        targets, tops, horizons = read_targets(session, trajectory_ids)
         return cls(targets, horizons, tops)
 
     def check(self, session: Session, batch: StepBatch) -> tuple[StepsAck, list[CleanStep]]:
