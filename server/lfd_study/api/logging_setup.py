@@ -99,6 +99,14 @@ class RequestIds:
         incoming = dict(scope.get("headers") or []).get(b"x-request-id", b"").decode("latin-1")
         rid = incoming if _SANE_REQUEST_ID.match(incoming) else secrets.token_hex(8)
         token = request_id_var.set(rid)
+        if scope["type"] == "websocket":
+            # Only an HTTP response carries the header: a socket's messages go straight
+            # through, not through one more wrapper per frame (30 frames a second each).
+            try:
+                await self.app(scope, receive, send)
+            finally:
+                request_id_var.reset(token)
+            return
 
         async def send_with_id(message: Message) -> None:
             if message["type"] == "http.response.start":
