@@ -40,6 +40,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -101,6 +102,15 @@ class Run:
     @property
     def steps_per_commit(self) -> float:
         return self.steps / self.commits if self.commits else float("nan")
+
+
+def server_loop_factory() -> Callable[[], asyncio.AbstractEventLoop] | None:
+    """uvloop's loop where it is installed (what uvicorn's loop="auto" picks), else asyncio's."""
+    try:
+        import uvloop  # optional, as it is for uvicorn
+    except ImportError:
+        return None
+    return uvloop.new_event_loop
 
 
 def loadavg() -> float:
@@ -193,7 +203,9 @@ def product_run(
         return took
 
     try:
-        took = asyncio.run(main())
+        # The server's event loop: uvicorn runs uvloop where it is installed (loop="auto").
+        with asyncio.Runner(loop_factory=server_loop_factory()) as runner:
+            took = runner.run(main())
     finally:
         lanes.shutdown()
         sys.setswitchinterval(previous_interval)
