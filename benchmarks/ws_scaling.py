@@ -9,13 +9,17 @@ For each control rate (10 and 30 Hz) and session count (1, 10, 20, 40; `--quick`
    interpreter and this machine cost before any teleoperation;
 2. **teleop** — `lfd-study serve` (its own process, SQLite WAL+FULL, group commit)
    driven through the real protocol: links, consent, `start`, one command per tick,
-   episodes of 100 steps back to back.
+   episodes of 100 steps back to back; between two episodes each client makes the
+   requests the participant's page makes after "Continue" (`GET /api/participant/state`,
+   then the next pile's `GET /api/participant/teleop/preview`, awaited as the page shows
+   the pile before Begin), with no think time.
 
 Reported per configuration (medians over repeats): round trip p50/p99 of both and the
 ratio of the p99s; the slowest session's rate (frame-to-frame within episodes);
 `start` -> first frame of a new episode (the one after an `end`; a session's first start
 resumes the episode the previous run left, which is not what a participant's next
-demonstration costs) and last frame -> `end` p50/p99. The server's RSS is
+demonstration costs) and last frame -> `end` p50/p99, and the next demonstration's page
+(those two requests) p50/p99. The server's RSS is
 read from /proc: idle (started, no session yet), after each run, and after every session
 has ended and its abandoned episode was evicted (the server runs with
 LFD_LIVE_EPISODE_TTL_S=5 so the eviction falls inside the benchmark; the default is 600 s).
@@ -57,6 +61,7 @@ class Samples:
     start: list[float] = field(default_factory=list)
     end: list[float] = field(default_factory=list)
     rates: list[float] = field(default_factory=list)
+    page: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -73,6 +78,8 @@ class Row:
     start_p99: float
     end_p50: float
     end_p99: float
+    page_p50: float
+    page_p99: float
     rss_mb_after: float
     steps: int
 
@@ -158,15 +165,34 @@ async def echo_session(port: int, hz: int, seconds: float, out: Samples) -> None
             out.rates.append((steps - 1) / (last - first))
 
 
+async def next_page(client: httpx.AsyncClient) -> None:
+    """What the participant's page asks for after "Continue": the task, then the next pile's
+    preview (the page shows it before Begin; a refusal, when the phase moved on, is shown
+    as no preview)."""
+    (await client.get("/api/participant/state")).raise_for_status()
+    await client.get("/api/participant/teleop/preview")
+
+
 async def teleop_session(base: str, token: str, seconds: float, out: Samples) -> None:
     async with httpx.AsyncClient(base_url=base, timeout=30) as client:
         await to_teleop(client, token)
+        await _teleop_episodes(client, base, token, seconds, out)
+
+
+async def _teleop_episodes(
+    client: httpx.AsyncClient, base: str, token: str, seconds: float, out: Samples
+) -> None:
     async with teleop_socket(base, token) as ws:
         warm_until = time.perf_counter() + 1.0
         stop = warm_until + seconds
         steps, active = 0, 0.0
         fresh = False  # the first start resumes the episode an earlier run left
         while time.perf_counter() < stop:
+            if fresh:
+                shown = time.perf_counter()
+                await next_page(client)
+                if shown >= warm_until:
+                    out.page.append((time.perf_counter() - shown) * 1e3)
             asked = time.perf_counter()
             await ws.send(json.dumps({"op": "start", "v": 1, "input": KEYBOARD}))
             episode: dict[str, Any] = {}
@@ -334,6 +360,8 @@ def _row(hz: int, n: int, echoes: list[Samples], teleops: list[Samples], rss: fl
         start_p99=med(teleops, "start", 99),
         end_p50=med(teleops, "end", 50),
         end_p99=med(teleops, "end", 99),
+        page_p50=med(teleops, "page", 50),
+        page_p99=med(teleops, "page", 99),
         rss_mb_after=rss,
         steps=sum(len(s.rtt) for s in teleops),
     )
@@ -366,6 +394,9 @@ def report(
             f"{r.teleop_p99:>7.1f}{r.ratio_p99:>7.2f}{r.slowest_hz:>11.1f}{r.start_p50:>10.1f}"
             f"{r.start_p99:>7.1f}{r.end_p50:>8.1f}{r.end_p99:>7.1f}{r.rss_mb_after:>8.0f}"
         )
+    for r in rows:
+        print(f"{r.hz} Hz x {r.sessions}: the next demonstration's page (GET state + preview) "
+              f"p50 {r.page_p50:.1f} / p99 {r.page_p99:.1f} ms")  # fmt: skip
     print(f"RSS: idle {idle:.0f} MB; after every session ended and its episode was evicted "
           f"{after:.0f} MB")  # fmt: skip
     verdict = {True: "OK", False: "MISSED"}

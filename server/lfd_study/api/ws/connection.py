@@ -66,6 +66,7 @@ from lfd_study.api.ws.records import (
     TeleopStore,
     command_step,
 )
+from lfd_study.sim.success import is_singulated
 from lfd_study.sim.world import SingulationWorld
 from lfd_study.study.errors import AppError, SessionEnded
 
@@ -354,7 +355,7 @@ class TeleopConnection:
         after = live.world.state()
         live.state = after
         live.controls.append(control)
-        live.success = live.world.is_success()
+        live.success = is_singulated(after, live.world.config)  # from the poses just read
         live.done = live.success or live.t >= live.config.horizon
         assert self._input is not None
         frame = binary_frame(
