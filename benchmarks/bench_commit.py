@@ -40,11 +40,11 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from sqlalchemy.orm import Session, sessionmaker
+from uvicorn.loops.auto import auto_loop_factory
 
 from lfd_study.api.serving import SWITCH_INTERVAL_S
 from lfd_study.api.ws.group_commit import GroupCommitter
@@ -102,15 +102,6 @@ class Run:
     @property
     def steps_per_commit(self) -> float:
         return self.steps / self.commits if self.commits else float("nan")
-
-
-def server_loop_factory() -> Callable[[], asyncio.AbstractEventLoop] | None:
-    """uvloop's loop where it is installed (what uvicorn's loop="auto" picks), else asyncio's."""
-    try:
-        import uvloop  # optional, as it is for uvicorn
-    except ImportError:
-        return None
-    return uvloop.new_event_loop
 
 
 def loadavg() -> float:
@@ -203,8 +194,8 @@ def product_run(
         return took
 
     try:
-        # The server's event loop: uvicorn runs uvloop where it is installed (loop="auto").
-        with asyncio.Runner(loop_factory=server_loop_factory()) as runner:
+        # The server's event loop: uvicorn's loop="auto" (uvloop where it is installed).
+        with asyncio.Runner(loop_factory=auto_loop_factory()) as runner:
             took = runner.run(main())
     finally:
         lanes.shutdown()
@@ -360,7 +351,7 @@ def main() -> None:
         spc = statistics.median(r.steps_per_commit for r in runs)
         cpu = statistics.median(r.cpu_seconds / r.steps * 1e6 for r in runs)
         print(f"{name:<34}{med(runs):>10.0f}{spc:>14.1f}{cpu:>19.0f}")
-    tx_rate = statistics.median(r.commits / r.seconds for r in per_batch)
+    tx_rate = summary["raw_transactions_per_s"]
     print(
         f"raw sqlite3 committed {tx_rate:.0f} transactions/s one batch at a time: this disk's "
         "fsync rate, which sets the baseline (issue 14 measured 275-344/s on its machine)"

@@ -67,7 +67,6 @@ from lfd_study.api.ws.records import (
     command_step,
 )
 from lfd_study.sim.success import is_singulated
-from lfd_study.sim.world import SingulationWorld
 from lfd_study.study.errors import AppError, SessionEnded
 
 log = logging.getLogger(__name__)
@@ -281,16 +280,7 @@ class TeleopConnection:
         cached = self.hub.episodes.get(start.trajectory_id)
         if cached is not None and tuple(cached.controls) == start.controls:
             return cached
-        # Replaying every stored control from the initial state rebuilds the world bit for
-        # bit (restoring the last stored state would not: the solver's warm start is lost).
-        world = SingulationWorld(start.config)
-        world.reset_to(start.initial_state)
-        for control in start.controls:
-            world.step(np.array(control))
-        live = LiveEpisode(start.trajectory_id, start.config, world, list(start.controls))
-        live.success = world.is_success()
-        live.done = live.success or live.t >= start.config.horizon
-        self.hub.episodes[start.trajectory_id] = live
+        live = self.hub.episodes[start.trajectory_id] = LiveEpisode.replayed(start)
         return live
 
     async def _drive(self, msg: TakeoverMessage | HandbackMessage) -> None:

@@ -4,7 +4,8 @@
 the other, `study.sessions`): the participant's old connection is retired — it executes
 nothing more, its last batch is flushed, it is closed with `superseded` — before the new
 one takes the row over. The live worlds of unfinished episodes stay here while their
-socket is gone, so that a reconnect resumes exactly (`connection.LiveConnection._resume`).
+socket is gone, so that a reconnect resumes exactly (`LiveEpisode.replayed` rebuilds one
+that is not here).
 """
 
 from __future__ import annotations
@@ -13,8 +14,10 @@ import asyncio
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import numpy as np
+
 from lfd_study.api.ws.protocol import CloseCode, ProtocolError
-from lfd_study.api.ws.records import TeleopObserver, Unobserved
+from lfd_study.api.ws.records import EpisodeStart, TeleopObserver, Unobserved
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.state import SceneState
 from lfd_study.sim.world import SingulationWorld
@@ -39,6 +42,20 @@ class LiveEpisode:
     @property
     def t(self) -> int:
         return len(self.controls)
+
+    @classmethod
+    def replayed(cls, start: EpisodeStart) -> LiveEpisode:
+        """The episode `start` resumes, its world rebuilt by replaying every stored control
+        from the initial state: bit for bit (restoring the last stored state would not be:
+        the solver's warm start would be lost)."""
+        world = SingulationWorld(start.config)
+        world.reset_to(start.initial_state)
+        for control in start.controls:
+            world.step(np.array(control))
+        live = cls(start.trajectory_id, start.config, world, list(start.controls))
+        live.success = world.is_success()
+        live.done = live.success or live.t >= start.config.horizon
+        return live
 
 
 class LiveConnection(Protocol):

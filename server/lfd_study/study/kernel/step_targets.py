@@ -113,9 +113,8 @@ def _touch_statement() -> Update:
 def touch_participants(session: Session, participant_ids: Iterable[int], now: dt.datetime) -> None:
     """Set the participants' last activity to `now` (Core, as `read_targets`); a participant
     the session has loaded gets the value too, as the ORM's UPDATE would give it."""
-    ids = sorted(set(participant_ids))
-    session.connection().execute(_touch_statement(), {"ids": ids, "now": now})
-    wanted = set(ids)
+    wanted = set(participant_ids)
+    session.connection().execute(_touch_statement(), {"ids": sorted(wanted), "now": now})
     for obj in list(session.identity_map.values()):
         if isinstance(obj, Participant) and obj.id in wanted:
             set_committed_value(obj, "last_activity_at", now)
