@@ -17,6 +17,7 @@ import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import pytest
 from sqlalchemy import Engine, create_engine, inspect, text
 from sqlalchemy.orm import Session, sessionmaker
@@ -142,3 +143,19 @@ def holding_write_lock(factory: sessionmaker[Session]) -> Iterator[None]:
     finally:
         release.set()
         thread.join()
+
+
+#: Idle pooled connections are dropped before uvicorn closes them (its keep-alive timeout is
+#: 5 s): a request sent on a connection the server is closing at that moment fails with
+#: "Server disconnected without sending a response". A browser retries such a request; a
+#: test's client must not meet the race at all.
+CLIENT_KEEPALIVE_S = 2.0
+
+
+def http_client(base_url: str, timeout: float = 30.0) -> httpx.Client:
+    """An HTTP client for a live test server (see `CLIENT_KEEPALIVE_S`)."""
+    return httpx.Client(
+        base_url=base_url,
+        timeout=timeout,
+        limits=httpx.Limits(keepalive_expiry=CLIENT_KEEPALIVE_S),
+    )

@@ -15,6 +15,7 @@ from typing import Any
 import httpx
 import uvicorn
 from sqlalchemy.orm import Session, sessionmaker
+from tests.conftest import http_client
 
 from lfd_study.api.app import create_app
 from lfd_study.api.serving import study_server
@@ -42,7 +43,7 @@ class LiveServer:
 
     def client(self, token: str | None = None) -> httpx.Client:
         """An HTTP client that opened participant link `token` (cookie set), or none."""
-        c = httpx.Client(base_url=self.base_url, timeout=30.0)
+        c = http_client(self.base_url)
         if token is not None:
             r = c.get(f"/p/{token}", follow_redirects=False)
             assert r.status_code == 303, r.text

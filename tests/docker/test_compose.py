@@ -29,7 +29,7 @@ import httpx
 import pytest
 import yaml
 from sqlalchemy import create_engine, select, text
-from tests.conftest import PG_URL, pg_schema_url
+from tests.conftest import PG_URL, http_client, pg_schema_url
 
 from api.bots import drive, label_rollout, open_socket, start
 from api.live import free_port
@@ -139,7 +139,7 @@ class Participant2:
         self.token, self.ports, self.turn = token, ports, 0
         self.clients = {}
         for port in ports:
-            c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0)
+            c = http_client(f"http://127.0.0.1:{port}")
             r = c.get(f"/p/{token}", follow_redirects=False)
             assert r.status_code == 303, r.text
             self.clients[port] = c
