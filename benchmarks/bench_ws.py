@@ -25,7 +25,8 @@ says what and why); `--scaling --quick` a short version of it (1 and 40 sessions
 pass per robot-driven step; `ws_intervention.py`).
 
     python benchmarks/bench_ws.py [--seconds S] [--json]
-    python benchmarks/bench_ws.py --scaling [--quick] [--repeats R] [--seconds S] [--json]
+    python benchmarks/bench_ws.py --scaling [--quick] [--servers N] [--repeats R] [--seconds S]
+                                  [--json]
     python benchmarks/bench_ws.py --intervention [--repeats R] [--seconds S] [--json]
 """
 
@@ -401,6 +402,9 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     parser.add_argument("--scaling", action="store_true", help="the scaling mode (ws_scaling.py)")
     parser.add_argument("--quick", action="store_true", help="with --scaling: a short run")
+    parser.add_argument(
+        "--servers", type=int, default=1, help="with --scaling: web servers on one SQLite file"
+    )
     parser.add_argument(
         "--repeats", type=int, default=None, help="with --scaling or --intervention"
     )

@@ -24,6 +24,13 @@ read from /proc: idle (started, no session yet), after each run, and after every
 has ended and its abandoned episode was evicted (the server runs with
 LFD_LIVE_EPISODE_TTL_S=5 so the eviction falls inside the benchmark; the default is 600 s).
 
+`--servers N` runs N `lfd-study serve` processes on one SQLite file (and N echo processes),
+the topology of `docker/compose.yaml` on one host: session i keeps to server i mod N, as
+the proxy's sticky routing keeps a participant to one server (`docker/nginx.conf`). A
+server's database work then runs beside its own event loop, not the other's; the writer
+lock (`db.writer_lock`) hands the file from one server's writer to the other's. The RSS
+figures are the first server's (it holds every N-th session).
+
 Targets (issue 14): at 40 sessions and 30 Hz p99 round trip <= 2x the echo's p99 and every
 session >= 29 Hz; start -> first frame p99 <= 100 ms; RSS after sessions within 20 MB of
 idle; idle RSS <= 200 MB. The load average is printed: a verdict at load > 3 is not one.
@@ -265,7 +272,6 @@ def run(args: Any) -> None:
         db_url = f"sqlite:///{tmp / 'bench.sqlite3'}"
         for hz in rates:
             tokens[hz], _ = make_study(db_url, max(counts), control_hz=hz, demos=0)
-        port, echo_port = free_port(), free_port()
         env = {
             **os.environ,
             "LFD_DATABASE_URL": db_url,
@@ -273,16 +279,24 @@ def run(args: Any) -> None:
             "LFD_POLICY_DIR": str(tmp / "policies"),
             "LFD_LIVE_EPISODE_TTL_S": str(EVICTION_TTL_S),
         }
-        serve = ["serve", "--port", str(port), "--no-worker"]
-        server = start_process(
-            [sys.executable, "-m", "lfd_study.cli.main", *serve],
-            env, tmp / "server.log", f"http://127.0.0.1:{port}/healthz",
-        )  # fmt: skip
-        echo = start_process(
-            [sys.executable, str(Path(__file__).resolve()), "--echo-server", str(echo_port)],
-            env, tmp / "echo.log", f"http://127.0.0.1:{echo_port}/docs",
-        )  # fmt: skip
-        base = f"http://127.0.0.1:{port}"
+        ports = [free_port() for _ in range(args.servers)]
+        echo_ports = [free_port() for _ in range(args.servers)]
+        procs = [
+            start_process(
+                [sys.executable, "-m", "lfd_study.cli.main", "serve", "--port", str(p),
+                 "--no-worker"],
+                env, tmp / f"server{p}.log", f"http://127.0.0.1:{p}/healthz",
+            )
+            for p in ports
+        ] + [
+            start_process(
+                [sys.executable, str(Path(__file__).resolve()), "--echo-server", str(p)],
+                env, tmp / f"echo{p}.log", f"http://127.0.0.1:{p}/docs",
+            )
+            for p in echo_ports
+        ]  # fmt: skip
+        server = procs[0]  # its RSS is reported: it holds every `--servers`-th session
+        bases = [f"http://127.0.0.1:{p}" for p in ports]
         try:
             time.sleep(1.0)
             idle = rss_mb(server.pid)
@@ -293,25 +307,28 @@ def run(args: Any) -> None:
                     for r in range(repeats):
                         print(f"{hz} Hz, {n} sessions, repeat {r + 1}: echo...", file=sys.stderr)
                         e = Samples()
-                        asyncio.run(
-                            _gather(echo_session(echo_port, hz, seconds, e) for _ in range(n))
-                        )
+                        asyncio.run(_gather(
+                            echo_session(echo_ports[i % args.servers], hz, seconds, e)
+                            for i in range(n)
+                        ))  # fmt: skip
                         echoes.append(e)
                         print(f"{hz} Hz, {n} sessions, repeat {r + 1}: teleop...", file=sys.stderr)
                         s = Samples()
-                        toks = tokens[hz][:n]
-                        asyncio.run(_gather(teleop_session(base, tok, seconds, s) for tok in toks))
+                        asyncio.run(_gather(  # session i stays on server i mod N, as the
+                            teleop_session(bases[i % args.servers], token, seconds, s)
+                            for i, token in enumerate(tokens[hz][:n])  # proxy's sticky routing
+                        ))  # fmt: skip
                         teleops.append(s)
                     rows.append(_row(hz, n, echoes, teleops, rss_mb(server.pid)))
-            server_side = scrape(base)
+            server_side = scrape(bases[0])
             time.sleep(EVICTION_TTL_S + 3.0)
             after = rss_mb(server.pid)
         finally:
-            for proc in (server, echo):
+            for proc in procs:
                 proc.terminate()
                 proc.wait(timeout=20)
     load_after = os.getloadavg()[0]
-    report(rows, idle, after, load_before, load_after, repeats, seconds, args.json)
+    report(rows, idle, after, load_before, load_after, repeats, seconds, args.servers, args.json)
     if not args.json:
         print("server side, whole run (/metrics):", server_side)
 
@@ -369,18 +386,18 @@ def _row(hz: int, n: int, echoes: list[Samples], teleops: list[Samples], rss: fl
 
 def report(
     rows: list[Row], idle: float, after: float, load_before: float, load_after: float,
-    repeats: int, seconds: float, as_json: bool,
+    repeats: int, seconds: float, servers: int, as_json: bool,
 ) -> None:  # fmt: skip
     if as_json:
         print(json.dumps({
             "rows": [asdict(r) for r in rows], "rss_idle_mb": idle, "rss_after_mb": after,
             "load_before": load_before, "load_after": load_after, "cpus": os.cpu_count(),
-            "repeats": repeats, "seconds": seconds,
+            "repeats": repeats, "seconds": seconds, "servers": servers,
         }, indent=1))  # fmt: skip
         return
     print(
         f"teleop scaling vs a same-stack echo; {repeats} interleaved repeat(s) of {seconds:.0f} s "
-        f"per configuration, medians; milliseconds"
+        f"per configuration, medians; milliseconds; {servers} web server(s) on one SQLite file"
     )
     print(f"load average (1 min): {load_before:.2f} before, {load_after:.2f} after; "
           f"{os.cpu_count()} CPUs")  # fmt: skip

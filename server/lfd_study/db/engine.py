@@ -8,6 +8,11 @@ writer got there first, whatever the timeout. pysqlite's own transaction handlin
 switched off (``isolation_level = None``) and SQLAlchemy emits the BEGIN itself — the
 documented recipe, which also makes SAVEPOINTs work.
 
+The web servers' writer threads also hold the database's writer lock (`db.writer_lock`)
+from just before each BEGIN IMMEDIATE until its COMMIT or ROLLBACK has returned, so that
+one server's writer waiting for another's is woken the moment it is free, instead of
+sleeping in SQLite's busy handler.
+
 PostgreSQL (``LFD_DATABASE_URL``): at start-up we refuse to run when ``fsync`` or
 ``synchronous_commit`` is off, because then an acknowledged write may not be durable.
 """
@@ -23,6 +28,12 @@ from typing import Any
 from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
+
+from lfd_study.db.writer_lock import (
+    WriterLockConnection,
+    this_thread_takes_writer_lock,
+    writer_lock_path,
+)
 
 DEFAULT_SQLITE_PATH = Path("data") / "lfd_study.sqlite3"
 BUSY_TIMEOUT_MS = 15_000
@@ -42,7 +53,7 @@ def database_url(url: str | None = None) -> str:
     return f"sqlite:///{DEFAULT_SQLITE_PATH}"
 
 
-def _configure_sqlite(engine: Engine) -> None:
+def _configure_sqlite(engine: Engine, lock_path: str) -> None:
     @event.listens_for(engine, "connect")
     def do_connect(dbapi_connection: Any, connection_record: Any) -> None:
         # Disable pysqlite's own BEGIN handling entirely; we emit BEGIN ourselves below.
@@ -61,7 +72,17 @@ def _configure_sqlite(engine: Engine) -> None:
         # Writers take the lock up front (a deferred transaction that read first cannot
         # wait for it later); a read-only unit of work reads its WAL snapshot beside them.
         read_only = conn.get_execution_options().get(READ_ONLY_OPTION, False)
-        conn.exec_driver_sql("BEGIN" if read_only else "BEGIN IMMEDIATE")
+        if read_only:
+            conn.exec_driver_sql("BEGIN")
+            return
+        dbapi_connection = conn.connection.dbapi_connection
+        if this_thread_takes_writer_lock():
+            dbapi_connection.hold_writer_lock(lock_path)
+        try:
+            conn.exec_driver_sql("BEGIN IMMEDIATE")
+        except BaseException:
+            dbapi_connection.rollback()  # no transaction to end: it lets the writer lock go
+            raise
 
 
 def check_postgres_durability(engine: Engine) -> None:
@@ -87,10 +108,14 @@ def make_engine(url: str | None = None, *, check_durability: bool = True) -> Eng
         Path(database).parent.mkdir(parents=True, exist_ok=True)
         engine = create_engine(
             resolved,
-            connect_args={"check_same_thread": False, "timeout": BUSY_TIMEOUT_MS / 1000},
+            connect_args={
+                "check_same_thread": False,
+                "timeout": BUSY_TIMEOUT_MS / 1000,
+                "factory": WriterLockConnection,
+            },
             pool_pre_ping=False,
         )
-        _configure_sqlite(engine)
+        _configure_sqlite(engine, writer_lock_path(database))
         return engine
     engine = create_engine(resolved, pool_pre_ping=True)
     if check_durability and resolved.get_backend_name() == "postgresql":
@@ -130,9 +155,8 @@ def read_only_unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
     """A transaction that only reads, and is always rolled back.
 
     On SQLite every other unit of work begins IMMEDIATE, taking the database's one write
-    lock, so a read from another thread would queue behind the writer thread's commits
-    (and SQLite's busy handler sleeps in steps of up to 100 ms while it waits); this one
-    begins deferred and reads its WAL snapshot without the lock. Anything written in it is
+    lock, so a read from another thread would queue behind the writer thread's commits;
+    this one begins deferred and reads its WAL snapshot without the lock. Anything written in it is
     discarded. On PostgreSQL it is a plain transaction, rolled back.
     """
     session = factory()

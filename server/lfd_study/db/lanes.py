@@ -8,7 +8,8 @@ participant pressing "start" waits for every other session's flush (issue 14 mea
 p50 520 ms from `start` to the first frame at 40 sessions with one shared queue).
 
 - **SQLite** has one writer per file: two threads would only take turns on its lock, and
-  SQLite's busy handler sleeps in steps of up to 100 ms while it waits. So one thread does
+  SQLite's busy handler sleeps in steps of up to 100 ms while it waits (the writer threads
+  of several servers on one file take turns on `db.writer_lock` instead). So one thread does
   all the work, and it takes the oldest interactive job before any bulk job: an
   interactive call waits for at most the one bulk job already running.
 - **PostgreSQL** locks rows: interactive work runs on a small pool of threads beside the
@@ -33,6 +34,8 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
+
+from lfd_study.db.writer_lock import take_writer_lock_in_this_thread
 
 T = TypeVar("T")
 
@@ -97,6 +100,7 @@ class _PriorityThread:
 
     def _run(self) -> None:
         _yield_to_the_event_loop()
+        take_writer_lock_in_this_thread()
         while (job := self._next()) is not None:
             fn, future, _ = job
             if not future.set_running_or_notify_cancel():
