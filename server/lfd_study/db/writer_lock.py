@@ -17,8 +17,8 @@ Every other writer (a request thread, a training worker, the CLI, the ``sqlite3`
 keeps SQLite's busy handler. Measured at 40 sessions × 30 Hz on one server (issue 14): when
 the request threads took the lock too, a page's request that writes (`GET
 /api/participant/state`) no longer waited p99 1.2–1.5 s behind the group commits (0.3–0.5
-s), but starts got slower (p50 108–162 ms against 70–102 ms) and the round trip's p99 too
-(52–69 ms against 40–46 ms): the requests, served promptly, took the GIL from the event
+s), but starts got slower (p50 81–162 ms against 70–102 ms) and the round trip's p99 too
+(48–69 ms against 40–46 ms): the requests, served promptly, took the GIL from the event
 loop and the writer thread. Where ``fcntl`` does not exist, nothing is locked.
 """
 
