@@ -72,12 +72,11 @@ def _configure_sqlite(engine: Engine, lock_path: str) -> None:
         # Writers take the lock up front (a deferred transaction that read first cannot
         # wait for it later); a read-only unit of work reads its WAL snapshot beside them.
         read_only = conn.get_execution_options().get(READ_ONLY_OPTION, False)
-        if read_only:
-            conn.exec_driver_sql("BEGIN")
+        if read_only or not this_thread_takes_writer_lock():
+            conn.exec_driver_sql("BEGIN" if read_only else "BEGIN IMMEDIATE")
             return
         dbapi_connection = conn.connection.dbapi_connection
-        if this_thread_takes_writer_lock():
-            dbapi_connection.hold_writer_lock(lock_path)
+        dbapi_connection.hold_writer_lock(lock_path)
         try:
             conn.exec_driver_sql("BEGIN IMMEDIATE")
         except BaseException:

@@ -60,10 +60,6 @@ class WriterLockConnection(sqlite3.Connection):
     _lock_fd: int | None = None
     _holding = False
 
-    @property
-    def holds_writer_lock(self) -> bool:
-        return self._holding
-
     def hold_writer_lock(self, path: str) -> None:
         """Block (without the GIL) until no other writer thread of this file is in a
         transaction."""
