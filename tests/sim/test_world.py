@@ -1,6 +1,9 @@
 from __future__ import annotations
 
+import gc
 import math
+import weakref
+from collections.abc import Iterator
 
 import numpy as np
 import pymunk
@@ -224,3 +227,55 @@ def test_pushing_moves_objects_and_they_stop(
 def test_stepping_before_reset_is_an_error(config: WorldConfig) -> None:
     with pytest.raises(RuntimeError, match="reset_to"):
         SingulationWorld(config).step(np.zeros(2))
+
+
+def _physics_parts(world: SingulationWorld) -> list[weakref.ref[object]]:
+    space = world.space
+    parts = [*space.bodies, *space.shapes, *space.constraints, space.static_body]
+    return [weakref.ref(part) for part in parts]
+
+
+@pytest.fixture
+def no_cyclic_collector() -> Iterator[None]:
+    """Only reference counting frees anything while the test runs."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+@pytest.mark.usefixtures("no_cyclic_collector")
+def test_a_dropped_world_frees_its_physics_without_the_cyclic_collector(
+    config: WorldConfig, initial_state: SceneState
+) -> None:
+    """pymunk's parts hold handles to themselves; left to the collector, a web server's
+    finished episodes were freed in 35-53 ms bursts that stopped its event loop."""
+    world = make_world(config, initial_state)
+    for _ in range(5):
+        world.step(np.array([0.3, 1.0]))
+    parts = _physics_parts(world)
+    assert len(parts) > 10
+    assert all(ref() is not None for ref in parts)
+    del world
+    assert [ref for ref in parts if ref() is not None] == []
+
+
+@pytest.mark.usefixtures("no_cyclic_collector")
+def test_a_reset_frees_the_previous_physics_and_the_world_still_replays(
+    config: WorldConfig, initial_state: SceneState
+) -> None:
+    controls = np.tile([0.2, 1.0], (12, 1))
+    fresh = _run(config, initial_state, controls)
+    world = make_world(config, initial_state)
+    world.step(controls[0])
+    first = _physics_parts(world)
+    world.reset_to(initial_state)  # the same world, rebuilt
+    assert [ref for ref in first if ref() is not None] == []
+    states = []
+    for u in controls:
+        world.step(u)
+        states.append(world.state())
+    assert states == fresh

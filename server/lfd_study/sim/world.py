@@ -33,10 +33,19 @@ Design notes (why it is built this way):
   step calls `Space.step` once, which settles the bookkeeping, and chipmunk directly for
   its other sub-steps: the same C calls in the same order, hence the same states bit for
   bit (a test compares the two paths).
+* Freeing: every pymunk body, shape and constraint keeps a cffi handle to itself (so that
+  chipmunk's user data can find it), a reference cycle that only the cyclic garbage
+  collector breaks. A web server that starts a dozen episodes a second then frees their
+  worlds in bursts: with 40 live sessions a full collection found up to 14 000 such
+  objects and stopped the event loop for up to 34 ms, since each of their C destructors
+  gives up the GIL (docs/operations.md, "Memory"). So a world frees its physics itself,
+  the moment it is dropped or reset (`_free_physics`): the parts leave the space and their
+  self-handles go, and reference counting frees them at once, a world at a time.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -48,6 +57,11 @@ from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import forward_kinematics, inverse_kinematics
 from lfd_study.sim.state import ObjectState, RobotState, SceneState
 from lfd_study.sim.success import is_singulated_centers
+
+#: The attributes in which pymunk objects keep their cffi handle to themselves (7.x:
+#: bodies and constraints `_data_handle`, shapes `_h`); `tests/sim/test_world.py` fails
+#: if a release leaves any part for the cyclic collector.
+_SELF_HANDLES = ("_data_handle", "_h")
 
 
 def _clip(value: float, limits: tuple[float, float]) -> float:
@@ -93,11 +107,37 @@ class SingulationWorld:
         self._step = 0
         self._ready = False
 
+    def __del__(self) -> None:
+        # Nothing else holds the physics (the `space` property is for diagnostics), so it
+        # can go now rather than at the next full collection (module notes, "Freeing").
+        with contextlib.suppress(Exception):  # an interpreter shutting down has no pymunk
+            self._free_physics()
+
     # -- construction -------------------------------------------------------------------
+
+    def _free_physics(self) -> None:
+        """Take every part out of the space and drop its self-handle (module notes)."""
+        space = self._space
+        parts: list[pymunk.Body | pymunk.Shape | pymunk.Constraint] = [
+            *space.constraints,
+            *space.shapes,
+            *space.bodies,
+        ]
+        if parts:
+            space.remove(*parts)
+        # Bodies never added to a space (a world not yet reset) hold the same cycle.
+        others = (space._static_body, self._control_body, self._gripper)
+        for part in (*parts, *others):
+            if part is not None:
+                for name in _SELF_HANDLES:
+                    vars(part).pop(name, None)
+        self._objects = []
+        self._ready = False
 
     def reset_to(self, state: SceneState) -> None:
         """Rebuild the physics from `state` (deterministically: same state, same space)."""
         cfg = self.config
+        self._free_physics()
         space = pymunk.Space()
         space.iterations = cfg.solver_iterations
         space.collision_slop = cfg.collision_slop_cm
