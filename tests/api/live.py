@@ -91,6 +91,7 @@ def live_server(
     protocol: Path = PILOT,
     worker: bool = True,
     frontend_dist: Path | None = None,
+    **settings_overrides: Any,
 ) -> Iterator[LiveServer]:
     eng = make_engine(db_url)
     factory = make_session_factory(eng)
@@ -107,6 +108,7 @@ def live_server(
         policy_dir=policy_dir,
         frontend_dist=frontend_dist or FRONTEND_DIST,
         commit_interval_s=0.1,
+        **settings_overrides,
     )
     running: dict[str, tuple[uvicorn.Server, threading.Thread]] = {}
 

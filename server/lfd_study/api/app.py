@@ -10,6 +10,7 @@ import contextlib
 import gc
 from collections.abc import AsyncIterator, Sequence
 
+import anyio.to_thread
 from fastapi import FastAPI
 
 from lfd_study.api.admin import admin_router
@@ -83,7 +84,9 @@ def create_app(settings: ApiSettings) -> FastAPI:
             teleop_store=StudyTeleopStore(session_factory, committer, runtime.learned),
             metrics=metrics,
             runtime=runtime,
+            write_gate=asyncio.Semaphore(settings.request_threads // 2),
         )
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.request_threads
         committer.start()
         watch.start()
         # Everything imported so far (torch, numpy, SQLAlchemy...) lives for the whole

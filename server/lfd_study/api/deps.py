@@ -3,10 +3,11 @@ services, and the participant derived from their cookie."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
 from fastapi import Depends, Request
+from fastapi.concurrency import contextmanager_in_threadpool
 from sqlalchemy.orm import Session
 
 from lfd_study.api.services import AppServices, services_of
@@ -26,14 +27,28 @@ def get_services(request: Request) -> AppServices:
     return services_of(request.app)
 
 
-def get_session(request: Request) -> Iterator[Session]:
+async def get_session(request: Request) -> AsyncIterator[Session]:
     """One transaction per request: committed when the handler returns, rolled back on error.
 
     Services never commit. The dependency has ``scope="function"``: its exit (the commit)
     runs when the handler returns, *before* the response is sent — FastAPI's default would
     commit after sending, acknowledging a write that might still fail.
+
+    A request enters its unit of work through the app's write gate, on the event loop,
+    before it takes a thread. Its transaction spans several thread hops (each dependency,
+    the handler; the commit runs on a thread outside the pool, as FastAPI runs any
+    dependency's exit), and on SQLite it holds the one write lock from its first query.
+    Without the gate, requests that found the lock taken filled every pool thread while
+    they waited for it, and the holder could not get a thread for its next hop: 60
+    simultaneous `GET /api/participant/state` stalled 15.7 s and 14 ended in a 500 (the
+    busy timeout). With at most half the pool's threads inside units of work, the holder
+    always finds one (`tests/api/test_request_threads.py`).
     """
-    with unit_of_work(services_of(request.app).session_factory) as session:
+    services = services_of(request.app)
+    async with (
+        services.write_gate,
+        contextmanager_in_threadpool(unit_of_work(services.session_factory)) as session,
+    ):
         yield session
 
 

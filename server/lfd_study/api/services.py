@@ -9,6 +9,7 @@ WebSocket endpoint and the dashboard through :func:`services_of`.
 
 from __future__ import annotations
 
+import asyncio
 import functools
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
@@ -49,6 +50,8 @@ class AppServices:
     metrics: Metrics
     #: Robot rollouts: the supervisor for watch/practice, θ_k for RC rollouts.
     runtime: RobotRolloutRuntime
+    #: Requests inside a read-write unit of work at once (`deps.get_session`).
+    write_gate: asyncio.Semaphore
 
     def participant_id_for_token(self, token: str) -> int:
         """The participant a link token belongs to (404 for an unknown one)."""

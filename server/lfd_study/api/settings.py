@@ -45,6 +45,10 @@ class ApiSettings(BaseSettings):
     #: so a reload or reconnect resumes it exactly; then the world is dropped (its steps are
     #: stored: a later return rebuilds it from the last stored state).
     live_episode_ttl_s: float = Field(default=600.0, gt=0)
+    #: Threads that run the routes' blocking work (AnyIO's default limiter, 40 unless set).
+    #: At most half of them may be inside a request's read-write unit of work at once; the
+    #: rest wait on the event loop (`deps.get_session`).
+    request_threads: int = Field(default=40, ge=2, le=1000)
     #: Bearer token for `/metrics`. Unset: only loopback clients that came through no proxy
     #: may scrape it (see docs/operations.md).
     metrics_token: str | None = Field(default=None, min_length=16)
