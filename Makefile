@@ -80,6 +80,7 @@ bench: venv
 	$(BIN)/python benchmarks/bench_sim.py
 	$(BIN)/python benchmarks/bench_learning.py
 	$(BIN)/python benchmarks/bench_ws.py
+	$(BIN)/python benchmarks/bench_ws.py --burst
 
 screenshots: venv frontend chromium
 	LFD_UPDATE_SCREENSHOTS=1 $(BIN)/python -m pytest -q tests/browser/test_participant_browser.py

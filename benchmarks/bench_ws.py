@@ -411,7 +411,15 @@ def main() -> None:
     parser.add_argument(
         "--intervention", action="store_true", help="intervention rollouts (ws_intervention.py)"
     )
+    parser.add_argument(
+        "--burst", action="store_true", help="simultaneous page requests (http_burst.py)"
+    )
     args = parser.parse_args()
+    if args.burst:
+        import http_burst
+
+        http_burst.run(args)
+        return
     if args.intervention:
         import ws_intervention
 

@@ -111,6 +111,10 @@ def serve_echo(port: int) -> None:
     app = FastAPI()
     reply = bytes(FRAME_BYTES)
 
+    @app.get("/api/echo")
+    def echo_http() -> dict[str, str]:  # sync, as the product's routes: the same thread pool
+        return {"ok": "yes"}
+
     @app.websocket("/ws/echo")
     async def echo(ws: WebSocket) -> None:
         await ws.accept()
