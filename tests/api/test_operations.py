@@ -1,11 +1,13 @@
-"""The operator's view: health and readiness, `/metrics` during a live teleop session and
-who may scrape it, the web process without torch, and abandoned episodes evicted."""
+"""The operator's view: health and readiness (never behind a writer), `/metrics` during a
+live teleop session and who may scrape it, the web process without torch, and abandoned
+episodes evicted."""
 
 from __future__ import annotations
 
 import contextvars
 import json
 import logging
+import sqlite3
 import subprocess
 import sys
 import textwrap
@@ -16,7 +18,7 @@ import httpx
 from prometheus_client.parser import text_string_to_metric_families
 
 from api.bots import command, open_socket, receive_until, start, to_teleop
-from api.live import LiveServer
+from api.live import LiveServer, live_server
 from lfd_study.api.live_episodes import sweep
 from lfd_study.api.logging_setup import ContextIds, JsonFormatter, bind_participant, request_id_var
 from lfd_study.api.ws.hub import Hub
@@ -173,3 +175,20 @@ def test_the_web_process_serves_teleop_without_importing_torch(tmp_path: Path) -
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().splitlines()[-1] == "False", "torch was imported by the web process"
+
+
+def test_readiness_and_metrics_answer_while_another_writer_holds_the_database(
+    sqlite_url: str, policy_dir: Path
+) -> None:
+    """Both only read, so on SQLite neither waits for the write lock: a probe that queued
+    behind a long write would wait out the busy timeout and call a busy server unready."""
+    with live_server(sqlite_url, policy_dir, worker=False) as live:
+        writer = sqlite3.connect(sqlite_url.removeprefix("sqlite:///"), isolation_level=None)
+        try:
+            writer.execute("BEGIN IMMEDIATE")  # the one write lock, held
+            with httpx.Client(base_url=live.base_url, timeout=5) as http:
+                assert http.get("/readyz").json() == {"status": "ready"}
+                assert "lfd_jobs" in http.get("/metrics").text
+        finally:
+            writer.execute("ROLLBACK")
+            writer.close()

@@ -46,7 +46,7 @@ from prometheus_client.registry import Collector
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from lfd_study.db.engine import unit_of_work
+from lfd_study.db.engine import read_only_unit_of_work
 from lfd_study.db.models import Job, JobStatus
 
 #: Latency buckets (seconds) for the per-step figures: the 33 ms deadline of 30 Hz in the middle.
@@ -95,7 +95,7 @@ class JobCollector(Collector):
         self._factory = factory
 
     def collect(self) -> Iterator[Metric]:
-        with unit_of_work(self._factory) as s:
+        with read_only_unit_of_work(self._factory) as s:  # a read: never behind the writer
             counts = job_counts(s)
             finished = s.execute(
                 select(Job.kind, Job.started_at, Job.finished_at).where(

@@ -26,7 +26,7 @@ from sqlalchemy import text
 from lfd_study.api.deps import ServicesDep, SettingsDep
 from lfd_study.api.metrics import CONTENT_TYPE
 from lfd_study.api.settings import ApiSettings
-from lfd_study.db.engine import unit_of_work
+from lfd_study.db.engine import read_only_unit_of_work
 from lfd_study.study.errors import NotFound
 
 operations_router = APIRouter(include_in_schema=False)
@@ -42,7 +42,9 @@ def readyz(request: Request, services: ServicesDep) -> JSONResponse:
     if not getattr(request.app.state, "ready", False):
         return JSONResponse({"status": "shutting down"}, status_code=503)
     try:
-        with unit_of_work(services.session_factory) as s:
+        # A read: on SQLite it does not queue for the write lock behind the live sockets'
+        # commits (a probe that waited out the busy timeout would report a busy server dead).
+        with read_only_unit_of_work(services.session_factory) as s:
             s.execute(text("SELECT 1"))
     except Exception as exc:  # any database failure means "not ready", with the reason
         return JSONResponse(
