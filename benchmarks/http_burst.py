@@ -1,20 +1,22 @@
 """Reload storms: every participant's page asks one web server at the same instant.
 
 What "resume everyone" on the dashboard or a class starting together does: each of N
-participants has `k` tabs or requests in flight, all sent at once, `GET
-/api/participant/state` (a read-write unit of work: on SQLite it takes the one write lock).
-Per burst size it reports the answers' p50 / p99 and the failures (an answer other than 200,
-or a dropped connection), and the same burst against the same-stack echo (`GET /api/echo`
-on FastAPI + uvicorn under the product's configuration, a sync route like the product's),
+participants has `k` tabs or requests in flight, all sent at once: `GET
+/api/participant/state` (a read-write unit of work: on SQLite it takes the one write lock)
+and `GET /api/participant/teleop/preview` (read-only; it draws the next pile). Per burst
+size it reports the answers' p50 / p99 and the failures (an answer other than 200, or a
+dropped connection), and the same burst against the same-stack echo (`GET /api/echo` on
+FastAPI + uvicorn under the product's configuration, a sync route like the product's),
 interleaved, medians over repeats, with the load average.
 
     python benchmarks/bench_ws.py --burst [--repeats R]
 
-Target: no failure at any size. Before the write gate (`api.deps.get_session`), requests
-waiting for the write lock filled the thread pool and the holder got no thread for its
-next hop until SQLite's 15-s busy timeout: measured on this 2-core machine (load 1.0), the
-code before the gate failed 58 of 60, 107 of 120 and 239 of 240 requests (one repeat),
-the gate's none of 30-240 (three repeats; page p99 0.2-1.5 s, 3-11x the echo's).
+Target: no failure at any size. Before the gate (`api.deps.gate_size`), requests waiting
+for the write lock or a pooled connection filled the thread pool and the holders got no
+thread for their next hop until a timeout: measured on this 2-core machine (load 1.0),
+the code before it failed 58 of 60, 107 of 120 and 239 of 240 state requests (one
+repeat); with it none of either route at 30-240 (three repeats, p99 0.2-1.5 s, 3-8x the
+echo's).
 """
 
 from __future__ import annotations
@@ -30,10 +32,11 @@ from typing import Any
 
 import httpx
 
-from bench_ws import free_port, make_study, pct
+from bench_ws import free_port, make_study, pct, to_teleop
 from ws_scaling import start_process
 
 SIZES = ((10, 3), (20, 3), (40, 3), (40, 6))  # (participants, requests each)
+PATHS = ("/api/participant/state", "/api/participant/teleop/preview")
 TIMEOUT_S = 30.0
 
 
@@ -43,8 +46,7 @@ async def _burst(base: str, tokens: list[str], each: int, path: str) -> tuple[li
     try:
         for client, token in zip(clients, tokens, strict=True):
             if token:
-                r = await client.get(f"/p/{token}", follow_redirects=False)
-                assert r.status_code == 303, r.text
+                await to_teleop(client, token)  # untimed: the link, and consent if asked
 
         async def one(client: httpx.AsyncClient) -> float | None:
             began = time.perf_counter()
@@ -91,23 +93,24 @@ def run(args: Any) -> None:
             ),
         ]  # fmt: skip
         try:
-            for n, each in SIZES:
-                echo_p99, page_p50, page_p99, failures = [], [], [], 0
-                for r in range(repeats):
-                    print(f"{n} participants x {each}, repeat {r + 1}", file=sys.stderr)
-                    echo, _ = asyncio.run(
-                        _burst(f"http://127.0.0.1:{echo_port}", [""] * n, each, "/api/echo")
-                    )
-                    page, failed = asyncio.run(
-                        _burst(f"http://127.0.0.1:{port}", tokens[:n], each,
-                               "/api/participant/state")
-                    )  # fmt: skip
-                    echo_p99.append(pct(echo, 99))
-                    page_p50.append(pct(page, 50))
-                    page_p99.append(pct(page, 99))
-                    failures += failed
-                rows.append((n, each, statistics.median(echo_p99), statistics.median(page_p50),
-                             statistics.median(page_p99), failures))  # fmt: skip
+            for path in PATHS:
+                for n, each in SIZES:
+                    echo_p99, page_p50, page_p99, failures = [], [], [], 0
+                    for r in range(repeats):
+                        print(f"{path}: {n} x {each}, repeat {r + 1}", file=sys.stderr)
+                        echo, _ = asyncio.run(
+                            _burst(f"http://127.0.0.1:{echo_port}", [""] * n, each, "/api/echo")
+                        )
+                        page, failed = asyncio.run(
+                            _burst(f"http://127.0.0.1:{port}", tokens[:n], each, path)
+                        )
+                        echo_p99.append(pct(echo, 99))
+                        page_p50.append(pct(page, 50))
+                        page_p99.append(pct(page, 99))
+                        failures += failed
+                    rows.append((path.rsplit("/", 1)[-1], n * each, statistics.median(echo_p99),
+                                 statistics.median(page_p50), statistics.median(page_p99),
+                                 failures))  # fmt: skip
         finally:
             for proc in procs:
                 proc.terminate()
@@ -117,8 +120,10 @@ def run(args: Any) -> None:
         f"load average (1 min) {load_before:.2f} before, {os.getloadavg()[0]:.2f} after; "
         f"{os.cpu_count()} CPUs"
     )
-    print(f"{'requests':>9}{'echo p99':>10}{'page p50':>10}{'p99':>8}{'p99 x':>7}{'failed':>8}")
-    for n, each, e99, p50, p99, failed in rows:
-        print(f"{n * each:>9}{e99:>10.1f}{p50:>10.1f}{p99:>8.1f}{p99 / e99:>7.1f}{failed:>8}")
+    header = ("route", "requests", "echo p99", "p50", "p99", "p99 x", "failed")
+    print("".join(f"{h:<9}" if i == 0 else f"{h:>{w}}" for i, (h, w) in
+                  enumerate(zip(header, (9, 9, 10, 8, 8, 7, 8), strict=True))))  # fmt: skip
+    for route, count, e99, p50, p99, failed in rows:
+        print(f"{route:<9}{count:>9}{e99:>10.1f}{p50:>8.1f}{p99:>8.1f}{p99 / e99:>7.1f}{failed:>8}")
     worst = sum(r[-1] for r in rows)
     print(f"target: no failure at any size: {worst} failed {'OK' if worst == 0 else 'MISSED'}")

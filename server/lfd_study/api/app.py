@@ -14,6 +14,7 @@ import anyio.to_thread
 from fastapi import FastAPI
 
 from lfd_study.api.admin import admin_router
+from lfd_study.api.deps import gate_size
 from lfd_study.api.errors import install_error_handlers
 from lfd_study.api.gc_pacing import GcPacer
 from lfd_study.api.http_headers import SecurityHeaders
@@ -84,7 +85,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
             teleop_store=StudyTeleopStore(session_factory, committer, runtime.learned),
             metrics=metrics,
             runtime=runtime,
-            write_gate=asyncio.Semaphore(settings.request_threads // 2),
+            db_gate=asyncio.Semaphore(gate_size(settings.request_threads, lanes.connections)),
         )
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.request_threads
         committer.start()

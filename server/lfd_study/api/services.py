@@ -50,8 +50,8 @@ class AppServices:
     metrics: Metrics
     #: Robot rollouts: the supervisor for watch/practice, θ_k for RC rollouts.
     runtime: RobotRolloutRuntime
-    #: Requests inside a read-write unit of work at once (`deps.get_session`).
-    write_gate: asyncio.Semaphore
+    #: Requests inside a unit of work at once (`deps.get_session`, `deps.gate_size`).
+    db_gate: asyncio.Semaphore
 
     def participant_id_for_token(self, token: str) -> int:
         """The participant a link token belongs to (404 for an unknown one)."""

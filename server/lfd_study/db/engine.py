@@ -97,6 +97,13 @@ def check_postgres_durability(engine: Engine) -> None:
         )
 
 
+#: Each engine's connection pool, the same on both backends (SQLAlchemy's defaults, written
+#: out because the web process sizes its request gate from them: `api.deps`).
+POOL_SIZE = 5
+POOL_MAX_OVERFLOW = 10
+POOL_CONNECTIONS = POOL_SIZE + POOL_MAX_OVERFLOW
+
+
 def make_engine(url: str | None = None, *, check_durability: bool = True) -> Engine:
     """Create the engine for `url` (see :func:`database_url`) with the durability settings."""
     resolved = make_url(database_url(url))
@@ -113,10 +120,14 @@ def make_engine(url: str | None = None, *, check_durability: bool = True) -> Eng
                 "factory": WriterLockConnection,
             },
             pool_pre_ping=False,
+            pool_size=POOL_SIZE,
+            max_overflow=POOL_MAX_OVERFLOW,
         )
         _configure_sqlite(engine, writer_lock_path(database))
         return engine
-    engine = create_engine(resolved, pool_pre_ping=True)
+    engine = create_engine(
+        resolved, pool_pre_ping=True, pool_size=POOL_SIZE, max_overflow=POOL_MAX_OVERFLOW
+    )
     if check_durability and resolved.get_backend_name() == "postgresql":
         check_postgres_durability(engine)
     return engine

@@ -135,6 +135,11 @@ class DatabaseLanes:
                 initializer=_yield_to_the_event_loop,
             )
 
+    @property
+    def connections(self) -> int:
+        """The most pooled connections the lanes hold at once (one per thread that queries)."""
+        return 1 + (POSTGRES_INTERACTIVE_THREADS if self._pool is not None else 0)
+
     async def interactive(self, fn: Callable[..., T], *args: Any) -> T:
         """Run a short unit of work someone is waiting on, ahead of queued bulk work."""
         call = functools.partial(fn, *args)
