@@ -36,9 +36,7 @@ async def _burst(base_url: str, cookies: list[httpx.Cookies], each: int, path: s
     return [code for some in codes for code in some]
 
 
-def test_more_simultaneous_requests_than_threads_all_succeed(
-    db_url: str, tmp_path: Path
-) -> None:
+def test_more_simultaneous_requests_than_threads_all_succeed(db_url: str, tmp_path: Path) -> None:
     with live_server(
         db_url, tmp_path / "policies", participants=6, worker=False, request_threads=2
     ) as live:
