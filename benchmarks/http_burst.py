@@ -120,9 +120,8 @@ def run(args: Any) -> None:
         f"load average (1 min) {load_before:.2f} before, {os.getloadavg()[0]:.2f} after; "
         f"{os.cpu_count()} CPUs"
     )
-    header = ("route", "requests", "echo p99", "p50", "p99", "p99 x", "failed")
-    print("".join(f"{h:<9}" if i == 0 else f"{h:>{w}}" for i, (h, w) in
-                  enumerate(zip(header, (9, 9, 10, 8, 8, 7, 8), strict=True))))  # fmt: skip
+    print(f"{'route':<9}{'requests':>9}{'echo p99':>10}{'p50':>8}{'p99':>8}{'p99 x':>7}"
+          f"{'failed':>8}")  # fmt: skip
     for route, count, e99, p50, p99, failed in rows:
         print(f"{route:<9}{count:>9}{e99:>10.1f}{p50:>8.1f}{p99:>8.1f}{p99 / e99:>7.1f}{failed:>8}")
     worst = sum(r[-1] for r in rows)

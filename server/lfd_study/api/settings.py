@@ -46,8 +46,8 @@ class ApiSettings(BaseSettings):
     #: stored: a later return rebuilds it from the last stored state).
     live_episode_ttl_s: float = Field(default=600.0, gt=0)
     #: Threads that run the routes' blocking work (AnyIO's default limiter, 40 unless set).
-    #: At most half of them may be inside a request's read-write unit of work at once; the
-    #: rest wait on the event loop (`deps.get_session`).
+    #: At most half of them (and no more than the connection pool spares) may be inside a
+    #: request's unit of work at once; the rest wait on the event loop (`deps.gate_size`).
     request_threads: int = Field(default=40, ge=2, le=1000)
     #: Bearer token for `/metrics`. Unset: only loopback clients that came through no proxy
     #: may scrape it (see docs/operations.md).

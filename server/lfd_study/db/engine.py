@@ -166,8 +166,8 @@ def read_only_unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
 
     On SQLite every other unit of work begins IMMEDIATE, taking the database's one write
     lock, so a read from another thread would queue behind the writer thread's commits;
-    this one begins deferred and reads its WAL snapshot without the lock. Anything written in it is
-    discarded. On PostgreSQL it is a plain transaction, rolled back.
+    this one begins deferred and reads its WAL snapshot without the lock. Anything written
+    in it is discarded. On PostgreSQL it is a plain transaction, rolled back.
     """
     session = factory()
     try:

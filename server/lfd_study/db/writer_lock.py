@@ -48,7 +48,7 @@ def this_thread_takes_writer_lock() -> bool:
 
 
 def writer_lock_path(database: str) -> str:
-    """The sidecar file whose ``flock`` every lfd write transaction on `database` holds."""
+    """The sidecar file whose ``flock`` the writer threads on `database` take turns on."""
     return f"{database}-writer"
 
 

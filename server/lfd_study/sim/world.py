@@ -38,9 +38,9 @@ Design notes (why it is built this way):
   collector breaks. A web server that starts a dozen episodes a second then frees their
   worlds in bursts: with 40 live sessions four full collections found 51 512 such
   objects and the longest stopped the event loop for 34 ms, since each of their C
-  destructors gives up the GIL (docs/operations.md, "Memory"). So a world frees its physics itself,
-  the moment it is dropped or reset (`_free_physics`): the parts leave the space and their
-  self-handles go, and reference counting frees them at once, a world at a time.
+  destructors gives up the GIL (docs/operations.md, "Memory"). So a world frees its
+  physics itself, the moment it is dropped or reset (`_free_physics`): the parts leave the
+  space and their self-handles go, and reference counting frees them at once.
 """
 
 from __future__ import annotations
