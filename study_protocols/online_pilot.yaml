@@ -16,8 +16,10 @@ settings:
   # Synthetic participants (`lfd-study simulate`) are the planning supervisor
   # (supervisors/scripted.py) seen through noise models. It re-plans in every state, so it
   # solves every benchmark pile and labels any state a robot reaches, "back off and go
-  # around" included, as an attentive labeller could; the committed supervisor that never
-  # retreats (`learn-curve --supervisor committed`) strands a robot that overshot the pile.
+  # around" included, as an attentive labeller could. The committed supervisor that never
+  # retracts the arm (`learn-curve --supervisor committed`) cannot reach a pile behind the
+  # gripper (it solves 0.63 of the current set's held-out piles) and strands a robot that
+  # overshot one.
   # What each does to RC, without noise: docs/ablation.md.
   policy_preset: fast
   labelling: {min_fraction: 0.5}

@@ -15,6 +15,7 @@ from lfd_study.sim.initial_states import STATE_SET_VERSION, held_out_states
 from lfd_study.sim.rollout import rollout
 
 V2, V3, V4 = "singulation-states-v2", "singulation-states-v3", "singulation-states-v4"
+V5 = "singulation-states-v5"
 
 
 def test_the_contact_shortcut_agrees_with_full_physics() -> None:
@@ -86,13 +87,14 @@ def test_sim_baselines_command_prints_baselines_and_spread() -> None:
     assert "unknown initial-state set" in bad.output
 
 
-def test_v4_meets_issue_11s_targets_as_shipped() -> None:
-    """The shipped v4 figures are for today's default world and state-set spec (their
-    fingerprint) and hold issue 11's bars: supervisor ≥ 0.95, best of the 121 constant
-    controls ≤ 0.15, random ≤ 0.05 on the 30 held-out states. That they are what a fresh
-    computation gives is the slow test below."""
-    shipped = bl.cached_baselines(WorldConfig(), version=V4, cache_dir=Path("/nonexistent"))
-    assert shipped is not None, "the packaged v4 baselines no longer match the world"
+@pytest.mark.parametrize("version", [V4, V5])
+def test_meets_issue_11s_targets_as_shipped(version: str) -> None:
+    """The shipped v4 and v5 figures are for today's default world and state-set spec
+    (their fingerprint) and hold issue 11's bars: supervisor ≥ 0.95, best of the 121
+    constant controls ≤ 0.15, random ≤ 0.05 on the 30 held-out states. That they are what
+    a fresh computation gives is the slow test below."""
+    shipped = bl.cached_baselines(WorldConfig(), version=version, cache_dir=Path("/nonexistent"))
+    assert shipped is not None, f"the packaged {version} baselines no longer match the world"
     assert shipped.supervisor.success_rate >= 0.95
     assert shipped.best_constant.success_rate <= 0.15
     assert shipped.random.success_rate <= 0.05
@@ -100,13 +102,15 @@ def test_v4_meets_issue_11s_targets_as_shipped() -> None:
 
 
 @pytest.mark.slow
-def test_v4_discriminates_as_packaged(tmp_path: Path) -> None:
-    """v4's baselines computed afresh equal the shipped copy (and so hold the bars)."""
+@pytest.mark.parametrize("version", [V4, V5])
+def test_discriminates_as_packaged(tmp_path: Path, version: str) -> None:
+    """v4's and v5's baselines computed afresh equal the shipped copy (and so hold the
+    bars)."""
     config = WorldConfig()
-    fresh = bl.held_out_baselines(config, version=V4, cache_dir=tmp_path, recompute=True)
+    fresh = bl.held_out_baselines(config, version=version, cache_dir=tmp_path, recompute=True)
     print(fresh.summary())
     assert fresh.best_constant.success_rate <= 0.15
-    assert bl.Baselines.from_dict(json.loads(bl.packaged_path(V4).read_text())) == fresh
+    assert bl.Baselines.from_dict(json.loads(bl.packaged_path(version).read_text())) == fresh
 
 
 @pytest.mark.slow

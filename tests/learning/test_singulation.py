@@ -90,7 +90,7 @@ def test_labeller_drops_missing_labels_and_matches_the_supervisor(
 def test_batched_evaluation_equals_one_by_one(
     world_config: Any, fast_policy_60: StatePolicy
 ) -> None:
-    # The trained policy: on states v2 random CNNs singulate nothing, and the lockstep
+    # The trained policy: on the held-out states random CNNs singulate nothing, and the lockstep
     # bookkeeping needs rollouts that end at different steps, some early by success.
     policy = fast_policy_60
     states = held_out_states(world_config)
@@ -148,7 +148,8 @@ class _Uniform(StatewisePolicy):
 def test_fast_policy_from_60_demos_singulates(
     world_config: Any, supervisor_demos: list[Any], fast_policy_60: StatePolicy
 ) -> None:
-    """The acceptance bar: ≥ 50 % of the 30 held-out states, far above trivial policies."""
+    """The acceptance bar: ≥ 35 % of the 30 held-out states, far above trivial policies
+    (on states v5 the best of 121 constant controls singulates 10 %)."""
     assert fast_policy_60.policy.config == FAST
     learned = evaluate_policy(fast_policy_60.policy, world_config)
     states = held_out_states(world_config)
@@ -170,12 +171,14 @@ def test_fast_policy_from_60_demos_singulates(
         f"learned {learned.success_rate:.2f} random {random.success_rate:.2f} "
         f"zero {still.success_rate:.2f} best constant {best_constant:.2f}"
     )
-    assert learned.success_rate >= 0.5
-    assert learned.success_rate >= random.success_rate + 0.4
-    assert learned.success_rate >= still.success_rate + 0.4
-    # Measured on states v2: learned 0.87, best constant 0.50 (the supervisor's mean
-    # control; the best of the grid alone: 0.33).
+    assert learned.success_rate >= 0.35
+    assert learned.success_rate >= random.success_rate + 0.3
+    assert learned.success_rate >= still.success_rate + 0.3
+    # Measured on states v5: learned 0.43, best constant of this grid 0.10 (on v2, the
+    # default before: learned 0.87, best constant 0.50).
     assert learned.success_rate >= best_constant + 0.25
+    fine_grid = held_out_baselines(world_config).best_constant.success_rate
+    assert learned.success_rate >= fine_grid + 0.25
 
     # It learned the state-dependent part of the supervisor, not just its mean control.
     fitter = CnnFitter(world_config, FAST)

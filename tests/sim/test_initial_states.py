@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from lfd_study.sim import initial_states
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import (
     inverse_kinematics,
@@ -30,9 +31,12 @@ from lfd_study.sim.state_sets import (
     V2,
     V3,
     V4,
+    V5,
     GaussianPlacement,
     JointSpacePlacement,
     ReachPlacement,
+    RingPlacement,
+    StateSetSpec,
 )
 from lfd_study.sim.success import is_singulated
 
@@ -50,7 +54,11 @@ def _connected(polygons: list[np.ndarray]) -> bool:
     return len(reached) == len(polygons)
 
 
-@pytest.mark.parametrize(("spec", "n"), [(V2, 1000), (V3, 300), (V4, 60)], ids=["v2", "v3", "v4"])
+@pytest.mark.parametrize(
+    ("spec", "n"),
+    [(V2, 1000), (V3, 300), (V4, 60), (V5, 60)],
+    ids=["v2", "v3", "v4", "v5"],
+)
 def test_initial_piles_are_connected_unsingulated_and_valid(
     config: WorldConfig, spec: object, n: int
 ) -> None:
@@ -174,6 +182,61 @@ def test_v4_spreads_directions_evenly_and_keeps_piles_off_the_limits(config: Wor
     assert len(set(cells.tolist())) < 30
 
 
+def test_v5_starts_at_one_pose_with_the_pile_on_a_ring_in_every_direction(
+    config: WorldConfig,
+) -> None:
+    """v5's held-out piles: one fixed start, the pile's centre on the configured ring
+    around the gripper, one heading in each 12° of the circle, the smaller objects, clear
+    of the workspace's boundary, and every one reachable with time left to push."""
+    placement = V5.placement
+    assert isinstance(placement, RingPlacement)
+    states = held_out_states(config, version=V5.version)
+    report = realised_spread(config, states, V5)
+    assert report["configured"]["placement"]["kind"] == "RingPlacement"
+    assert {s.robot for s in states} == {states[0].robot}
+    assert states[0].robot.extension == placement.start_extension_cm
+    assert states[0].robot.rotation == math.radians(placement.start_rotation_deg)
+    headings = []
+    for state in states:
+        offset = np.mean(state.centers, axis=0) - np.asarray(state.robot.gripper_position)
+        headings.append(math.degrees(math.atan2(offset[1], offset[0])) % 360.0)
+        assert placement.ring_cm[0] - 1e-9 <= math.hypot(*offset) <= placement.ring_cm[1] + 1e-9
+        assert is_reachable(config, state, config.horizon - 40)
+    cells = np.floor(np.array(headings) / (360.0 / len(states))).astype(int)
+    assert sorted(cells.tolist()) == list(range(len(states)))
+    assert report["largest_heading_gap_deg"] < 2 * 360.0 / len(states)
+    radius, jitter = placement.object_radius_cm, config.object_radius_jitter
+    assert radius * (1 - jitter) <= report["object_radius_cm"]["min"]
+    assert report["object_radius_cm"]["max"] <= radius * (1 + jitter)
+    base = np.asarray(config.base_position_cm)
+    r_low, r_high = config.rotation_limits_rad
+    clear = placement.boundary_clearance_cm + config.gripper_radius_cm
+    for obj in (obj for state in states for obj in state.objects):
+        rel = world_vertices(obj) - base
+        rho = np.hypot(rel[:, 0], rel[:, 1])
+        angle = np.arctan2(-rel[:, 0], rel[:, 1])
+        assert rho.max() <= config.extension_limits_cm[1] - clear
+        assert np.all(rho * np.sin(angle - r_low) >= clear - 1e-9)
+        assert np.all(rho * np.sin(r_high - angle) >= clear - 1e-9)
+    training = training_states(config, 0, 30, version=V5.version)
+    assert {s.robot for s in training} == {states[0].robot}
+
+
+def test_a_ring_that_cannot_hold_a_pile_is_an_error_not_a_hang(
+    config: WorldConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A ring wider than the workspace has no fitting pile in any direction: the bounded
+    sampler says which spec and direction instead of looping forever."""
+    monkeypatch.setattr(initial_states, "_RING_TRIES", 50)
+    spec = StateSetSpec(
+        "singulation-states-test-ring",
+        RingPlacement(0.0, 52.5, (80.0, 81.0), 2.0, 3.0),
+        pile_rotation_deg=180.0,
+    )
+    with pytest.raises(ValueError, match="no pile fits the ring"):
+        sample_initial_state(config, np.random.default_rng(0), spec)
+
+
 def _directions(config: WorldConfig, states: list[SceneState]) -> list[float]:
     """Each pile centre's joint-space direction from the start, degrees in [0, 360)."""
     out = []
@@ -186,12 +249,16 @@ def _directions(config: WorldConfig, states: list[SceneState]) -> list[float]:
     return out
 
 
-def test_object_sizes_are_about_ten_centimetres(config: WorldConfig) -> None:
-    state = sample_initial_state(config, np.random.default_rng(0))
+@pytest.mark.parametrize(
+    ("spec", "low", "high"), [(V2, 8.0, 12.5), (V5, 4.5, 7.5)], ids=["v2", "v5"]
+)
+def test_object_sizes(config: WorldConfig, spec: StateSetSpec, low: float, high: float) -> None:
+    """The world's objects are about 10 cm across (radius 5); v5 draws radius-3 ones."""
+    state = sample_initial_state(config, np.random.default_rng(0), spec)
     for obj in state.objects:
         polygon = np.asarray(obj.vertices)
         diameter = max(math.dist(a, b) for a in polygon for b in polygon)
-        assert 8.0 < diameter < 12.5
+        assert low < diameter < high
 
 
 def test_sampling_uses_only_the_given_generator(config: WorldConfig) -> None:
@@ -208,12 +275,12 @@ def test_state_sets_are_fixed_sized_and_disjoint(config: WorldConfig) -> None:
     assert len(benchmark) == 200
     keys = [s.to_json() for s in held_out + benchmark + training]
     assert len(set(keys)) == len(keys)
-    assert V2.version == STATE_SET_VERSION
+    assert V5.version == STATE_SET_VERSION
 
 
 def test_older_sets_are_drawn_bit_for_bit_as_they_were(config: WorldConfig) -> None:
     """v1, v2 and v3 states, as the builds that sampled them drew them (SHA-256 of the
-    JSON), and v4 as it is drawn since it landed."""
+    JSON), and v4 and v5 as they are drawn since they landed."""
 
     def digest(states: list[SceneState]) -> str:
         return hashlib.sha256("\n".join(s.to_json() for s in states).encode()).hexdigest()
@@ -228,6 +295,8 @@ def test_older_sets_are_drawn_bit_for_bit_as_they_were(config: WorldConfig) -> N
     assert digest(held_out_states(config, version=V3.version)).startswith("88064b4878e5a245")
     assert digest(held_out_states(config, version=V4.version)).startswith("d6174aad21e2e46f")
     assert digest(training_states(config, 0, 5, version=V4.version)).startswith("bb6b6a6669fe9718")
+    assert digest(held_out_states(config, version=V5.version)).startswith("5b9a2b118dbc2c09")
+    assert digest(training_states(config, 0, 5, version=V5.version)).startswith("c25f01ea31f322e5")
 
 
 def test_unknown_state_sets_are_refused(config: WorldConfig) -> None:

@@ -30,7 +30,8 @@ def generic(state: SceneState) -> str:
 def test_real_episodes_are_written_byte_for_byte() -> None:
     config = WorldConfig()
     checked = moved = 0
-    for initial in held_out_states(config)[:4]:
+    # v2's piles lie ahead of the robot's home pose, where this fixed sweep meets them.
+    for initial in held_out_states(config, version="singulation-states-v2")[:4]:
         world = SingulationWorld(config)
         world.reset_to(initial)
         previous = None

@@ -16,7 +16,6 @@ from api.live import REPO_ROOT
 from lfd_study.db import unit_of_work
 from lfd_study.db.models import Study
 from lfd_study.sim.config import WorldConfig
-from lfd_study.sim.geometry import world_polygons
 from lfd_study.sim.reach import is_reachable, pile_gap_cm
 from lfd_study.sim.state import ObjectState, SceneState
 from lfd_study.sim.world import home_robot_state
@@ -74,22 +73,22 @@ def test_gap_beside_the_rotation_limit_is_to_the_limiting_ray() -> None:
     assert gap == pytest.approx(6.0 - config.gripper_radius_cm, abs=0.05)
 
 
-def test_the_pilot_practice_pile_is_out_of_reach_and_is_resampled() -> None:
-    config = pilot_config()
-    seed = 7  # pilot.yaml's study seed; participant 1's stream, practice_hc (phase 3) slot 0
-    stream, index = (seed % 100_000) * 10_000 + 1, 3 * 1000 + 0
+def test_a_pile_out_of_reach_is_resampled() -> None:
+    """A slot whose pile the gripper cannot reach within the horizon draws again, the
+    same way every time. The current set (v5) keeps every pile within 21 steps of its one
+    start, so a protocol with a horizon shorter than that is what puts one out of reach."""
+    config = replace(pilot_config(), horizon=14)
+    seed = 7  # pilot.yaml's study seed; participant 1's stream, practice_hc (phase 3)
+    stream = (seed % 100_000) * 10_000 + 1
+    index = next(
+        i
+        for i in range(3000, 3100)
+        if not is_reachable(
+            config, SceneState.from_json(initial_state_json(config, stream, i)), config.horizon
+        )
+    )
     state = SceneState.from_json(initial_state_json(config, stream, index))
-    bx, by = config.base_position_cm
-    nearest = min(
-        math.hypot(float(x) - bx, float(y) - by)
-        for polygon in world_polygons(state.objects)
-        for x, y in polygon
-    )
-    reach = config.home_extension_cm + config.horizon * config.bounds.extension_cm
-    assert nearest > reach + config.gripper_radius_cm  # 68.8 cm against 65 + 1.5
-    assert pile_gap_cm(config, state, config.horizon) == pytest.approx(
-        nearest - reach - config.gripper_radius_cm, abs=0.2
-    )
+    assert pile_gap_cm(config, state, config.horizon) > 0.0
     drawn, used = reachable_state_json(config, stream, index)
     assert used % RESAMPLE_STRIDE == index
     assert used > index

@@ -90,8 +90,10 @@ def test_defaults_reproduce_the_papers_consistency_pair(config: WorldConfig) -> 
     rotation, translation = consistency_pearson(data)
     assert rotation == pytest.approx(0.60, abs=0.05)
     assert translation == pytest.approx(0.22, abs=0.05)
-    # Zero-mean noise: rotation labels are unbiased; extension labels lose what the
-    # interface's clip at +1 removes (the intent is at +1 most of the time), not more.
+    # Zero-mean noise: rotation labels are unbiased. On states v5 the supervisor's
+    # extension intent sits at either bound (pushing out, retracting towards a pile behind
+    # the gripper), so what the interface's clip removes at the two bounds mostly cancels:
+    # −0.06 measured (on v2, where it pushed out at +1 most of the time: −0.3 to −0.4).
     bias_rotation, bias_extension = label_bias(data)
     assert abs(bias_rotation) < 0.03
-    assert -0.45 < bias_extension < -0.25
+    assert -0.15 < bias_extension < 0.0

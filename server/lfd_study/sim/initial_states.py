@@ -41,6 +41,7 @@ from lfd_study.sim.state_sets import (
     GaussianPlacement,
     JointSpacePlacement,
     ReachPlacement,
+    RingPlacement,
     StateSetSpec,
     state_set,
 )
@@ -257,6 +258,48 @@ def _joint_space_state(
             return state
 
 
+#: Draws of shapes, turn and radius before a ring direction is declared unplaceable.
+_RING_TRIES = 1_000
+
+
+def _ring_state(
+    config: WorldConfig,
+    spec: StateSetSpec,
+    placement: RingPlacement,
+    rng: np.random.Generator,
+    stratum: tuple[int, int] | None,
+) -> SceneState:
+    """One v5 state: the direction first (never redrawn), then pile, turn and radius.
+
+    Unlike v4's, this loop is bounded: a ring that cannot hold a pile in some direction is
+    a wrong spec, and saying so beats sampling forever.
+    """
+    cell = rng.uniform()
+    index, count = (0, 1) if stratum is None else stratum
+    direction = 2.0 * math.pi * (index + cell) / count
+    heading = np.array([math.cos(direction), math.sin(direction)])
+    shapes_config = dataclasses.replace(config, object_radius_cm=placement.object_radius_cm)
+    rotation = math.radians(placement.start_rotation_deg)
+    extension = placement.start_extension_cm
+    robot = RobotState(rotation, extension, forward_kinematics(config, rotation, extension))
+    tip = np.asarray(robot.gripper_position, dtype=np.float64)
+    max_turn = math.radians(spec.pile_rotation_deg)
+    for _ in range(_RING_TRIES):
+        shapes, centers, angles = _sample_pile(shapes_config, rng)
+        turn = float(rng.uniform(-max_turn, max_turn))
+        centre = tip + float(rng.uniform(*placement.ring_cm)) * heading
+        positions = _rotated(centers, turn) + centre
+        state = SceneState(step=0, robot=robot, objects=_objects(shapes, positions, angles, turn))
+        if _fits(config, state) and (
+            _boundary_clearance(config, state) >= placement.boundary_clearance_cm
+        ):
+            return state
+    raise ValueError(
+        f"{spec.version}: no pile fits the ring at {math.degrees(direction):.1f}° "
+        f"after {_RING_TRIES} draws"
+    )
+
+
 def _objects(
     shapes: list[FloatArray], positions: FloatArray, angles: FloatArray, turn: float
 ) -> tuple[ObjectState, ...]:
@@ -280,12 +323,14 @@ def sample_initial_state(
     """Draw one initial state of `spec` (default: the current set).
 
     `stratum` = (i, N): member i of a fixed set of N, for placements that spread a fixed
-    set evenly over a drawn quantity (v4's direction); the others ignore it.
+    set evenly over a drawn quantity (v4's and v5's direction); the others ignore it.
     """
     spec = state_set() if spec is None else spec
     placement = spec.placement
     if isinstance(placement, JointSpacePlacement):
         return _joint_space_state(config, spec, placement, rng, stratum)
+    if isinstance(placement, RingPlacement):
+        return _ring_state(config, spec, placement, rng, stratum)
     max_rotation = math.radians(spec.pile_rotation_deg)
     while True:
         if isinstance(placement, ReachPlacement):

@@ -15,6 +15,8 @@ so what a state set *is* is reported from its states, not quoted from its spec:
   extension steps): its direction α and length. A constant control moves the joints
   along one ray of that plane, so how evenly α covers the circle (the largest gap between
   neighbouring directions) bounds how many piles one constant can meet (v4 spreads it);
+- the same offset in the table's plane, from the gripper: its length in cm and heading
+  (v5 places the pile on a ring around the gripper, its heading spread over the circle);
 - the objects' size (mean distance of a vertex from the object's centre).
 """
 
@@ -82,6 +84,9 @@ def realised_spread(
         nearest_cm.append(gaps[k] - config.gripper_radius_cm)
         nearest_steps.append(steps_to_reach(config, state, state.objects[k].position))
     direction, offset_steps = _joint_offsets(config, states, centroids)
+    tips = np.array([s.robot.gripper_position for s in states], dtype=np.float64)
+    offset_cm = centroids - tips
+    heading = np.degrees(np.arctan2(offset_cm[:, 1], offset_cm[:, 0])) % 360.0
     radii = np.array(
         [np.mean(np.hypot(*np.asarray(o.vertices).T)) for s in states for o in s.objects]
     )
@@ -111,6 +116,9 @@ def realised_spread(
         "pile_direction_deg": _summary(direction),
         "largest_direction_gap_deg": _largest_gap(direction),
         "pile_offset_steps": _summary(offset_steps),
+        "pile_offset_cm": _summary(np.hypot(offset_cm[:, 0], offset_cm[:, 1])),
+        "pile_heading_deg": _summary(heading),
+        "largest_heading_gap_deg": _largest_gap(heading),
         "object_radius_cm": _summary(radii),
     }
 

@@ -8,10 +8,10 @@ Changing how states are drawn means adding a version, never editing one.
 - v1: the pile's translation ~ isotropic Gaussian, σ = √20 cm (the first landing read the
   paper's "variance of 20 cm" as 20 cm²), truncated at 3σ; robot at home. Every pile sat
   straight ahead and a constant forward push singulated about 0.9 of them.
-- v2 (current): σ = 20 cm (20 cm read as a length), truncated at 1.5σ; robot at home.
-  The best of ten constant pushes singulated 0.33 of the held-out states, the
-  supervisor's mean control 0.50: a blind policy still did half the task.
-- v3 (defined, not yet the default): the robot starts anywhere in its workspace and the
+- v2 (the default until v5): σ = 20 cm (20 cm read as a length), truncated at 1.5σ;
+  robot at home. The best of ten constant pushes singulated 0.33 of the held-out states,
+  the supervisor's mean control 0.50: a blind policy still did half the task.
+- v3 (defined, never the default): the robot starts anywhere in its workspace and the
   pile lies 40–60 cm from its gripper, anywhere the arm can reach (`ReachPlacement`). A
   push that touches a pile singulates an object 0.7–1.0 of the time (measured), so what a
   constant control can do is bounded by how many piles its one path touches; from a
@@ -27,6 +27,14 @@ Changing how states are drawn means adding a version, never editing one.
   directions evenly (one per 1/N of the circle, jittered), the training streams draw
   them independently from the same uniform law. Objects of radius 5 still let the best
   of 121 constants singulate 5–7 of 30 piles: the pile covers ±15–20° of directions.
+- v5 (current): v4's discrimination from one fixed start (`RingPlacement`). v4's varying
+  start is what 60 demonstrations could not cover (an exact-state MLP singulated 0.80 of
+  the starts it was shown and 0.13 of new ones), so v5 keeps the robot at one pose in the middle of
+  its joint space and puts the pile on a ring around the gripper, in a direction drawn
+  uniformly over the circle (spread evenly over the fixed sets, as v4's). The ring's
+  radius is what the workspace allows around that pose (the rotation limits, ~22 cm to
+  the side), so the objects are smaller again (radius 3 cm) to keep a constant control's
+  one path to about an eighth of the piles.
 """
 
 from __future__ import annotations
@@ -98,11 +106,34 @@ class JointSpacePlacement:
 
 
 @dataclass(frozen=True)
+class RingPlacement:
+    """One fixed start; the pile on a ring around the gripper, any direction (v5).
+
+    Start: rotation `start_rotation_deg`, extension `start_extension_cm`, every state.
+    Direction of the pile's centre from the gripper, in the table's plane: uniform on the
+    circle, drawn once per state before any rejection (a fixed set of N states takes the
+    i-th N-th of the circle, jittered, as v4's). Distance: uniform in `ring_cm`. Pile
+    shapes, turn and distance are redrawn until every object keeps
+    `boundary_clearance_cm` (beyond the gripper's radius) from the boundary of the tip's
+    workspace; objects have radius `object_radius_cm` instead of the world's.
+    """
+
+    start_rotation_deg: float
+    start_extension_cm: float
+    ring_cm: tuple[float, float]
+    boundary_clearance_cm: float
+    object_radius_cm: float
+
+
+Placement = GaussianPlacement | ReachPlacement | JointSpacePlacement | RingPlacement
+
+
+@dataclass(frozen=True)
 class StateSetSpec:
     """One versioned initial-state distribution (the pile turns in ±`pile_rotation_deg`)."""
 
     version: str
-    placement: GaussianPlacement | ReachPlacement | JointSpacePlacement
+    placement: Placement
     pile_rotation_deg: float
 
     def to_dict(self) -> dict[str, Any]:
@@ -148,15 +179,26 @@ V4 = StateSetSpec(
     pile_rotation_deg=180.0,
 )
 
-STATE_SETS: dict[str, StateSetSpec] = {spec.version: spec for spec in (V1, V2, V3, V4)}
-#: The set new studies draw from. Still v2. v4 holds issue 11's bars for the baselines
-#: (supervisor 1.00, best constant 0.13, random 0.00 on its held-out 30), but the product's
-#: learner cannot learn it: the `fast` CNN (32 px) on 60 supervisor demonstrations
-#: singulates 0.10 of its held-out piles, below the best constant (one stream, measured;
-#: 0.07 at 64 px: the varying start, not the resolution). v3 misses the constant
-#: bar (0.20), and the calibrated synthetic participants were fitted on v2; switching is
-#: one line here plus the tests named in DEVELOPERS.md.
-STATE_SET_VERSION = V2.version
+V5 = StateSetSpec(
+    "singulation-states-v5",
+    RingPlacement(
+        start_rotation_deg=0.0,
+        start_extension_cm=52.5,
+        ring_cm=(21.0, 23.0),
+        boundary_clearance_cm=2.0,
+        object_radius_cm=3.0,
+    ),
+    pile_rotation_deg=180.0,
+)
+
+STATE_SETS: dict[str, StateSetSpec] = {spec.version: spec for spec in (V1, V2, V3, V4, V5)}
+#: The set new studies draw from: v5. On its held-out 30 the supervisor singulates 1.00,
+#: the best of 121 constant controls 0.10 and a random policy 0.00 (issue 11's bars), and
+#: the `fast` CNN on 60 noiseless planning-supervisor demonstrations 0.44 (three streams;
+#: docs/ablation.md, "... states v5"). v4 holds the bars too but its varying start is not
+#: learnable from 60 demonstrations (0.10); v2, the default before, let a constant
+#: control singulate half its piles. Studies keep the version they began with.
+STATE_SET_VERSION = V5.version
 
 
 def state_set(version: str | None = None) -> StateSetSpec:

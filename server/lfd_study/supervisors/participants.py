@@ -15,10 +15,19 @@ per degree of freedom, with the timing a person adds:
 
 ε is zero-mean. Labels and commands are then clipped to the interface's box [−1, 1]², as
 the joystick and the labelling canvas clip a person's input; where the intent is already at
-the bound (the supervisor pushes at full speed ~84 % of the time) that clip makes the mean
-label smaller than the intent. That is the interface's doing, not a shrink factor of the
-model, and `calibration.label_bias` measures it (the previous `RetroactiveLabelNoise` also
-multiplied every label by 0.6–0.9 and turned it by a random angle, isotropically).
+a bound that clip pulls the mean label inside it. That is the interface's doing, not a
+shrink factor of the model, and `calibration.label_bias` measures it (the previous
+`RetroactiveLabelNoise` also multiplied every label by 0.6–0.9 and turned it by a random
+angle, isotropically).
+
+The defaults (`RelabelParams`: SD 0.6 rotation, 2.2 extension, normalised) reproduce the
+paper's consistency pair (Pearson 0.60 rotation, 0.22 translation) on the current state
+set, v5: 0.61 / 0.22 on the calibration test's 16 × 12 simulated demonstrations. They were
+fitted on v2 before (0.42 / 0.9), where the supervisor pushed out at full speed most of
+the time; on v5 it retracts towards piles behind the gripper as often, so its labels vary
+more and the same noise correlated 0.73 / 0.50. The extension SD exceeds the box: a
+retroactive extension label carries little of the intent, which is what the paper's 0.22
+says.
 
 `ParticipantParams.draw` makes one participant of a population: each SD is multiplied by a
 log-normal factor of log-SD `spread` (median 1), so participants differ as people do, and
@@ -86,8 +95,8 @@ class RelabelParams:
     """Retroactive labels: per-axis SD far from contact, near-contact gain κ, replay lag,
     and the probability of an unlabelled frame."""
 
-    rotation_sd: float = 0.42
-    extension_sd: float = 0.9
+    rotation_sd: float = 0.6
+    extension_sd: float = 2.2
     contact_gain: float = 1.0
     lag_steps: int = 2
     missing_p: float = 0.0
