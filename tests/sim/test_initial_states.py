@@ -164,18 +164,9 @@ def test_v4_spreads_directions_evenly_and_keeps_piles_off_the_limits(config: Wor
     jitter = config.object_radius_jitter
     assert radius * (1 - jitter) <= report["object_radius_cm"]["min"]
     assert report["object_radius_cm"]["max"] <= radius * (1 + jitter)
-    base = np.asarray(config.base_position_cm)
-    r_low, r_high = config.rotation_limits_rad
     for state in states:
         assert is_reachable(config, state, config.horizon - 40)
-        for obj in state.objects:
-            rel = world_vertices(obj) - base
-            rho = np.hypot(rel[:, 0], rel[:, 1])
-            angle = np.arctan2(-rel[:, 0], rel[:, 1])
-            clear = placement.boundary_clearance_cm + config.gripper_radius_cm
-            assert rho.max() <= config.extension_limits_cm[1] - clear
-            assert np.all(rho * np.sin(angle - r_low) >= clear - 1e-9)
-            assert np.all(rho * np.sin(r_high - angle) >= clear - 1e-9)
+    _assert_clear_of_the_workspace_boundary(config, states, placement.boundary_clearance_cm)
     # Training streams draw the direction independently: not one per cell.
     training = training_states(config, 0, 30, version=V4.version)
     cells = np.floor(np.array(_directions(config, training)) / 12.0).astype(int)
@@ -208,16 +199,7 @@ def test_v5_starts_at_one_pose_with_the_pile_on_a_ring_in_every_direction(
     radius, jitter = placement.object_radius_cm, config.object_radius_jitter
     assert radius * (1 - jitter) <= report["object_radius_cm"]["min"]
     assert report["object_radius_cm"]["max"] <= radius * (1 + jitter)
-    base = np.asarray(config.base_position_cm)
-    r_low, r_high = config.rotation_limits_rad
-    clear = placement.boundary_clearance_cm + config.gripper_radius_cm
-    for obj in (obj for state in states for obj in state.objects):
-        rel = world_vertices(obj) - base
-        rho = np.hypot(rel[:, 0], rel[:, 1])
-        angle = np.arctan2(-rel[:, 0], rel[:, 1])
-        assert rho.max() <= config.extension_limits_cm[1] - clear
-        assert np.all(rho * np.sin(angle - r_low) >= clear - 1e-9)
-        assert np.all(rho * np.sin(r_high - angle) >= clear - 1e-9)
+    _assert_clear_of_the_workspace_boundary(config, states, placement.boundary_clearance_cm)
     training = training_states(config, 0, 30, version=V5.version)
     assert {s.robot for s in training} == {states[0].robot}
 
@@ -235,6 +217,23 @@ def test_a_ring_that_cannot_hold_a_pile_is_an_error_not_a_hang(
     )
     with pytest.raises(ValueError, match="no pile fits the ring"):
         sample_initial_state(config, np.random.default_rng(0), spec)
+
+
+def _assert_clear_of_the_workspace_boundary(
+    config: WorldConfig, states: list[SceneState], clearance_cm: float
+) -> None:
+    """Every object keeps `clearance_cm` beyond the gripper's radius from the tip's
+    workspace boundary: the outer arc and the two rotation-limit rays."""
+    base = np.asarray(config.base_position_cm)
+    r_low, r_high = config.rotation_limits_rad
+    clear = clearance_cm + config.gripper_radius_cm
+    for obj in (obj for state in states for obj in state.objects):
+        rel = world_vertices(obj) - base
+        rho = np.hypot(rel[:, 0], rel[:, 1])
+        angle = np.arctan2(-rel[:, 0], rel[:, 1])
+        assert rho.max() <= config.extension_limits_cm[1] - clear
+        assert np.all(rho * np.sin(angle - r_low) >= clear - 1e-9)
+        assert np.all(rho * np.sin(r_high - angle) >= clear - 1e-9)
 
 
 def _directions(config: WorldConfig, states: list[SceneState]) -> list[float]:

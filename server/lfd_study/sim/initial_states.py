@@ -222,6 +222,32 @@ def _boundary_clearance(config: WorldConfig, state: SceneState) -> float:
     return min(float(gaps.min()), nearest - near) - config.gripper_radius_cm
 
 
+def _stratified_angle(rng: np.random.Generator, stratum: tuple[int, int] | None) -> float:
+    """A direction uniform on the circle, or within the i-th N-th of it for member i of a
+    fixed set of N (v4's and v5's): one uniform draw either way, so the stream is the same."""
+    cell = rng.uniform()
+    index, count = (0, 1) if stratum is None else stratum
+    return 2.0 * math.pi * (index + cell) / count
+
+
+def _placed_pile(
+    config: WorldConfig,
+    robot: RobotState,
+    pile: tuple[list[FloatArray], FloatArray, FloatArray],
+    turn: float,
+    centre: FloatArray,
+    clearance_cm: float,
+) -> SceneState | None:
+    """The pile turned by `turn` and centred on `centre`, if it fits with `clearance_cm`
+    from the workspace's boundary (v4's and v5's acceptance test)."""
+    shapes, centers, angles = pile
+    positions = _rotated(centers, turn) + centre
+    state = SceneState(step=0, robot=robot, objects=_objects(shapes, positions, angles, turn))
+    if _fits(config, state) and _boundary_clearance(config, state) >= clearance_cm:
+        return state
+    return None
+
+
 def _joint_space_state(
     config: WorldConfig,
     spec: StateSetSpec,
@@ -230,9 +256,7 @@ def _joint_space_state(
     stratum: tuple[int, int] | None,
 ) -> SceneState:
     """One v4 state: α first (never redrawn), then start, pile and offset until they fit."""
-    cell = rng.uniform()
-    index, count = (0, 1) if stratum is None else stratum
-    alpha = 2.0 * math.pi * (index + cell) / count
+    alpha = _stratified_angle(rng, stratum)
     shapes_config = dataclasses.replace(config, object_radius_cm=placement.object_radius_cm)
     low, high = config.rotation_limits_rad
     margin = math.radians(placement.pile_rotation_margin_deg)
@@ -240,7 +264,7 @@ def _joint_space_state(
     max_turn = math.radians(spec.pile_rotation_deg)
     while True:
         robot = _reach_start(config, placement, rng)
-        shapes, centers, angles = _sample_pile(shapes_config, rng)
+        pile = _sample_pile(shapes_config, rng)
         turn = float(rng.uniform(-max_turn, max_turn))
         steps = float(rng.uniform(*placement.steps))
         rotation = robot.rotation + steps * math.cos(alpha) * step_rotation
@@ -250,11 +274,8 @@ def _joint_space_state(
         if not placement.pile_extension_cm[0] <= extension <= placement.pile_extension_cm[1]:
             continue
         centre = np.asarray(forward_kinematics(config, rotation, extension))
-        positions = _rotated(centers, turn) + centre
-        state = SceneState(step=0, robot=robot, objects=_objects(shapes, positions, angles, turn))
-        if _fits(config, state) and (
-            _boundary_clearance(config, state) >= placement.boundary_clearance_cm
-        ):
+        state = _placed_pile(config, robot, pile, turn, centre, placement.boundary_clearance_cm)
+        if state is not None:
             return state
 
 
@@ -274,9 +295,7 @@ def _ring_state(
     Unlike v4's, this loop is bounded: a ring that cannot hold a pile in some direction is
     a wrong spec, and saying so beats sampling forever.
     """
-    cell = rng.uniform()
-    index, count = (0, 1) if stratum is None else stratum
-    direction = 2.0 * math.pi * (index + cell) / count
+    direction = _stratified_angle(rng, stratum)
     heading = np.array([math.cos(direction), math.sin(direction)])
     shapes_config = dataclasses.replace(config, object_radius_cm=placement.object_radius_cm)
     rotation = math.radians(placement.start_rotation_deg)
@@ -285,14 +304,11 @@ def _ring_state(
     tip = np.asarray(robot.gripper_position, dtype=np.float64)
     max_turn = math.radians(spec.pile_rotation_deg)
     for _ in range(_RING_TRIES):
-        shapes, centers, angles = _sample_pile(shapes_config, rng)
+        pile = _sample_pile(shapes_config, rng)
         turn = float(rng.uniform(-max_turn, max_turn))
         centre = tip + float(rng.uniform(*placement.ring_cm)) * heading
-        positions = _rotated(centers, turn) + centre
-        state = SceneState(step=0, robot=robot, objects=_objects(shapes, positions, angles, turn))
-        if _fits(config, state) and (
-            _boundary_clearance(config, state) >= placement.boundary_clearance_cm
-        ):
+        state = _placed_pile(config, robot, pile, turn, centre, placement.boundary_clearance_cm)
+        if state is not None:
             return state
     raise ValueError(
         f"{spec.version}: no pile fits the ring at {math.degrees(direction):.1f}° "
