@@ -98,6 +98,16 @@ def rss_mb(pid: int) -> float:
     return float("nan")
 
 
+def children_rss_mb(pid: int) -> float:
+    """The RSS of the server's child processes (its pile helper: `sim.pile_draws`), which
+    the targets' figure (the web process's own RSS) leaves out; printed beside it."""
+    children = [
+        int(c) for task in Path(f"/proc/{pid}/task").iterdir()
+        for c in (task / "children").read_text().split()
+    ]  # fmt: skip
+    return sum(rss_mb(c) for c in children)
+
+
 # ------------------------------------------------------------------------ the echo server
 
 
@@ -304,6 +314,7 @@ def run(args: Any) -> None:
         try:
             time.sleep(1.0)
             idle = rss_mb(server.pid)
+            helper_idle = children_rss_mb(server.pid)
             for hz in rates:
                 for n in counts:
                     echoes: list[Samples] = []
@@ -327,12 +338,16 @@ def run(args: Any) -> None:
             server_side = scrape(bases[0])
             time.sleep(EVICTION_TTL_S + 3.0)
             after = rss_mb(server.pid)
+            helper_after = children_rss_mb(server.pid)
         finally:
             for proc in procs:
                 proc.terminate()
                 proc.wait(timeout=20)
     load_after = os.getloadavg()[0]
-    report(rows, idle, after, load_before, load_after, repeats, seconds, args.servers, args.json)
+    report(
+        rows, (idle, after), (helper_idle, helper_after), (load_before, load_after), repeats,
+        seconds, args.servers, args.json,
+    )  # fmt: skip
     if not args.json:
         print("server side, whole run (/metrics):", server_side)
 
@@ -389,12 +404,14 @@ def _row(hz: int, n: int, echoes: list[Samples], teleops: list[Samples], rss: fl
 
 
 def report(
-    rows: list[Row], idle: float, after: float, load_before: float, load_after: float,
-    repeats: int, seconds: float, servers: int, as_json: bool,
+    rows: list[Row], rss: tuple[float, float], helper_rss: tuple[float, float],
+    load: tuple[float, float], repeats: int, seconds: float, servers: int, as_json: bool,
 ) -> None:  # fmt: skip
+    (idle, after), (load_before, load_after) = rss, load
     if as_json:
         print(json.dumps({
             "rows": [asdict(r) for r in rows], "rss_idle_mb": idle, "rss_after_mb": after,
+            "helper_rss_idle_mb": helper_rss[0], "helper_rss_after_mb": helper_rss[1],
             "load_before": load_before, "load_after": load_after, "cpus": os.cpu_count(),
             "repeats": repeats, "seconds": seconds, "servers": servers,
         }, indent=1))  # fmt: skip
@@ -419,7 +436,8 @@ def report(
         print(f"{r.hz} Hz x {r.sessions}: the next demonstration's page (GET state + preview) "
               f"p50 {r.page_p50:.1f} / p99 {r.page_p99:.1f} ms")  # fmt: skip
     print(f"RSS: idle {idle:.0f} MB; after every session ended and its episode was evicted "
-          f"{after:.0f} MB")  # fmt: skip
+          f"{after:.0f} MB; the server's pile helper beside it {helper_rss[0]:.0f} MB idle, "
+          f"{helper_rss[1]:.0f} MB after")  # fmt: skip
     verdict = {True: "OK", False: "MISSED"}
     note = "" if max(load_before, load_after) <= 3 else "  (load > 3: not a verdict)"
     top = [r for r in rows if r.hz == 30 and r.sessions == 40]

@@ -1,5 +1,5 @@
-"""`lfd-study serve` never leaves its training worker behind: not on SIGTERM (systemd,
-`docker stop`), not on SIGINT, not when the server is killed outright."""
+"""`lfd-study serve` never leaves its training worker or its pile helper behind: not on
+SIGTERM (systemd, `docker stop`), not on SIGINT, not when the server is killed outright."""
 
 from __future__ import annotations
 
@@ -22,6 +22,14 @@ def _children(pid: int) -> list[int]:
         text = (task / "children").read_text().split()
         out += [int(c) for c in text]
     return out
+
+
+def _role(pid: int) -> str:
+    """Which of the server's two children this is: the training worker or the pile helper."""
+    argv = Path(f"/proc/{pid}/cmdline").read_text().split("\0")
+    if "worker" in argv:
+        return "worker"
+    return "pile helper" if "lfd_study.sim.pile_draws" in argv else " ".join(argv)
 
 
 def _alive(pid: int) -> bool:
@@ -61,7 +69,7 @@ def test_no_worker_outlives_the_server(tmp_path: Path, how: signal.Signals) -> N
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
-    worker = None
+    children: dict[str, int] = {}
     try:
         deadline = time.monotonic() + 120
         while True:
@@ -73,21 +81,21 @@ def test_no_worker_outlives_the_server(tmp_path: Path, how: signal.Signals) -> N
             except httpx.TransportError:
                 pass
             time.sleep(0.2)
-        workers = _children(serve.pid)
-        assert len(workers) == 1, workers
-        worker = workers[0]
-        assert "worker" in Path(f"/proc/{worker}/cmdline").read_text().split("\0")
+        children = {_role(pid): pid for pid in _children(serve.pid)}
+        assert sorted(children) == ["pile helper", "worker"], children
         # Give the worker time to reach its polling loop (and set up its parent watch).
         time.sleep(3)
         os.kill(serve.pid, how)
         serve.wait(timeout=30)
-        assert _wait_gone(worker, timeout=15), f"worker {worker} outlived the server ({how.name})"
+        for role, pid in children.items():
+            assert _wait_gone(pid, timeout=15), f"{role} {pid} outlived the server ({how.name})"
     finally:
         if serve.poll() is None:
             serve.kill()
             serve.wait()
-        if worker is not None and _alive(worker):
-            os.kill(worker, signal.SIGKILL)
+        for pid in children.values():
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
 
 
 def test_a_worker_whose_server_died_before_its_watch_started_stops() -> None:

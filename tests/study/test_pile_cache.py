@@ -19,6 +19,7 @@ from lfd_study.api.ws.records import InputInfo
 from lfd_study.api.ws.step_store import StudyTeleopStore
 from lfd_study.db import unit_of_work
 from lfd_study.db.engine import read_only_unit_of_work
+from lfd_study.sim import pile_draws
 from lfd_study.sim.config import WorldConfig
 from lfd_study.study.errors import InvalidInput
 from lfd_study.study.kernel import streams
@@ -129,3 +130,28 @@ def test_after_the_preview_the_start_draws_nothing(
             finish_trajectory(s, start.trajectory_id, success=True)
     assert len(draws) == 2
     assert seen[0] != seen[1]
+
+
+def test_with_a_pile_helper_the_next_slots_pile_is_drawn_ahead(
+    factory: sessionmaker[Session],
+    draws: list[tuple[int, int]],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A web server draws in its helper process, so it draws the next slot's pile while the
+    participant works on this one (the draw itself runs in-process here: what is tested
+    is that it is asked for, once, and kept for the next preview)."""
+    monkeypatch.setattr(pile_draws, "uses_helper_process", lambda: True)
+    _, enrolments = make_study(factory, 1, "tiny.yaml")
+    participant = synthetic(enrolments[0])
+    walk_to(factory, participant, "hc_demos", "tiny.yaml")
+    pid = participant.participant_id
+    with read_only_unit_of_work(factory) as s:
+        preview_state(s, pid, get_current_task(s, pid).phase_index)
+    stream, index = draws[0]
+    deadline = time.monotonic() + 30
+    while not any(key[1:] == (stream, index + 1) for key in streams._piles):
+        assert time.monotonic() < deadline, "the next slot's pile was never drawn"
+        time.sleep(0.01)
+    assert draws[:2] == [(stream, index), (stream, index + 1)]
+    time.sleep(0.2)
+    assert draws.count((stream, index + 1)) == 1

@@ -165,3 +165,28 @@ def test_unsuccessful_demo_may_be_redone_when_the_protocol_allows(
             for t in repo.phase_trajectories(s, e.participant_id, index)
         }
     assert kept == {first.trajectory_id: (False, "redone"), second.trajectory_id: (True, None)}
+
+
+def test_the_device_check_is_asked_for_until_a_first_teleoperation_is_complete(
+    factory: sessionmaker[Session],
+) -> None:
+    """`needs_device_check` (the page's environment check before the first demonstration)
+    holds until one human-driven trajectory is complete; one still recording does not
+    count. (One EXISTS now, where every task read used to load all the trajectories.)"""
+    _, (e, _) = make_study(factory)
+    participant = synthetic(e)
+    task = walk_to(factory, participant, "practice_hc")
+    assert isinstance(task, TeleopTask)
+    assert task.needs_device_check
+    with unit_of_work(factory) as s:
+        info = start_trajectory(s, e.participant_id, task.phase_index)
+        record_steps(s, info.trajectory_id, [step_in(0)])
+    with unit_of_work(factory) as s:
+        recording = get_current_task(s, e.participant_id)
+    assert isinstance(recording, TeleopTask)
+    assert recording.needs_device_check
+    with unit_of_work(factory) as s:
+        finish_trajectory(s, info.trajectory_id, success=True)
+    after = walk_to(factory, participant, "hc_demos")  # the next teleoperation phase
+    assert isinstance(after, TeleopTask)
+    assert not after.needs_device_check

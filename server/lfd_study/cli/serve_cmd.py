@@ -21,10 +21,12 @@ def _uvicorn(settings: object, host: str, port: int) -> None:
     from lfd_study.api.logging_setup import configure_logging
     from lfd_study.api.serving import SWITCH_INTERVAL_S, study_server
     from lfd_study.api.settings import ApiSettings
+    from lfd_study.sim import pile_draws
 
     assert isinstance(settings, ApiSettings)
     configure_logging(settings.log_level, settings.log_format)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    pile_draws.use_helper_process()  # the piles' CPU off this process's GIL (issue 14)
     settings = settings.model_copy(update={"host": host, "port": port})
     study_server(create_app(settings), settings, host, port).run()
 

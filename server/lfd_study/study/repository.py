@@ -127,6 +127,26 @@ def participant_trajectories(session: Session, participant_id: int) -> Sequence[
     ).all()
 
 
+def has_trajectory(
+    session: Session, participant_id: int, kinds: Sequence[TrajectoryKind], status: TrajectoryStatus
+) -> bool:
+    """Whether the participant has a trajectory of one of `kinds` in `status` (one EXISTS:
+    asked on every task read, it used to load all of the participant's trajectories)."""
+    return bool(
+        session.scalar(
+            select(
+                select(Trajectory.id)
+                .where(
+                    Trajectory.participant_id == participant_id,
+                    Trajectory.kind.in_(kinds),
+                    Trajectory.status == status,
+                )
+                .exists()
+            )
+        )
+    )
+
+
 def max_step_t(session: Session, trajectory_id: int) -> int | None:
     return session.scalar(select(func.max(Step.t)).where(Step.trajectory_id == trajectory_id))
 

@@ -313,10 +313,7 @@ def _waiting(
 
 
 def _has_teleoperated(session: Session, participant_id: int) -> bool:
-    return any(
-        t.kind in HUMAN_DRIVEN and t.status == TrajectoryStatus.COMPLETE
-        for t in repo.participant_trajectories(session, participant_id)
-    )
+    return repo.has_trajectory(session, participant_id, HUMAN_DRIVEN, TrajectoryStatus.COMPLETE)
 
 
 def get_current_task(session: Session, participant_id: int) -> Task:

@@ -101,7 +101,7 @@ def start_trajectory(
     except IntegrityError as exc:
         raise Conflict("another request started this trajectory at the same time; retry") from exc
     touch(participant)
-    return trajectory_info(session, traj)
+    return trajectory_info(session, traj, new=True)
 
 
 def preview_state(session: Session, participant_id: int, phase_index: int) -> str:

@@ -16,13 +16,14 @@ from sqlalchemy.orm import Session, sessionmaker
 from lfd_study.api.ws.group_commit import GroupCommitter
 from lfd_study.api.ws.records import EpisodeEnd, EpisodeStart, InputInfo, StepRecord
 from lfd_study.db.engine import unit_of_work
-from lfd_study.db.models import TrajectoryKind
+from lfd_study.db.models import Participant, Study, TrajectoryKind
 from lfd_study.sim.rollout import Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.study import repository as repo
 from lfd_study.study.enrolment import participant_for_token
 from lfd_study.study.errors import WrongPhase
 from lfd_study.study.interventions import finish_intervention, start_intervention
+from lfd_study.study.kernel.context import get_participant, get_study
 from lfd_study.study.kernel.plans import study_protocol
 from lfd_study.study.kernel.trajectories import owned_trajectory
 from lfd_study.study.protocol_settings import Settings
@@ -33,6 +34,19 @@ from lfd_study.study.teleop import finish_trajectory, record_pause, start_trajec
 
 #: θ_k by its weights: (sha256, preset, the protocol's settings, a legacy file) → policy.
 PolicyLoader = Callable[[str, str, Settings, str | None], Policy]
+
+
+def _hold_participant_and_study(s: Session, participant_id: int) -> tuple[Participant, Study]:
+    """The participant's and the study's rows, for the caller to hold for its unit of work.
+
+    The session's identity map holds objects weakly: once the study layer's first lookup
+    drops its reference, the next `session.get` reads the row again, and the study's row
+    carries its protocol snapshot. An episode's start read each three times (6 of its 17
+    statements) on the one writer thread that every session's start and commit share.
+    """
+    participant = get_participant(s, participant_id)
+    study = get_study(s, participant.study_id)
+    return participant, study
 
 
 def participant_id_for_token(session_factory: sessionmaker[Session], token: str) -> int:
@@ -66,6 +80,7 @@ class StudyTeleopStore:
     def begin(self, participant_id: int, session_id: int, input_info: InputInfo) -> EpisodeStart:
         with unit_of_work(self.session_factory) as s:
             require_live_session(s, session_id)
+            held = _hold_participant_and_study(s, participant_id)
             task = get_current_task(s, participant_id)
             robot: tuple[str, str | None, str, float] | None = None
             if isinstance(task, InterventionTask):
@@ -76,21 +91,15 @@ class StudyTeleopStore:
                 info = start_trajectory(s, participant_id, task.phase_index)
             else:
                 raise WrongPhase("there is no demonstration to give now")
-            traj = repo.get_trajectory(s, info.trajectory_id)
-            assert traj is not None
-            participant = repo.get_participant(s, participant_id)
-            assert participant is not None
-            study = repo.get_study(s, participant.study_id)
-            assert study is not None
-            settings = study_protocol(study).settings
+            settings = study_protocol(held[1]).settings
             config = world_config(settings)
-            steps = repo.trajectory_steps(s, traj.id) if info.next_t > 0 else ()
+            steps = repo.trajectory_steps(s, info.trajectory_id) if info.next_t > 0 else ()
             start = EpisodeStart(
-                trajectory_id=traj.id,
-                attempt=traj.attempt,
+                trajectory_id=info.trajectory_id,
+                attempt=info.attempt,
                 task_kind=task.phase_kind or "",
                 config=config,
-                initial_state=SceneState.from_json(traj.initial_state),
+                initial_state=SceneState.from_json(info.initial_state),
                 controls=tuple((st.control_rotation, st.control_extension) for st in steps),
                 last_step_at=steps[-1].server_time if steps else None,
             )

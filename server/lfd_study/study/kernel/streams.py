@@ -23,8 +23,11 @@ checked at upload: the streams depend on participants not yet enrolled.)
 from __future__ import annotations
 
 import collections
+import concurrent.futures
+import logging
 import threading
 
+from lfd_study.sim import pile_draws
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.reach import pile_gap_cm
 from lfd_study.sim.state import SceneState
@@ -37,6 +40,8 @@ from lfd_study.study.protocol import (
     IterationPhase,
 )
 from lfd_study.study.sim_setup import initial_state_json, require_state_set, world_config
+
+log = logging.getLogger(__name__)
 
 
 def _stream(ctx: ParticipantContext) -> int:
@@ -95,14 +100,14 @@ def reachable_state_json(config: WorldConfig, stream: int, index: int) -> tuple[
     """Member `index` of `stream`, or its first redraw the gripper can reach in time.
 
     A pure function of its arguments (and of this build's state set), so it is kept: a draw
-    costs 7-30 ms of rejection sampling, and an episode's start runs it on the database's
+    costs 8-30 ms of rejection sampling, and an episode's start runs it on the database's
     writer thread, where every socket's group commit waits behind it (issue 14: a quarter
     of the web process's CPU at 40 sessions). The participant's page asks for a preview of
     the pile before Begin (`GET /api/participant/teleop/preview`, read-only, off the
     writer), so the start finds it drawn; a start that comes while that draw is still
-    running waits for it rather than drawing the same pile twice. (Drawing the next slot's
-    pile while the participant demonstrates was measured and dropped: on the GIL it slowed
-    40 sessions' steps more than it sped their starts.)
+    running waits for it rather than drawing the same pile twice. A web server draws in
+    its pile helper process (`sim.pile_draws`), and there the next slot's pile is drawn
+    ahead (`_prefetch`), so the preview finds it too.
     """
     key = (config, stream, index)
     while True:
@@ -136,18 +141,15 @@ _piles_lock = threading.Lock()
 
 
 def _draw_reachable(config: WorldConfig, stream: int, index: int) -> tuple[str, int]:
-    best = float("inf")
-    for k in range(MAX_DRAWS):
-        drawn = index + k * RESAMPLE_STRIDE
-        state = initial_state_json(config, stream, drawn)
-        gap = pile_gap_cm(config, SceneState.from_json(state), config.horizon)
-        if gap == 0.0:
-            return state, drawn
-        best = min(best, gap)
-    raise InvalidInput(
-        f"no pile within reach in {config.horizon} steps after {MAX_DRAWS} draws (the nearest "
-        f"stayed {best:.1f} cm out of reach): raise the protocol's horizon or control bounds"
-    )
+    """The draw itself: in the web server's pile helper process, elsewhere in-process."""
+    drawn = pile_draws.draw(config, stream, index, draws=MAX_DRAWS, stride=RESAMPLE_STRIDE)
+    if drawn.state_json is None:
+        raise InvalidInput(
+            f"no pile within reach in {config.horizon} steps after {MAX_DRAWS} draws (the "
+            f"nearest stayed {drawn.nearest_gap_cm:.1f} cm out of reach): raise the "
+            "protocol's horizon or control bounds"
+        )
+    return drawn.state_json, drawn.drawn
 
 
 def initial_state(ctx: ParticipantContext, phase_index: int, slot: int) -> tuple[str, int]:
@@ -170,6 +172,41 @@ def initial_state(ctx: ParticipantContext, phase_index: int, slot: int) -> tuple
     ):
         index = BLOCK_SLOT_BASE + slot
         stream = (ctx.study.seed % 100_000) * 10_000 + SHARED_BLOCK_STREAM
-        return reachable_state_json(config, stream, index)
-    index = phase_index * 1000 + slot
-    return reachable_state_json(config, _stream(ctx), index)
+    else:
+        index = phase_index * 1000 + slot
+        stream = _stream(ctx)
+    pile = reachable_state_json(config, stream, index)
+    _prefetch(config, stream, index + 1)
+    return pile
+
+
+def _prefetch(config: WorldConfig, stream: int, index: int) -> None:
+    """Have the next slot's pile drawn while the participant works on this one.
+
+    Only where draws run in a helper process (a web server): this process then only waits
+    on a pipe. (In-process, on the GIL, it slowed 40 sessions' steps more than it sped
+    their starts.) One prefetch at a time, so a preview that misses waits for at most one
+    draw in the helper; at a phase's last slot the draw is wasted (~15 ms of the helper).
+    """
+    key = (config, stream, index)
+    if not pile_draws.uses_helper_process():
+        return
+    with _piles_lock:
+        if key in _piles or key in _drawing or key in _prefetching:
+            return
+        _prefetching.add(key)
+    _prefetcher.submit(_prefetch_one, key)
+
+
+def _prefetch_one(key: tuple[WorldConfig, int, int]) -> None:
+    try:
+        reachable_state_json(*key)
+    except Exception:  # the slot's own start or preview will draw it and say why
+        log.debug("prefetching pile %s failed", key[1:], exc_info=True)
+    finally:
+        with _piles_lock:
+            _prefetching.discard(key)
+
+
+_prefetching: set[tuple[WorldConfig, int, int]] = set()
+_prefetcher = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="lfd-piles")

@@ -58,8 +58,10 @@ def owned_trajectory(session: Session, participant_id: int, trajectory_id: int) 
     return traj
 
 
-def trajectory_info(session: Session, traj: Trajectory) -> TrajectoryInfo:
-    top = repo.max_step_t(session, traj.id)
+def trajectory_info(session: Session, traj: Trajectory, *, new: bool = False) -> TrajectoryInfo:
+    """What a client is told of a trajectory; `new`: inserted by this unit of work, so it
+    has no steps to look for (an episode's start, on the one writer thread)."""
+    top = None if new else repo.max_step_t(session, traj.id)
     return TrajectoryInfo(
         trajectory_id=traj.id,
         kind=traj.kind.value,
