@@ -87,12 +87,20 @@ def test_a_killed_helper_is_restarted_and_the_draw_answers(helper: HelperProcess
     assert helper.pid() not in (None, first)
 
 
-def test_a_helper_that_cannot_start_means_an_in_process_draw(
-    helper: HelperProcess, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.setattr(sys, "executable", "/nonexistent/python")
+def test_a_helper_that_cannot_start_means_an_in_process_draw(helper: HelperProcess) -> None:
+    helper.argv = ["/nonexistent/python", "-m", "lfd_study.sim.pile_draws"]
     request = _Request(WorldConfig(), 5, 3, 50, STRIDE)
     assert helper.draw(request) == first_reachable(WorldConfig(), 5, 3, draws=50, stride=STRIDE)
+    assert helper.pid() is None
+
+
+def test_a_hung_helper_is_killed_and_the_draw_made_in_process(helper: HelperProcess) -> None:
+    helper.argv = [sys.executable, "-c", "import time; time.sleep(120)"]  # reads nothing
+    helper.reply_timeout_s = 0.5
+    request = _Request(WorldConfig(), 5, 4, 50, STRIDE)
+    began = time.monotonic()
+    assert helper.draw(request) == first_reachable(WorldConfig(), 5, 4, draws=50, stride=STRIDE)
+    assert time.monotonic() - began < 10  # one timeout, no second wait on a fresh helper
     assert helper.pid() is None
 
 

@@ -7,8 +7,8 @@ sessions the page previews' draws were ~23 % of the web process's GIL time, and 
 loop (every step) and the database thread (every start and commit) waited behind them
 (issue 14). A web server therefore hands its draws to one helper process
 (`use_helper_process`), which runs the same code on another core; everything else (the
-CLI, the analysis, the tests) draws in-process, and a server whose helper cannot start or
-dies draws in-process too, after one restart, rather than refuse a participant.
+CLI, the analysis, the tests) draws in-process, and a server whose helper cannot start,
+dies twice or hangs draws in-process too, rather than refuse or strand a participant.
 
 The helper runs this module's own functions on the same build, so its piles are the
 in-process piles bit for bit (`tests/sim/test_pile_draws.py`). It speaks pickles over its
@@ -24,6 +24,7 @@ import contextlib
 import logging
 import os
 import pickle
+import select
 import subprocess
 import sys
 import threading
@@ -39,6 +40,9 @@ log = logging.getLogger(__name__)
 
 #: How much nicer than the web server the helper runs (steps first, previews after).
 HELPER_NICENESS = 5
+#: The longest a draw may take in the helper before it counts as hung. A v5 slot's draw
+#: is 8-18 ms, and 50 redraws (`streams.MAX_DRAWS`) take about a second on this machine.
+REPLY_TIMEOUT_S = 20.0
 
 
 @dataclass(frozen=True)
@@ -81,9 +85,12 @@ class _Request:
 class HelperProcess:
     """One helper process and the pipe to it; a lock makes callers take turns."""
 
-    def __init__(self) -> None:
+    def __init__(self, reply_timeout_s: float = REPLY_TIMEOUT_S) -> None:
         self._lock = threading.Lock()
         self._proc: subprocess.Popen[bytes] | None = None
+        self.reply_timeout_s = reply_timeout_s
+        #: The helper's command line (a test swaps in one that fails or hangs).
+        self.argv = [sys.executable, "-m", "lfd_study.sim.pile_draws"]
 
     def start(self) -> None:
         """Start the helper now (a server does at start-up, so its first preview does not
@@ -92,11 +99,19 @@ class HelperProcess:
             self._ensure()
 
     def draw(self, request: _Request) -> ReachableDraw:
-        """The helper's draw; one restart if the helper died, then in-process."""
+        """The helper's draw; one restart if the helper died, then in-process.
+
+        A helper that gives no reply in `reply_timeout_s` is killed and the draw made here
+        at once: every preview waits on this lock, so a hung helper must not hold them.
+        """
         with self._lock:
             for attempt in range(2):
                 try:
-                    return self._ask(self._ensure(), request)
+                    return self._ask(self._ensure(), request, self.reply_timeout_s)
+                except TimeoutError:
+                    log.warning("pile helper gave no reply in %.0f s; killed", self.reply_timeout_s)
+                    self._stop_locked(kill=True)
+                    break
                 except (OSError, EOFError, pickle.UnpicklingError) as exc:
                     log.warning("pile helper failed (%s); %s", exc, ("restarting", "")[attempt])
                     self._stop_locked()
@@ -116,29 +131,32 @@ class HelperProcess:
             return self._proc
         self._stop_locked()
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "lfd_study.sim.pile_draws"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            close_fds=True,
+            self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, close_fds=True
         )
         return self._proc
 
     @staticmethod
-    def _ask(proc: subprocess.Popen[bytes], request: _Request) -> ReachableDraw:
+    def _ask(proc: subprocess.Popen[bytes], request: _Request, timeout_s: float) -> ReachableDraw:
         assert proc.stdin is not None
         assert proc.stdout is not None
         pickle.dump(request, proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
         proc.stdin.flush()
+        # One request, one reply, written at once: nothing is buffered before it arrives.
+        readable, _, _ = select.select([proc.stdout], [], [], timeout_s)
+        if not readable:
+            raise TimeoutError
         ok, value = pickle.load(proc.stdout)
         if not ok:
             raise value  # the sampler's own error (a wrong state-set spec), as in-process
         assert isinstance(value, ReachableDraw)
         return value
 
-    def _stop_locked(self) -> None:
+    def _stop_locked(self, *, kill: bool = False) -> None:
         proc, self._proc = self._proc, None
         if proc is None:
             return
+        if kill:
+            proc.kill()
         for pipe in (proc.stdin, proc.stdout):
             with contextlib.suppress(OSError):
                 if pipe is not None:
