@@ -363,13 +363,19 @@ def scrape(base: str) -> str:
     for family in text_string_to_metric_families(text):
         if family.type != "histogram" or not family.name.startswith("lfd_"):
             continue
-        buckets = [
-            (float(s.labels["le"]), s.value) for s in family.samples if s.name.endswith("_bucket")
-        ]
-        q = quantiles_from_buckets(buckets)
-        if q.count and q.p50 is not None and q.p99 is not None:
-            name = family.name.removeprefix("lfd_").removesuffix("_seconds")
-            parts.append(f"{name} p50 {q.p50 * 1e3:.1f} / p99 {q.p99 * 1e3:.1f} ms (n={q.count})")
+        series: dict[str, list[tuple[float, float]]] = {}  # one per label set (a lane)
+        for s in family.samples:
+            if s.name.endswith("_bucket"):
+                label = ",".join(v for k, v in sorted(s.labels.items()) if k != "le")
+                series.setdefault(label, []).append((float(s.labels["le"]), s.value))
+        for label, buckets in series.items():
+            q = quantiles_from_buckets(buckets)
+            if q.count and q.p50 is not None and q.p99 is not None:
+                name = family.name.removeprefix("lfd_").removesuffix("_seconds")
+                name += f"{{{label}}}" if label else ""
+                parts.append(
+                    f"{name} p50 {q.p50 * 1e3:.1f} / p99 {q.p99 * 1e3:.1f} ms (n={q.count})"
+                )
     return "; ".join(parts)
 
 

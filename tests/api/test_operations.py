@@ -25,12 +25,16 @@ from lfd_study.api.ws.hub import Hub
 
 
 def _samples(text: str) -> dict[str, float]:
-    return {
-        s.name: s.value
-        for family in text_string_to_metric_families(text)
-        for s in family.samples
-        if not s.labels or (s.name.startswith("lfd_jobs") and s.labels.get("status") == "queued")
-    }
+    """Unlabelled samples by name; the database lanes' as `name{lane}`."""
+    got: dict[str, float] = {}
+    for family in text_string_to_metric_families(text):
+        for s in family.samples:
+            queued = s.name.startswith("lfd_jobs") and s.labels.get("status") == "queued"
+            if not s.labels or queued:
+                got[s.name] = s.value
+            elif set(s.labels) == {"lane"}:
+                got[f"{s.name}{{{s.labels['lane']}}}"] = s.value
+    return got
 
 
 def test_metrics_during_a_teleop_session_and_health(server: LiveServer) -> None:
@@ -52,6 +56,11 @@ def test_metrics_during_a_teleop_session_and_health(server: LiveServer) -> None:
         assert got["lfd_teleop_start_seconds_count"] >= 1
         assert got["lfd_step_commit_seconds_count"] >= 1
         assert got["lfd_steps_stored_total"] >= 1
+        # Where a start waits: the socket's link lookup, its claim and the start itself ran
+        # in the interactive lane, the group commit in the bulk lane.
+        assert got["lfd_db_lane_wait_seconds_count{interactive}"] >= 3
+        assert got["lfd_db_lane_run_seconds_sum{interactive}"] > 0
+        assert got["lfd_db_lane_run_seconds_count{bulk}"] >= 1
         assert got["lfd_teleop_sessions_live"] == 1
         assert got["lfd_teleop_episodes_live"] == 1
         assert "lfd_jobs" in got

@@ -46,9 +46,9 @@ def create_app(settings: ApiSettings) -> FastAPI:
         # The sockets' database work runs off the event loop in two lanes sized to the
         # backend (one writer thread for SQLite): episodes' start and finish ahead of the
         # group commit that stores every session's steps once per tick.
-        lanes = DatabaseLanes(single_writer=is_sqlite(db_engine))
         hub = Hub()
         metrics = Metrics(session_factory, lambda: len(hub.connections), lambda: len(hub.episodes))
+        lanes = DatabaseLanes(single_writer=is_sqlite(db_engine), on_job=metrics.observe_lane)
         committer = GroupCommitter(
             session_factory,
             lanes.bulk,

@@ -14,6 +14,10 @@ apps side by side). The figures:
   steps committed and the trajectory finished);
 - ``lfd_step_commit_seconds`` and ``lfd_steps_stored_total``: each group commit's
   transaction and the steps it stored;
+- ``lfd_db_lane_wait_seconds{lane}`` and ``lfd_db_lane_run_seconds{lane}``: how long each
+  job of the database lanes (`db.lanes`: ``interactive`` — starts, finishes, link lookups —
+  and ``bulk``, the group commits) waited for its thread and then ran: a slow start's time
+  is one or the other;
 - ``lfd_teleop_sessions_live`` / ``lfd_teleop_episodes_live``, ``lfd_teleop_steps_per_second``
   (executed steps over the last ten seconds, all sessions);
 - ``lfd_jobs{status}`` and ``lfd_job_duration_seconds{kind}``, read from the database at
@@ -220,6 +224,14 @@ class Metrics:
             "lfd_step_commit_seconds", "One group commit's transaction (all sessions' steps)",
             buckets=SLOW_BUCKETS, registry=r,
         )  # fmt: skip
+        self.lane_wait = Histogram(
+            "lfd_db_lane_wait_seconds", "A database job's wait in its lane (db.lanes)",
+            ["lane"], buckets=SLOW_BUCKETS, registry=r,
+        )  # fmt: skip
+        self.lane_run = Histogram(
+            "lfd_db_lane_run_seconds", "A database job's run time in its lane (db.lanes)",
+            ["lane"], buckets=SLOW_BUCKETS, registry=r,
+        )  # fmt: skip
         self.stored = Counter("lfd_steps_stored", "Steps committed", registry=r)
         self._steps = RateWindow()
         self._stored_total = 0
@@ -258,6 +270,11 @@ class Metrics:
 
     def observe_end(self, seconds: float) -> None:
         self.end.observe(seconds)
+
+    def observe_lane(self, lane: str, waited_s: float, ran_s: float) -> None:
+        """A job of the database lanes ran (from its thread: the histograms take a lock)."""
+        self.lane_wait.labels(lane).observe(waited_s)
+        self.lane_run.labels(lane).observe(ran_s)
 
     def observe_commit(self, seconds: float, steps: int, batches: int) -> None:
         del batches  # one transaction whatever the number of sessions in it

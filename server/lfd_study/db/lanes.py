@@ -62,7 +62,14 @@ def _yield_to_the_event_loop() -> None:
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), DB_THREAD_NICENESS)
 
 
-_Job = tuple[Callable[[], Any], Future[Any], float]
+_Job = tuple[Callable[[], Any], Future[Any], float, int]
+#: What a lane reports of each job it ran: lane name, seconds queued, seconds running.
+JobObserver = Callable[[str, float, float], None]
+LANE_NAMES = ("interactive", "bulk")
+
+
+def _ignore(lane: str, waited_s: float, ran_s: float) -> None:
+    del lane, waited_s, ran_s
 
 
 class _PriorityThread:
@@ -71,11 +78,14 @@ class _PriorityThread:
     work (forty sessions' episodes) must not starve the group commit, behind which every
     socket's acknowledgements wait."""
 
-    def __init__(self, name: str, bulk_max_wait_s: float = BULK_MAX_WAIT_S) -> None:
+    def __init__(
+        self, name: str, bulk_max_wait_s: float = BULK_MAX_WAIT_S, on_job: JobObserver = _ignore
+    ) -> None:
         self._lanes: tuple[collections.deque[_Job], collections.deque[_Job]]
         self._lanes = (collections.deque(), collections.deque())
         self._ready = threading.Condition()
         self._bulk_max_wait_s = bulk_max_wait_s
+        self._on_job = on_job
         self._stopping = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
@@ -83,7 +93,7 @@ class _PriorityThread:
     def submit(self, lane: int, fn: Callable[[], T]) -> Future[T]:
         future: Future[T] = Future()
         with self._ready:
-            self._lanes[lane].append((fn, future, time.monotonic()))
+            self._lanes[lane].append((fn, future, time.monotonic(), lane))
             self._ready.notify()
         return future
 
@@ -102,13 +112,16 @@ class _PriorityThread:
         _yield_to_the_event_loop()
         take_writer_lock_in_this_thread()
         while (job := self._next()) is not None:
-            fn, future, _ = job
+            fn, future, queued, lane = job
             if not future.set_running_or_notify_cancel():
                 continue
+            began = time.monotonic()
             try:
                 future.set_result(fn())
             except BaseException as exc:  # handed to the awaiting coroutine
                 future.set_exception(exc)
+            finally:
+                self._on_job(LANE_NAMES[lane], began - queued, time.monotonic() - began)
 
     def shutdown(self) -> None:
         """Finish every job already queued, then stop."""
@@ -121,9 +134,17 @@ class _PriorityThread:
 class DatabaseLanes:
     """The interactive and bulk lanes of one web process (see the module docstring)."""
 
-    def __init__(self, *, single_writer: bool, bulk_max_wait_s: float = BULK_MAX_WAIT_S) -> None:
+    def __init__(
+        self,
+        *,
+        single_writer: bool,
+        bulk_max_wait_s: float = BULK_MAX_WAIT_S,
+        on_job: JobObserver = _ignore,
+    ) -> None:
+        """`on_job` hears of every job's wait and run time (`/metrics`: where a start waits)."""
         self.single_writer = single_writer
-        self._writer = _PriorityThread("lfd-db", bulk_max_wait_s)
+        self._on_job = on_job
+        self._writer = _PriorityThread("lfd-db", bulk_max_wait_s, on_job)
         self._prepare = ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="lfd-db-prepare", initializer=_yield_to_the_event_loop
         )
@@ -144,8 +165,15 @@ class DatabaseLanes:
         """Run a short unit of work someone is waiting on, ahead of queued bulk work."""
         call = functools.partial(fn, *args)
         if self._pool is not None:
-            return await asyncio.wrap_future(self._pool.submit(call))
+            return await asyncio.wrap_future(self._pool.submit(self._timed, call, time.monotonic()))
         return await asyncio.wrap_future(self._writer.submit(_INTERACTIVE, call))
+
+    def _timed(self, call: Callable[[], T], queued: float) -> T:
+        began = time.monotonic()
+        try:
+            return call()
+        finally:
+            self._on_job(LANE_NAMES[_INTERACTIVE], began - queued, time.monotonic() - began)
 
     async def bulk(self, fn: Callable[..., T], *args: Any) -> T:
         """Run a batch job (a group commit); interactive work goes first."""
