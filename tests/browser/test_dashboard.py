@@ -238,6 +238,7 @@ def test_experimenter_runs_a_study_from_the_dashboard(
         page.get_by_role("link", name="Server").click()
         expect(page.get_by_test_id("server-figures")).to_contain_text("live sessions")
         expect(page.get_by_test_id("server-latency")).to_contain_text("Group commit")
+        expect(page.get_by_test_id("server-latency")).to_contain_text("Database queue: starts")
         expect(page.get_by_test_id("server-jobs")).to_contain_text("queued")
         expect(page.get_by_text("Updated")).to_be_visible()
         assert_accessible(page, "dashboard: server")

@@ -15,6 +15,8 @@ const LATENCIES: Array<[string, string]> = [
   ["start", "Episode start → first frame"],
   ["end", "Last frame → episode end"],
   ["commit", "Group commit (all sessions' steps, one transaction)"],
+  ["lane_wait_interactive", "Database queue: starts, finishes, link lookups"],
+  ["lane_wait_bulk", "Database queue: group commits"],
 ];
 
 function ms(value: number | null | undefined): string {

@@ -257,6 +257,8 @@ class Metrics:
                 ("start", self.start),
                 ("end", self.end),
                 ("commit", self.commit),
+                ("lane_wait_interactive", self.lane_wait.labels("interactive")),
+                ("lane_wait_bulk", self.lane_wait.labels("bulk")),
             )
         }
 
