@@ -257,3 +257,44 @@ def test_interactive_work_goes_ahead_of_queued_bulk_work(
     finally:
         lanes.shutdown()
     assert order == expected
+
+
+@pytest.mark.parametrize("single_writer", [True, False], ids=["sqlite", "postgresql"])
+def test_the_lanes_report_each_jobs_wait_and_run_time(single_writer: bool) -> None:
+    """What `/metrics` shows of the lanes: an interactive job queued behind a running bulk
+    job reports that wait; a failing observer is logged and the lanes go on."""
+    seen: list[tuple[str, float, float]] = []
+    lanes = DatabaseLanes(single_writer=single_writer, on_job=lambda *job: seen.append(job))
+    release = threading.Event()
+
+    async def run() -> None:
+        bulk = asyncio.ensure_future(lanes.bulk(release.wait, 10))
+        await asyncio.sleep(0.05)
+        interactive = asyncio.ensure_future(lanes.interactive(time.sleep, 0.02))
+        await asyncio.sleep(0.2)
+        release.set()
+        await asyncio.gather(bulk, interactive)
+
+    try:
+        asyncio.run(run())
+        by_lane = {lane: (waited, ran) for lane, waited, ran in seen}
+        assert sorted(by_lane) == ["bulk", "interactive"]
+        assert by_lane["bulk"][1] >= 0.2  # it ran until released
+        assert by_lane["interactive"][1] >= 0.02
+        if single_writer:  # one thread: the interactive job waited for the bulk job
+            assert by_lane["interactive"][0] >= 0.15
+        else:  # its own threads: no wait behind the bulk thread
+            assert by_lane["interactive"][0] < 0.15
+    finally:
+        lanes.shutdown()
+
+    def failing(lane: str, waited_s: float, ran_s: float) -> None:
+        raise RuntimeError("observer bug")
+
+    broken = DatabaseLanes(single_writer=single_writer, on_job=failing)
+    try:
+        assert asyncio.run(broken.interactive(lambda: 7)) == 7
+        assert asyncio.run(broken.bulk(lambda: 8)) == 8
+        assert asyncio.run(broken.interactive(lambda: 9)) == 9  # the writer thread lives on
+    finally:
+        broken.shutdown()

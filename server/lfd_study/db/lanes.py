@@ -28,6 +28,7 @@ import asyncio
 import collections
 import contextlib
 import functools
+import logging
 import os
 import threading
 import time
@@ -38,6 +39,7 @@ from typing import Any, TypeVar
 from lfd_study.db.writer_lock import take_writer_lock_in_this_thread
 
 T = TypeVar("T")
+log = logging.getLogger(__name__)
 
 #: How much nicer than the event loop the database threads run (Linux: a per-thread nice).
 DB_THREAD_NICENESS = 5
@@ -70,6 +72,14 @@ LANE_NAMES = ("interactive", "bulk")
 
 def _ignore(lane: str, waited_s: float, ran_s: float) -> None:
     del lane, waited_s, ran_s
+
+
+def _report(on_job: JobObserver, lane: int, queued: float, began: float) -> None:
+    """Tell the observer; a failing observer is logged, never the writer thread's end."""
+    try:
+        on_job(LANE_NAMES[lane], began - queued, time.monotonic() - began)
+    except Exception:
+        log.warning("the database lanes' job observer failed", exc_info=True)
 
 
 class _PriorityThread:
@@ -117,11 +127,14 @@ class _PriorityThread:
                 continue
             began = time.monotonic()
             try:
-                future.set_result(fn())
+                result, error = fn(), None
             except BaseException as exc:  # handed to the awaiting coroutine
-                future.set_exception(exc)
-            finally:
-                self._on_job(LANE_NAMES[lane], began - queued, time.monotonic() - began)
+                result, error = None, exc
+            _report(self._on_job, lane, queued, began)  # before its caller runs on
+            if error is None:
+                future.set_result(result)
+            else:
+                future.set_exception(error)
 
     def shutdown(self) -> None:
         """Finish every job already queued, then stop."""
@@ -173,7 +186,7 @@ class DatabaseLanes:
         try:
             return call()
         finally:
-            self._on_job(LANE_NAMES[_INTERACTIVE], began - queued, time.monotonic() - began)
+            _report(self._on_job, _INTERACTIVE, queued, began)
 
     async def bulk(self, fn: Callable[..., T], *args: Any) -> T:
         """Run a batch job (a group commit); interactive work goes first."""
