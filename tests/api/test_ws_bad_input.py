@@ -134,16 +134,36 @@ def test_commands_for_another_participants_trajectory(server: LiveServer) -> Non
 
 
 def test_frames_beyond_the_transport_limit_close_the_socket(server: LiveServer) -> None:
+    """The server refuses the frame from its header and closes (1009, or the app's 4004).
+    It does not read the rest, so on a busy machine its close can reach the client as a
+    reset while the client is still sending: then no close frame arrives, but the socket
+    is closed all the same, and either way nothing is stored."""
     to_teleop(server, server.tokens[0])
     with open_socket(server.ws_url, server.tokens[0]) as ws:
         settled_episode(server, ws)
         before = snapshot(server)
-        ws.send("x" * (2 << 20))
         with pytest.raises(ConnectionClosed) as closed:
-            drain(ws)
-        assert closed.value.rcvd is not None
-        assert closed.value.rcvd.code in (1009, 4004)
+            _send_then_drain(ws, "x" * (2 << 20))
+        if closed.value.rcvd is not None:
+            assert closed.value.rcvd.code in (1009, 4004)
+        else:  # reset while sending: the server dropped the connection
+            assert any(isinstance(e, OSError) for e in _chain(closed.value)), closed.value
     assert snapshot(server) == before
+
+
+def _send_then_drain(ws: ClientConnection, text: str) -> None:
+    ws.send(text)
+    drain(ws)
+
+
+def _chain(exc: BaseException) -> list[BaseException]:
+    """The exception and what caused it, link by link."""
+    out: list[BaseException] = []
+    current: BaseException | None = exc
+    while current is not None and current not in out:
+        out.append(current)
+        current = current.__cause__ or current.__context__
+    return out
 
 
 @pytest.mark.parametrize(
