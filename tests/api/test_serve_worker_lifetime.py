@@ -14,6 +14,7 @@ import httpx
 import pytest
 
 from api.live import free_port
+from processes import alive, wait_gone
 
 
 def _children(pid: int) -> list[int]:
@@ -30,23 +31,6 @@ def _role(pid: int) -> str:
     if "worker" in argv:
         return "worker"
     return "pile helper" if "lfd_study.sim.pile_draws" in argv else " ".join(argv)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has exited
-
-
-def _wait_gone(pid: int, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if not _alive(pid):
-            return True
-        time.sleep(0.1)
-    return not _alive(pid)
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
@@ -88,13 +72,13 @@ def test_no_worker_outlives_the_server(tmp_path: Path, how: signal.Signals) -> N
         os.kill(serve.pid, how)
         serve.wait(timeout=30)
         for role, pid in children.items():
-            assert _wait_gone(pid, timeout=15), f"{role} {pid} outlived the server ({how.name})"
+            assert wait_gone(pid, timeout=15), f"{role} {pid} outlived the server ({how.name})"
     finally:
         if serve.poll() is None:
             serve.kill()
             serve.wait()
         for pid in children.values():
-            if _alive(pid):
+            if alive(pid):
                 os.kill(pid, signal.SIGKILL)
 
 

@@ -19,25 +19,9 @@ import pytest
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.pile_draws import HelperProcess, _Request, first_reachable
+from processes import alive, wait_gone
 
 STRIDE = 10_000_000
-
-
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
-
-
-def _wait_gone(pid: int, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if not _alive(pid):
-            return True
-        time.sleep(0.05)
-    return False
 
 
 @pytest.fixture
@@ -82,7 +66,7 @@ def test_a_killed_helper_is_restarted_and_the_draw_answers(helper: HelperProcess
     first = helper.pid()
     assert first is not None
     os.kill(first, signal.SIGKILL)
-    assert _wait_gone(first, 10)
+    assert wait_gone(first, 10)
     assert helper.draw(request) == expected
     assert helper.pid() not in (None, first)
 
@@ -120,7 +104,7 @@ def test_draw_uses_the_helper_only_once_a_process_asks_for_it() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert _wait_gone(int(out.stdout.split()[-1]), 10), "the helper outlived its interpreter"
+    assert wait_gone(int(out.stdout.split()[-1]), 10), "the helper outlived its interpreter"
 
 
 def test_the_helper_exits_when_its_server_is_killed(tmp_path: Path) -> None:
@@ -134,10 +118,10 @@ def test_the_helper_exits_when_its_server_is_killed(tmp_path: Path) -> None:
     try:
         assert server.stdout is not None
         helper_pid = int(server.stdout.readline())
-        assert _alive(helper_pid)
+        assert alive(helper_pid)
         server.kill()
         server.wait(timeout=10)
-        assert _wait_gone(helper_pid, 10), "the helper outlived a killed server"
+        assert wait_gone(helper_pid, 10), "the helper outlived a killed server"
     finally:
         if server.poll() is None:
             server.kill()
