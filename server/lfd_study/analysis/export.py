@@ -248,10 +248,11 @@ def table_rows(session: Session, table: TableExport, study_id: int) -> Iterator[
     paused = _paused_seconds(session, study_id) if table.name == "trajectories" else {}
     result = session.execute(table.query(study_id).execution_options(yield_per=2000))
     for row in result:
-        obj = row[0]
+        values: tuple[Any, ...] = tuple(row)  # the entity, then the participant's code if joined
+        obj = values[0]
         record = {c: getattr(obj, c) for c in columns}
-        if len(row) > 1:
-            record["participant_code"] = row[1]
+        if len(values) > 1:
+            record["participant_code"] = values[1]
         elif isinstance(obj, Participant):
             record["participant_code"] = obj.code
         if table.name == "steps":
