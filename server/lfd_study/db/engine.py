@@ -39,6 +39,10 @@ DEFAULT_SQLITE_PATH = Path("data") / "lfd_study.sqlite3"
 BUSY_TIMEOUT_MS = 15_000
 
 
+class ReadOnlyWriteError(RuntimeError):
+    """A read-only unit of work tried to write (refused before the statement ran)."""
+
+
 class DurabilityError(RuntimeError):
     """The database is configured so that a committed write might be lost."""
 
@@ -84,6 +88,28 @@ def _configure_sqlite(engine: Engine, lock_path: str) -> None:
             raise
 
 
+#: The first words of the statements a read-only unit of work refuses.
+_WRITE_VERBS = frozenset({"INSERT", "UPDATE", "DELETE", "REPLACE", "CREATE", "DROP", "ALTER"})
+
+
+def _refuse_writes_in_read_only(engine: Engine) -> None:
+    """A write in a read-only unit of work raises `ReadOnlyWriteError` before it runs.
+
+    Its transaction is always rolled back, so the write would otherwise vanish without a
+    word; and on SQLite it would take the write lock through the busy handler, the very
+    wait the read-only unit of work exists to avoid. A handler that writes by mistake
+    (a change to a loaded row, flushed by the next query) now fails where it is made.
+    """
+
+    @event.listens_for(engine, "before_cursor_execute")
+    def refuse(conn: Any, cursor: Any, statement: str, *args: Any) -> None:
+        if not conn.get_execution_options().get(READ_ONLY_OPTION, False):
+            return
+        verb = statement.lstrip().split(None, 1)[0].upper() if statement.strip() else ""
+        if verb in _WRITE_VERBS:
+            raise ReadOnlyWriteError(f"a read-only unit of work refused: {statement[:80]}")
+
+
 def check_postgres_durability(engine: Engine) -> None:
     """Raise :class:`DurabilityError` unless fsync and synchronous_commit are on."""
     with engine.connect() as conn:
@@ -124,10 +150,12 @@ def make_engine(url: str | None = None, *, check_durability: bool = True) -> Eng
             max_overflow=POOL_MAX_OVERFLOW,
         )
         _configure_sqlite(engine, writer_lock_path(database))
+        _refuse_writes_in_read_only(engine)
         return engine
     engine = create_engine(
         resolved, pool_pre_ping=True, pool_size=POOL_SIZE, max_overflow=POOL_MAX_OVERFLOW
     )
+    _refuse_writes_in_read_only(engine)
     if check_durability and resolved.get_backend_name() == "postgresql":
         check_postgres_durability(engine)
     return engine
@@ -166,8 +194,9 @@ def read_only_unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
 
     On SQLite every other unit of work begins IMMEDIATE, taking the database's one write
     lock, so a read from another thread would queue behind the writer thread's commits;
-    this one begins deferred and reads its WAL snapshot without the lock. Anything written
-    in it is discarded. On PostgreSQL it is a plain transaction, rolled back.
+    this one begins deferred and reads its WAL snapshot without the lock. A write in it is
+    refused before it runs (`ReadOnlyWriteError`). On PostgreSQL it is a plain
+    transaction, rolled back, with the same refusal.
     """
     session = factory()
     try:
