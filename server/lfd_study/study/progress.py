@@ -10,6 +10,7 @@ worker: :func:`on_evaluations_recorded`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from sqlalchemy.orm import Session
@@ -125,15 +126,26 @@ def complete_phase(session: Session, participant_id: int, phase_index: int) -> W
 
 
 def accept(
-    session: Session, ctx: ParticipantContext, planned: PlannedPhase, traj: Trajectory
+    session: Session,
+    ctx: ParticipantContext,
+    planned: PlannedPhase,
+    traj: Trajectory,
+    phase_trajectories: Sequence[Trajectory] | None = None,
 ) -> None:
-    """The trajectory fills its slot; trigger training and advance as the protocol says."""
+    """The trajectory fills its slot; trigger training and advance as the protocol says.
+
+    `phase_trajectories`: the phase's trajectories, when the caller has just loaded them in
+    this session (the same objects, so they show `traj`'s new flags); an episode's finish
+    then loads the phase's rows once, not twice, on the writer thread that every live
+    socket shares."""
     traj.kept = True
     traj.accepted = True
     session.flush()
     if traj.kind in repo.DEMO_KINDS:
         maybe_train(session, ctx, traj)
-    filled = filled_slots(repo.phase_trajectories(session, ctx.participant.id, planned.index))
+    if phase_trajectories is None:
+        phase_trajectories = repo.phase_trajectories(session, ctx.participant.id, planned.index)
+    filled = filled_slots(phase_trajectories)
     if len(filled) >= slot_count(planned.phase, session, ctx, planned):
         advance(session, ctx)
 

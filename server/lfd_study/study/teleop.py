@@ -139,10 +139,9 @@ def finish_trajectory(session: Session, trajectory_id: int, *, success: bool) ->
     traj.success = success
     traj.finished_at = utcnow()
     settings = ctx.protocol.settings
+    trajectories = repo.phase_trajectories(session, participant.id, traj.phase_index)
     finished_attempts = sum(
-        1
-        for t in repo.phase_trajectories(session, participant.id, traj.phase_index)
-        if t.slot == traj.slot and t.status == TrajectoryStatus.COMPLETE
+        1 for t in trajectories if t.slot == traj.slot and t.status == TrajectoryStatus.COMPLETE
     )
     redo_possible = (
         not success
@@ -151,7 +150,7 @@ def finish_trajectory(session: Session, trajectory_id: int, *, success: bool) ->
         and finished_attempts < settings.max_hc_attempts
     )
     if not redo_possible:
-        accept(session, ctx, planned, traj)
+        accept(session, ctx, planned, traj, trajectories)
     session.flush()
     touch(participant)
     return finish_result(traj, duplicate=False)
