@@ -28,6 +28,7 @@ import numpy.typing as npt
 
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import (
+    dot2,
     edge_normals,
     forward_kinematics,
     penetration_depth,
@@ -100,8 +101,8 @@ class _Pile:
         start = 0.0
         for other, other_radius in zip(self.centers, self.radii, strict=True):
             rel = other - anchor
-            along = float(rel @ direction)
-            across2 = float(rel @ rel) - along * along
+            along = dot2(rel, direction)  # not `@`: its last bit depends on the CPU
+            across2 = dot2(rel, rel) - along * along
             reach2 = (radius + other_radius) ** 2
             if across2 < reach2:
                 start = max(start, along + math.sqrt(reach2 - across2))
