@@ -25,7 +25,7 @@ from lfd_study.db.engine import unit_of_work
 from lfd_study.db.models import Step, Trajectory
 from lfd_study.sim.rollout import replay
 from lfd_study.sim.state import SceneState
-from lfd_study.study.errors import Conflict, NotFound
+from lfd_study.study.errors import NotFound
 from lfd_study.study.protocol import load_protocol
 from lfd_study.study.sim_setup import world_config
 
@@ -151,44 +151,3 @@ def test_the_socket_declines_compression(server: LiveServer) -> None:
         assert ws.response.headers.get("Sec-WebSocket-Extensions") is None
     finally:
         ws.close()
-
-
-def test_the_finish_stores_the_last_steps_with_it_or_closes_nothing(server: LiveServer) -> None:
-    """An episode's end stores its last steps and closes the trajectory in one transaction:
-    a batch the store refuses leaves the trajectory recording, with the steps it had."""
-    to_teleop(server, server.tokens[0])
-    with open_socket(server.ws_url, server.tokens[0]) as ws:
-        ep = start(ws)
-        for _ in range(3):
-            command(ws, ep, (0.0, 1.0))
-    _wait_stored(server, ep.trajectory_id, ep.t)
-    owner = participant_id_for_token(server.factory, server.tokens[0])
-    before = _stored(server, ep.trajectory_id)[1]
-    store = StudyTeleopStore(server.factory, committer=None)  # type: ignore[arg-type]  # finish only
-    session_id = store.claim(owner)  # the socket is closed: the owner's new session
-
-    def record(t: int, rotation: float) -> StepRecord:
-        return StepRecord(
-            t=t,
-            state=SceneState.from_json(before[-1].state),
-            control=(rotation, 0.0),
-            raw_input={},
-            server_time=dt.datetime.now(dt.UTC),
-        )
-
-    clash = record(len(before) - 1, 0.5)  # a different step where one is stored: refused
-    with pytest.raises(Conflict):
-        store.finish(owner, session_id, ep.trajectory_id, False, [clash, record(len(before), 0.0)])
-    assert _step_count(server, ep.trajectory_id) == len(before)
-    with unit_of_work(server.factory) as s:
-        traj = s.get(Trajectory, ep.trajectory_id)
-        assert traj is not None
-        assert traj.finished_at is None
-
-    end = store.finish(owner, session_id, ep.trajectory_id, False, [record(len(before), 0.0)])
-    assert end.highest_t == len(before)
-    assert _step_count(server, ep.trajectory_id) == len(before) + 1
-    with unit_of_work(server.factory) as s:
-        traj = s.get(Trajectory, ep.trajectory_id)
-        assert traj is not None
-        assert traj.finished_at is not None

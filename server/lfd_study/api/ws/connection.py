@@ -402,31 +402,17 @@ class TeleopConnection:
         live = self.live
         assert live is not None
         assert self.session_id is not None
-        self.store.expedite()  # an earlier batch of ours waiting for the tick goes now
-        async with self._flush_lock:  # after that batch: steps are stored in order
-            batch, self._pending = self._pending, []
-            try:
-                end = await self._run_sync(
-                    self.store.finish,
-                    self.participant_id,
-                    self.session_id,
-                    live.trajectory_id,
-                    live.success,
-                    batch,
-                )
-            except SessionEnded as exc:  # taken over: the batch was never acknowledged
-                self.hub.forget(live.trajectory_id)
-                raise self._study_error(exc, CloseCode.STUDY_ERROR) from None
-            except BaseException as exc:
-                # Neither the steps nor the finish is durable: the steps stay pending
-                # (a close flushes them), ahead of any newer ones.
-                self._pending = batch + self._pending
-                if isinstance(exc, AppError):
-                    raise self._study_error(exc, CloseCode.STUDY_ERROR) from None
-                raise
-            if end.highest_t is not None:
-                self.acked_t = end.highest_t
-                await self._send(AckMessage(trajectory_id=live.trajectory_id, t=end.highest_t))
+        await self.flush()
+        try:
+            end = await self._run_sync(
+                self.store.finish,
+                self.participant_id,
+                self.session_id,
+                live.trajectory_id,
+                live.success,
+            )
+        except AppError as exc:
+            raise self._study_error(exc, CloseCode.STUDY_ERROR) from None
         self.hub.episodes.pop(live.trajectory_id, None)
         await self._send(
             EndMessage(

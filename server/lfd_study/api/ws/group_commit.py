@@ -10,13 +10,11 @@ conflict, a withdrawn participant) fails alone and the others still commit
 
 The durability promise is unchanged: a socket's :meth:`GroupCommitter.record` returns
 (and the socket acknowledges) only after the transaction holding its steps has committed.
-A batch marked ``urgent`` (a closing socket's, a new start's) is committed at once,
+A batch marked ``urgent`` (an episode's last steps, a closing socket) is committed at once,
 alone, on the database's interactive lane (ahead of queued group work), and
 :meth:`GroupCommitter.expedite` sends the group waiting for its tick now: a socket's
-earlier batch may be in it, and its urgent one waits behind that. An episode's last steps
-do not come here: the episode's finish stores them in its own transaction
-(`StudyTeleopStore.finish`), after the socket's earlier batch, so its `end` is not a tick
-late and costs one transaction, not two.
+earlier batch may be in it, and its urgent one waits behind that. So an episode's `end` is
+not a tick late.
 """
 
 from __future__ import annotations

@@ -99,8 +99,6 @@ def command_step(
 class EpisodeEnd:
     success: bool
     can_redo: bool
-    #: The trajectory's highest stored t, when its last steps were stored with the finish.
-    highest_t: int | None = None
 
 
 class TeleopStore(Protocol):
@@ -136,16 +134,8 @@ class TeleopStore(Protocol):
         ...
 
     def finish(
-        self,
-        participant_id: int,
-        session_id: int,
-        trajectory_id: int,
-        success: bool,
-        last_steps: Sequence[StepRecord] = (),
-    ) -> EpisodeEnd:
-        """Close the trajectory, storing `last_steps` (not yet stored) in the same
-        transaction; both or neither are durable."""
-        ...
+        self, participant_id: int, session_id: int, trajectory_id: int, success: bool
+    ) -> EpisodeEnd: ...
 
     def record_pause(
         self,

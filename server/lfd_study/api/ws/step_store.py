@@ -21,11 +21,10 @@ from lfd_study.sim.rollout import Policy
 from lfd_study.sim.state import SceneState
 from lfd_study.study import repository as repo
 from lfd_study.study.enrolment import participant_for_token
-from lfd_study.study.errors import AppError, WrongPhase
+from lfd_study.study.errors import WrongPhase
 from lfd_study.study.interventions import finish_intervention, start_intervention
 from lfd_study.study.kernel.context import get_participant, get_study
 from lfd_study.study.kernel.plans import study_protocol
-from lfd_study.study.kernel.steps import StepBatch, clean_steps, store_step_batches
 from lfd_study.study.kernel.trajectories import owned_trajectory
 from lfd_study.study.protocol_settings import Settings
 from lfd_study.study.sessions import claim_live_session, require_live_session
@@ -129,38 +128,16 @@ class StudyTeleopStore:
         self.committer.expedite()
 
     def finish(
-        self,
-        participant_id: int,
-        session_id: int,
-        trajectory_id: int,
-        success: bool,
-        last_steps: Sequence[StepRecord] = (),
+        self, participant_id: int, session_id: int, trajectory_id: int, success: bool
     ) -> EpisodeEnd:
-        """Close the trajectory, its last steps stored in the same transaction.
-
-        The episode's last steps used to be committed alone and the finish after them: two
-        units of work on the one writer thread, two fsyncs, per episode and session, at
-        the moment every session's episode ends (issue 14: an episode boundary's work on
-        the writer is what the next start waits behind)."""
         with unit_of_work(self.session_factory) as s:
             require_live_session(s, session_id)
             traj = owned_trajectory(s, participant_id, trajectory_id)
-            highest_t = None
-            if last_steps:
-                batch = StepBatch(trajectory_id, clean_steps(last_steps), owner_id=participant_id)
-                (ack,) = store_step_batches(s, [batch])
-                if isinstance(ack, AppError):
-                    raise ack
-                highest_t = ack.highest_t
             if traj.kind == TrajectoryKind.HG_ROLLOUT:
                 result = finish_intervention(s, trajectory_id, success=success)
             else:
                 result = finish_trajectory(s, trajectory_id, success=success)
-            return EpisodeEnd(
-                success=bool(result.success),
-                can_redo=result.awaiting_decision,
-                highest_t=highest_t,
-            )
+            return EpisodeEnd(success=bool(result.success), can_redo=result.awaiting_decision)
 
     def record_pause(
         self,
