@@ -65,8 +65,8 @@ def stacked_world_vertices(objects: Sequence[ObjectState]) -> tuple[FloatArray, 
 def fma(a: float, b: float, c: float) -> float:
     """``a * b + c`` rounded once, as a fused multiply-add instruction computes it.
 
-    Exact through fractions (Python 3.13 has `math.fma`); for the few scalar products of
-    the initial-state sampler, not for its arrays.
+    Exact through fractions for finite inputs (Python 3.13 has `math.fma`); for the few
+    scalar products of the initial-state sampler, not for its arrays.
     """
     return float(Fraction(a) * Fraction(b) + Fraction(c))
 
@@ -75,9 +75,9 @@ def dot2(u: FloatArray, v: FloatArray) -> float:
     """The dot product of two 2-vectors as ``fma(u1, v1, u0 * v0)``, on every machine.
 
     The state sets were drawn with ``u @ v``, which numpy hands to OpenBLAS's ``ddot``,
-    and that kernel depends on the CPU: the AVX-512 one (on the machines that drew v1–v5)
-    fuses the second product into the first, the AVX2 one (chosen on an AMD EPYC with
-    AVX-512, 2026-12-25) does not. The last bit differs for about one product in four,
+    and that kernel depends on the CPU: the AVX-512 one (under which the recorded v1–v5
+    digests hold) fuses the second product into the first, the AVX2 one (chosen on an AMD
+    EPYC with AVX-512, 2026-12-25) does not. The last bit differs for about one product in four,
     the sampler's bisection then takes another branch now and then, and v2–v5 came out
     as other piles (`test_older_sets_are_drawn_bit_for_bit_as_they_were` failed there).
     Written out, the recorded arithmetic is the same everywhere.
