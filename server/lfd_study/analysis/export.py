@@ -28,7 +28,7 @@ import json
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session, sessionmaker
@@ -248,7 +248,7 @@ def table_rows(session: Session, table: TableExport, study_id: int) -> Iterator[
     paused = _paused_seconds(session, study_id) if table.name == "trajectories" else {}
     result = session.execute(table.query(study_id).execution_options(yield_per=2000))
     for row in result:
-        values: tuple[Any, ...] = tuple(row)  # the entity, then the participant's code if joined
+        values = cast("Sequence[Any]", row)  # the entity, then the participant's code if joined
         obj = values[0]
         record = {c: getattr(obj, c) for c in columns}
         if len(values) > 1:

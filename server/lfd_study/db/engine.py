@@ -105,8 +105,8 @@ def _refuse_writes_in_read_only(engine: Engine) -> None:
     def refuse(conn: Any, cursor: Any, statement: str, *args: Any) -> None:
         if not conn.get_execution_options().get(READ_ONLY_OPTION, False):
             return
-        verb = statement.lstrip().split(None, 1)[0].upper() if statement.strip() else ""
-        if verb in _WRITE_VERBS:
+        words = statement.split(None, 1)
+        if words and words[0].upper() in _WRITE_VERBS:
             raise ReadOnlyWriteError(f"a read-only unit of work refused: {statement[:80]}")
 
 
@@ -150,14 +150,13 @@ def make_engine(url: str | None = None, *, check_durability: bool = True) -> Eng
             max_overflow=POOL_MAX_OVERFLOW,
         )
         _configure_sqlite(engine, writer_lock_path(database))
-        _refuse_writes_in_read_only(engine)
-        return engine
-    engine = create_engine(
-        resolved, pool_pre_ping=True, pool_size=POOL_SIZE, max_overflow=POOL_MAX_OVERFLOW
-    )
+    else:
+        engine = create_engine(
+            resolved, pool_pre_ping=True, pool_size=POOL_SIZE, max_overflow=POOL_MAX_OVERFLOW
+        )
+        if check_durability and resolved.get_backend_name() == "postgresql":
+            check_postgres_durability(engine)
     _refuse_writes_in_read_only(engine)
-    if check_durability and resolved.get_backend_name() == "postgresql":
-        check_postgres_durability(engine)
     return engine
 
 
