@@ -69,6 +69,9 @@ class Samples:
     end: list[float] = field(default_factory=list)
     rates: list[float] = field(default_factory=list)
     page: list[float] = field(default_factory=list)
+    #: The client process's own event-loop lag (ms a 2-ms sleep overran), sampled throughout:
+    #: the share of a round trip's tail that is the load generator's, not the server's.
+    lag: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -89,6 +92,8 @@ class Row:
     page_p99: float
     rss_mb_after: float
     steps: int
+    echo_lag_p99: float
+    teleop_lag_p99: float
 
 
 def rss_mb(pid: int) -> float:
@@ -322,17 +327,17 @@ def run(args: Any) -> None:
                     for r in range(repeats):
                         print(f"{hz} Hz, {n} sessions, repeat {r + 1}: echo...", file=sys.stderr)
                         e = Samples()
-                        asyncio.run(_gather(
+                        asyncio.run(_gather(e, (
                             echo_session(echo_ports[i % args.servers], hz, seconds, e)
                             for i in range(n)
-                        ))  # fmt: skip
+                        )))  # fmt: skip
                         echoes.append(e)
                         print(f"{hz} Hz, {n} sessions, repeat {r + 1}: teleop...", file=sys.stderr)
                         s = Samples()
-                        asyncio.run(_gather(  # session i stays on server i mod N, as the
+                        asyncio.run(_gather(s, (  # session i stays on server i mod N, as the
                             teleop_session(bases[i % args.servers], token, seconds, s)
                             for i, token in enumerate(tokens[hz][:n])  # proxy's sticky routing
-                        ))  # fmt: skip
+                        )))  # fmt: skip
                         teleops.append(s)
                     rows.append(_row(hz, n, echoes, teleops, rss_mb(server.pid)))
             server_side = scrape(bases[0])
@@ -379,8 +384,21 @@ def scrape(base: str) -> str:
     return "; ".join(parts)
 
 
-async def _gather(coros: Any) -> None:
-    await asyncio.gather(*coros)
+async def _gather(out: Samples, coros: Any) -> None:
+    """Run the sessions, and beside them a probe of this process's event-loop lag."""
+    probe = asyncio.create_task(_probe_lag(out.lag))
+    try:
+        await asyncio.gather(*coros)
+    finally:
+        probe.cancel()
+
+
+async def _probe_lag(out: list[float], period: float = 0.002) -> None:
+    await asyncio.sleep(1.0)  # the sessions' warm-up
+    while True:
+        asked = time.perf_counter()
+        await asyncio.sleep(period)
+        out.append((time.perf_counter() - asked - period) * 1e3)
 
 
 def _row(hz: int, n: int, echoes: list[Samples], teleops: list[Samples], rss: float) -> Row:
@@ -406,6 +424,8 @@ def _row(hz: int, n: int, echoes: list[Samples], teleops: list[Samples], rss: fl
         page_p99=med(teleops, "page", 99),
         rss_mb_after=rss,
         steps=sum(len(s.rtt) for s in teleops),
+        echo_lag_p99=med(echoes, "lag", 99),
+        teleop_lag_p99=med(teleops, "lag", 99),
     )
 
 
@@ -441,6 +461,9 @@ def report(
     for r in rows:
         print(f"{r.hz} Hz x {r.sessions}: the next demonstration's page (GET state + preview) "
               f"p50 {r.page_p50:.1f} / p99 {r.page_p99:.1f} ms")  # fmt: skip
+    for r in rows:
+        print(f"{r.hz} Hz x {r.sessions}: the clients' own event-loop lag p99 (ms a 2-ms sleep "
+              f"overran) echo {r.echo_lag_p99:.1f}, teleop {r.teleop_lag_p99:.1f}")  # fmt: skip
     print(f"RSS: idle {idle:.0f} MB; after every session ended and its episode was evicted "
           f"{after:.0f} MB; the server's pile helper beside it {helper_rss[0]:.0f} MB idle, "
           f"{helper_rss[1]:.0f} MB after")  # fmt: skip

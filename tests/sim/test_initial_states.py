@@ -279,20 +279,6 @@ def test_state_sets_are_fixed_sized_and_disjoint(config: WorldConfig) -> None:
     assert V5.version == STATE_SET_VERSION
 
 
-def test_this_machines_matrix_products_fuse_as_the_recorded_sets_did() -> None:
-    """The sampler projects polygons with `@` on (n, 2) by (2, m) arrays, which numpy hands
-    to OpenBLAS's dgemm. On x86 with FMA (its AVX2 and AVX-512 kernels, both checked) each
-    entry is fma(a1, b1, a0 * b0), as on the machines that drew the sets; a BLAS that
-    computes it otherwise (a kernel without FMA, such as OpenBLAS's Sandybridge one) draws
-    other piles. This names that cause before the digests below fail."""
-    rng = np.random.default_rng(0)
-    a, b = rng.normal(size=(8, 2)) * 10.0, rng.normal(size=(2, 12))
-    fused = [[fma(a[i, 1], b[1, j], a[i, 0] * b[0, j]) for j in range(12)] for i in range(8)]
-    assert (a @ b).tolist() == fused, "this machine's BLAS does not fuse as the sets' did"
-    u, v = rng.normal(size=(2, 2))
-    assert dot2(u, v) == fma(u[1], v[1], u[0] * v[0])
-
-
 def test_older_sets_are_drawn_bit_for_bit_as_they_were(config: WorldConfig) -> None:
     """v1, v2 and v3 states, as the builds that sampled them drew them (SHA-256 of the
     JSON), and v4 and v5 as they are drawn since they landed."""

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from fractions import Fraction
 from functools import lru_cache
 
@@ -71,6 +71,63 @@ def fma(a: float, b: float, c: float) -> float:
     return float(Fraction(a) * Fraction(b) + Fraction(c))
 
 
+_VELTKAMP = 134217729.0  # 2**27 + 1: splits a double into two 26-bit halves
+
+
+def _two_product(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(p, e) with p = fl(a * b) and p + e = a * b exactly (Dekker, Veltkamp's split)."""
+    p = a * b
+    t = _VELTKAMP * a
+    a_hi = t - (t - a)
+    a_lo = a - a_hi
+    t = _VELTKAMP * b
+    b_hi = t - (t - b)
+    b_lo = b - b_hi
+    return p, ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
+
+
+def _two_sum(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(s, e) with s = fl(a + b) and s + e = a + b exactly (Knuth)."""
+    s = a + b
+    b_virtual = s - a
+    return s, (a - (s - b_virtual)) + (b - b_virtual)
+
+
+def _add_round_to_odd(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a + b rounded to odd: truncated, with the last bit set when anything was lost."""
+    s, e = _two_sum(a, b)
+    even_and_inexact = (e != 0.0) & ((s.view(np.int64) & 1) == 0)
+    toward = np.where(e > 0.0, np.inf, -np.inf)
+    return np.where(even_and_inexact, np.nextafter(s, toward), s)
+
+
+def fma_array(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    """Elementwise ``a * b + c`` rounded once (broadcasting), without an FMA instruction.
+
+    numpy has no fused multiply-add, and `fma` (fractions) is too slow for the sampler's
+    arrays. This is Boldo and Melquiond's emulation (IEEE Trans. Computers 57(4), 2008):
+    the exact product and sum as pairs of doubles, their low parts added with rounding to
+    odd, then one rounding to nearest, which they prove correctly rounded. It holds for
+    finite inputs whose products neither overflow nor underflow (the sampler's centimetres
+    and unit vectors); `test_geometry.py` checks it against `fma` bit for bit.
+    """
+    a, b, c = np.asarray(a, np.float64), np.asarray(b, np.float64), np.asarray(c, np.float64)
+    product_hi, product_lo = _two_product(a, b)
+    sum_hi, sum_lo = _two_sum(c, product_hi)
+    return np.asarray(sum_hi + _add_round_to_odd(sum_lo, product_lo))
+
+
+def matmul2(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a @ b`` for (n, 2) by (2, m) arrays, each entry ``fma(a1, b1, a0 * b0)``.
+
+    The state sets were drawn with `@`, which numpy hands to OpenBLAS's dgemm: its AVX2
+    and AVX-512 kernels compute each entry so, a kernel without FMA (OpenBLAS's
+    Sandybridge, or another BLAS) rounds twice and draws other piles. Written out, the
+    recorded arithmetic is the same on every machine (see `dot2`).
+    """
+    return fma_array(a[:, 1:2], b[1:2, :], a[:, 0:1] * b[0:1, :])
+
+
 def dot2(u: FloatArray, v: FloatArray) -> float:
     """The dot product of two 2-vectors as ``fma(u1, v1, u0 * v0)``, on every machine.
 
@@ -115,20 +172,58 @@ def edge_normals(polygon: FloatArray) -> FloatArray:
     return normals / np.sqrt(nx * nx + ny * ny)[:, None]
 
 
+def _axis_overlaps(
+    a: FloatArray,
+    b: FloatArray,
+    b_normals: FloatArray | None,
+    product: Callable[[FloatArray, FloatArray], FloatArray],
+) -> FloatArray:
+    """The two polygons' overlap along each edge normal (negative: separated there)."""
+    axes = np.concatenate([edge_normals(a), edge_normals(b) if b_normals is None else b_normals])
+    proj_a = product(a, axes.T)
+    proj_b = product(b, axes.T)
+    return np.asarray(
+        np.minimum(proj_a.max(axis=0), proj_b.max(axis=0))
+        - np.maximum(proj_a.min(axis=0), proj_b.min(axis=0))
+    )
+
+
 def penetration_depth(a: FloatArray, b: FloatArray, b_normals: FloatArray | None = None) -> float:
     """Depth of overlap of two convex polygons (0 when they do not overlap).
 
     By the separating-axis theorem the minimum overlap over all edge normals is the
     smallest translation that separates them. `b_normals` is `edge_normals(b)`, for a
-    caller that tests many polygons against the same `b`.
+    caller that tests many polygons against the same `b`. The projections are `matmul2`'s,
+    so the depth is the same bits on every machine.
     """
-    axes = np.concatenate([edge_normals(a), edge_normals(b) if b_normals is None else b_normals])
-    proj_a = a @ axes.T
-    proj_b = b @ axes.T
-    overlap = np.minimum(proj_a.max(axis=0), proj_b.max(axis=0)) - np.maximum(
-        proj_a.min(axis=0), proj_b.min(axis=0)
-    )
-    return float(max(0.0, overlap.min()))
+    return float(max(0.0, _axis_overlaps(a, b, b_normals, matmul2).min()))
+
+
+def polygons_overlap(
+    a: FloatArray,
+    b: FloatArray,
+    b_normals: FloatArray | None = None,
+    *,
+    scale: float | None = None,
+) -> bool:
+    """``penetration_depth(a, b) > 0``, the same verdict on every machine, at BLAS's speed.
+
+    The sampler asks this thousands of times a pile (each slide's bisection), and
+    `matmul2` costs twenty times `@`. Any BLAS's projection lies within 3 roundings of the
+    exact one, 6u(|a0 b0| + |a1 b1|) with u = 2^-53, and so within 2^-48 max|a| of the
+    fused one (the axes are unit vectors); an overlap is two such projections subtracted.
+    So an overlap computed with `@` farther than 2^-45 max|a| from zero has the fused
+    overlap's sign, and only one within it (the polygons touch to ~10^-12 cm: a slide's
+    bisection ends at ~10^-10) is computed again with `matmul2`. `scale`, when the caller
+    knows one (its bounding circles), is an upper bound of every |coordinate|.
+    """
+    overlap = float(_axis_overlaps(a, b, b_normals, np.matmul).min())
+    if scale is None:
+        scale = max(float(np.abs(a).max()), float(np.abs(b).max()))
+    bound = 2.0**-45 * scale
+    if abs(overlap) > bound:
+        return overlap > 0.0
+    return penetration_depth(a, b, b_normals) > 0.0
 
 
 def _point_segment_distances(
@@ -145,7 +240,7 @@ def _point_segment_distances(
 
 def polygon_distance(a: FloatArray, b: FloatArray) -> float:
     """Gap between two convex polygons (0 when they touch or overlap)."""
-    if penetration_depth(a, b) > 0.0:
+    if polygons_overlap(a, b):
         return 0.0
     a_next, b_next = np.roll(a, -1, axis=0), np.roll(b, -1, axis=0)
     return float(

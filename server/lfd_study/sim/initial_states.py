@@ -31,8 +31,9 @@ from lfd_study.sim.geometry import (
     dot2,
     edge_normals,
     forward_kinematics,
-    penetration_depth,
+    matmul2,
     point_polygon_distance,
+    polygons_overlap,
     random_convex_polygon,
     world_vertices,
 )
@@ -64,7 +65,7 @@ _GRIPPER_CLEARANCE_CM = 2.0
 
 def _rotated(polygon: FloatArray, angle: float) -> FloatArray:
     c, s = math.cos(angle), math.sin(angle)
-    return np.asarray(polygon @ np.array([[c, -s], [s, c]]).T)
+    return matmul2(polygon, np.array([[c, s], [-s, c]]))
 
 
 class _Pile:
@@ -90,7 +91,10 @@ class _Pile:
         ):
             if float(np.hypot(*(center - other))) >= radius + other_radius:
                 continue
-            if penetration_depth(shape + center, polygon, normals) > 0.0:
+            # Every vertex lies in its bounding circle: |coordinate| <= |centre's| + radius.
+            cx, cy, ox, oy = float(center[0]), float(center[1]), float(other[0]), float(other[1])
+            scale = max(abs(cx), abs(cy), abs(ox), abs(oy)) + max(radius, other_radius)
+            if polygons_overlap(shape + center, polygon, normals, scale=scale):
                 return True
         return False
 

@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from lfd_study.sim.config import WorldConfig
-from lfd_study.sim.geometry import _point_segment_distances, world_polygons
+from lfd_study.sim.geometry import _point_segment_distances, fma_array, world_polygons
 from lfd_study.sim.state import SceneState
 
 FloatArray = npt.NDArray[np.float64]
@@ -47,9 +47,14 @@ def reachable_region(
 
 def _outline(polygon: FloatArray) -> FloatArray:
     """Points along a polygon's edges, at most `SAMPLE_CM` apart."""
+    ends = np.roll(polygon, -1, axis=0)
+    d = ends - polygon
+    # Each edge's length as `np.linalg.norm` took it where the sets were drawn (a fused
+    # dot product: see `geometry.dot2`), so the sample counts are the same on every machine.
+    lengths = np.sqrt(fma_array(d[:, 1], d[:, 1], d[:, 0] * d[:, 0]))
     pts = []
-    for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
-        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / SAMPLE_CM))
+    for a, b, length in zip(polygon, ends, lengths.tolist(), strict=True):
+        n = max(1, math.ceil(length / SAMPLE_CM))
         pts.append(a + np.linspace(0.0, 1.0, n, endpoint=False)[:, None] * (b - a))
     return np.concatenate(pts)
 
