@@ -23,8 +23,8 @@ from collections.abc import Callable
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk import lib as _chipmunk
 
+from lfd_study.sim import chipmunk_calls
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.env import SingulationEnv
 from lfd_study.sim.initial_states import held_out_states
@@ -65,9 +65,9 @@ def substep_velocities(config: WorldConfig, state: SceneState, controls: np.ndar
     velocities = []
     substeps = world._substeps
 
-    def recording_substeps(space: pymunk.Space, dt: float, n: int) -> None:
+    def recording_substeps(space: pymunk.Space, address: int, dt: float, n: int) -> None:
         velocities.append(tuple(control.velocity))
-        substeps(space, dt, n)
+        substeps(space, address, dt, n)
 
     world._substeps = recording_substeps  # type: ignore[method-assign]
     for action in controls:
@@ -89,7 +89,7 @@ def bare_pymunk(
         space = world.space
         control = next(b for b in space.bodies if b.body_type == pymunk.Body.KINEMATIC)
         dt, substeps = config.physics_dt, config.substeps
-        step_space, handle = _chipmunk.cpSpaceStep, space._space
+        step_space, handle = chipmunk_calls.space_step, chipmunk_calls.address(space._space)
         for velocity in velocities:
             control.velocity = velocity
             if direct:

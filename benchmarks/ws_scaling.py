@@ -191,12 +191,26 @@ async def echo_session(port: int, hz: int, seconds: float, out: Samples) -> None
             out.rates.append((steps - 1) / (last - first))
 
 
+#: Page requests sent again because the server had closed their idle keep-alive connection
+#: as they were sent (uvicorn closes one after 5 s, about an episode's length here); a
+#: browser resends such an idempotent GET by itself, httpx does not. Printed with the run.
+RESENT: list[str] = []
+
+
+async def _get(client: httpx.AsyncClient, path: str) -> httpx.Response:
+    try:
+        return await client.get(path)
+    except httpx.RemoteProtocolError:
+        RESENT.append(path)
+        return await client.get(path)
+
+
 async def next_page(client: httpx.AsyncClient) -> None:
     """What the participant's page asks for after "Continue": the task, then the next pile's
     preview (the page shows it before Begin; a refusal, when the phase moved on, is shown
     as no preview)."""
-    (await client.get("/api/participant/state")).raise_for_status()
-    await client.get("/api/participant/teleop/preview")
+    (await _get(client, "/api/participant/state")).raise_for_status()
+    await _get(client, "/api/participant/teleop/preview")
 
 
 async def teleop_session(base: str, token: str, seconds: float, out: Samples) -> None:
@@ -355,6 +369,8 @@ def run(args: Any) -> None:
     )  # fmt: skip
     if not args.json:
         print("server side, whole run (/metrics):", server_side)
+        print(f"page requests resent after the server closed an idle keep-alive connection "
+              f"under them: {len(RESENT)}")  # fmt: skip
 
 
 def scrape(base: str) -> str:

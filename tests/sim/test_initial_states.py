@@ -9,8 +9,6 @@ import pytest
 from lfd_study.sim import initial_states
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import (
-    dot2,
-    fma,
     inverse_kinematics,
     is_strictly_convex,
     penetration_depth,

@@ -9,6 +9,7 @@ import numpy as np
 import pymunk
 import pytest
 
+from lfd_study.sim import chipmunk_calls
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import (
     forward_kinematics,
@@ -123,7 +124,7 @@ def test_direct_chipmunk_substeps_equal_space_step(
     controls = np.concatenate([_into_pile(config, initial_state, 10), rng.uniform(-1, 1, (60, 2))])
     fast = _run(config, initial_state, controls)
 
-    def plain(space: pymunk.Space, dt: float, n: int) -> None:
+    def plain(space: pymunk.Space, address: int, dt: float, n: int) -> None:
         for _ in range(n):
             space.step(dt)
 
@@ -132,6 +133,26 @@ def test_direct_chipmunk_substeps_equal_space_step(
     assert reference == fast
     # The pile was touched, so contacts were part of the comparison.
     assert reference[-1].objects != initial_state.objects
+
+
+def test_chipmunk_calls_keep_the_gil_and_change_no_bit(
+    config: WorldConfig, initial_state: SceneState, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The hot calls go through `ctypes.PyDLL` on this build (so a step keeps the GIL), and
+    the cffi calls they replace give the same states."""
+    assert chipmunk_calls.HOLDS_GIL
+    rng = np.random.default_rng(8)
+    controls = np.concatenate([_into_pile(config, initial_state, 10), rng.uniform(-1, 1, (60, 2))])
+    held = _run(config, initial_state, controls)
+    cffi = chipmunk_calls._cffi_calls()
+    for name, call in zip(
+        ("space_step", "body_position", "body_velocity", "body_angle", "body_spin"),
+        cffi,
+        strict=True,
+    ):
+        monkeypatch.setattr(chipmunk_calls, name, call)
+    assert _run(config, initial_state, controls) == held
+    assert held[-1].objects != initial_state.objects
 
 
 def test_state_reads_equal_pymunk_properties(

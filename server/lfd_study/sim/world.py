@@ -32,7 +32,9 @@ Design notes (why it is built this way):
   much as the physics of this small scene. The world uses none of those, so a control
   step calls `Space.step` once, which settles the bookkeeping, and chipmunk directly for
   its other sub-steps: the same C calls in the same order, hence the same states bit for
-  bit (a test compares the two paths).
+  bit (a test compares the two paths). Those sub-steps and the state's reads go through
+  `chipmunk_calls`, which keeps the GIL (cffi gives it up at each of ~40 calls a step, and
+  beside the web server's database threads the step then waited for it back each time).
 * Freeing: every pymunk body, shape and constraint keeps a cffi handle to itself (so that
   chipmunk's user data can find it), a reference cycle that only the cyclic garbage
   collector breaks. A web server that starts a dozen episodes a second then frees their
@@ -51,8 +53,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 import pymunk
-from pymunk._chipmunk import lib as _chipmunk
 
+from lfd_study.sim import chipmunk_calls as _chipmunk
 from lfd_study.sim.config import WorldConfig
 from lfd_study.sim.geometry import forward_kinematics, inverse_kinematics
 from lfd_study.sim.state import ObjectState, RobotState, SceneState
@@ -102,6 +104,9 @@ class SingulationWorld:
         self._objects: list[tuple[pymunk.Body, tuple[tuple[float, float], ...]]] = []
         self._control_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self._gripper = pymunk.Body(1.0, float("inf"))
+        #: chipmunk's addresses of the space, the objects' bodies and the gripper's, read
+        #: once per reset for the hot calls (`chipmunk_calls`).
+        self._addresses: tuple[int, list[int], int] = (0, [], 0)
         self._rotation = config.home_rotation_rad
         self._extension = config.home_extension_cm
         self._step = 0
@@ -132,6 +137,7 @@ class SingulationWorld:
                 for name in _SELF_HANDLES:
                     vars(part).pop(name, None)
         self._objects = []
+        self._addresses = (0, [], 0)
         self._ready = False
 
     def reset_to(self, state: SceneState) -> None:
@@ -165,6 +171,11 @@ class SingulationWorld:
         self._space = space
         self._control_body = control
         self._gripper = gripper
+        self._addresses = (
+            _chipmunk.address(space._space),
+            [_chipmunk.address(body._body) for body, _ in self._objects],
+            _chipmunk.address(gripper._body),
+        )
         self._rotation = robot.rotation
         self._extension = robot.extension
         self._step = state.step
@@ -228,7 +239,7 @@ class SingulationWorld:
         period = dt * cfg.substeps
         control.position = (x0, y0)
         control.velocity = ((x1 - x0) / period, (y1 - y0) / period)
-        self._substeps(space, dt, cfg.substeps)
+        self._substeps(space, self._addresses[0], dt, cfg.substeps)
         control.velocity = (0.0, 0.0)
 
         gx, gy = self._gripper.position
@@ -240,12 +251,12 @@ class SingulationWorld:
         self._step += 1
 
     @staticmethod
-    def _substeps(space: pymunk.Space, dt: float, n: int) -> None:
+    def _substeps(space: pymunk.Space, address: int, dt: float, n: int) -> None:
         """`n` physics sub-steps: `Space.step` once, then chipmunk itself (module notes)."""
         space.step(dt)
-        step_space, handle = _chipmunk.cpSpaceStep, space._space
+        step_space = _chipmunk.space_step
         for _ in range(n - 1):
-            step_space(handle, dt)
+            step_space(address, dt)
 
     # -- reading ------------------------------------------------------------------------
 
@@ -257,16 +268,15 @@ class SingulationWorld:
         test compares them with the public properties.
         """
         self._require_ready()
-        position, velocity = _chipmunk.cpBodyGetPosition, _chipmunk.cpBodyGetVelocity
-        angle, spin = _chipmunk.cpBodyGetAngle, _chipmunk.cpBodyGetAngularVelocity
+        position, velocity = _chipmunk.body_position, _chipmunk.body_velocity
+        angle, spin = _chipmunk.body_angle, _chipmunk.body_spin
+        _, bodies, gripper = self._addresses
         objects = []
-        for body, vertices in self._objects:
-            handle = body._body
+        for (_, vertices), handle in zip(self._objects, bodies, strict=True):
             p, v = position(handle), velocity(handle)
             objects.append(
                 ObjectState(vertices, (p.x, p.y), angle(handle), (v.x, v.y), spin(handle))
             )
-        gripper = self._gripper._body
         p, v = position(gripper), velocity(gripper)
         robot = RobotState(self._rotation, self._extension, (p.x, p.y), (v.x, v.y))
         return SceneState(step=self._step, robot=robot, objects=tuple(objects))
@@ -288,8 +298,8 @@ class SingulationWorld:
 
     def is_success(self) -> bool:
         """Whether some object is singulated now."""
-        position = _chipmunk.cpBodyGetPosition
-        centers = [(p.x, p.y) for p in (position(body._body) for body, _ in self._objects)]
+        position = _chipmunk.body_position
+        centers = [(p.x, p.y) for p in map(position, self._addresses[1])]
         return is_singulated_centers(centers, self.config.success_distance_cm)
 
     @property
