@@ -23,6 +23,10 @@ demonstration costs) and last frame -> `end` p50/p99, and the next demonstration
 read from /proc: idle (started, no session yet), after each run, and after every session
 has ended and its abandoned episode was evicted (the server runs with
 LFD_LIVE_EPISODE_TTL_S=5 so the eviction falls inside the benchmark; the default is 600 s).
+Beside the sessions, a probe samples the clients' own event-loop lag (how far a 2-ms sleep
+overruns in this process): a round trip's tail that this lag does not explain is the
+server's. A page request sent on a keep-alive connection the server was closing (it
+idles about an episode's length) is sent again once, as a browser does, and counted.
 
 `--servers N` runs N `lfd-study serve` processes on one SQLite file (and N echo processes),
 the topology of `docker/compose.yaml` on one host: session i keeps to server i mod N, as
