@@ -14,12 +14,14 @@ WORKDIR /app
 # must match the pin in pyproject.toml.
 ARG TORCH_INDEX_URL=""
 RUN if [ -n "$TORCH_INDEX_URL" ]; then pip install --index-url "$TORCH_INDEX_URL" torch==2.13.0; fi
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY server/ server/
 COPY migrations/ migrations/
 COPY alembic.ini ./
 COPY study_protocols/ study_protocols/
-RUN pip install .
+# The versions `make test` passed with (constraints.txt: every dependency but torch, whose
+# pin is pyproject's), not whatever the registry holds on the day the image is built.
+RUN pip install -c constraints.txt .
 COPY --from=frontend /src/frontend/dist frontend/dist
 RUN useradd --create-home lfd && mkdir -p /app/data && chown lfd /app/data
 USER lfd
