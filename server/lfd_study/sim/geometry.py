@@ -109,7 +109,8 @@ def fma_array(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
     the exact product and sum as pairs of doubles, their low parts added with rounding to
     odd, then one rounding to nearest, which they prove correctly rounded. It holds for
     finite inputs whose products neither overflow nor underflow (the sampler's centimetres
-    and unit vectors); `test_geometry.py` checks it against `fma` bit for bit.
+    and unit vectors); `tests/sim/test_fused_arithmetic.py` checks it against `fma` bit
+    for bit, ties and cancellations included.
     """
     a, b, c = np.asarray(a, np.float64), np.asarray(b, np.float64), np.asarray(c, np.float64)
     product_hi, product_lo = _two_product(a, b)
@@ -209,13 +210,14 @@ def polygons_overlap(
     """``penetration_depth(a, b) > 0``, the same verdict on every machine, at BLAS's speed.
 
     The sampler asks this thousands of times a pile (each slide's bisection), and
-    `matmul2` costs twenty times `@`. Any BLAS's projection lies within 3 roundings of the
-    exact one, 6u(|a0 b0| + |a1 b1|) with u = 2^-53, and so within 2^-48 max|a| of the
-    fused one (the axes are unit vectors); an overlap is two such projections subtracted.
-    So an overlap computed with `@` farther than 2^-45 max|a| from zero has the fused
-    overlap's sign, and only one within it (the polygons touch to ~10^-12 cm: a slide's
-    bisection ends at ~10^-10) is computed again with `matmul2`. `scale`, when the caller
-    knows one (its bounding circles), is an upper bound of every |coordinate|.
+    `matmul2` costs twenty times `@`. With M the largest |coordinate| of either polygon
+    and u = 2^-53: any BLAS rounds a 2-term projection at most three times, so it lies
+    within 3u(|a0 b0| + |a1 b1|) <= 6uM of the exact value (the axes are unit vectors),
+    and two ways of computing it differ by less than 2^-49 M. An overlap subtracts two
+    projections (rounding keeps the sign), so an overlap computed with `@` farther than
+    2^-45 M from zero has the fused overlap's sign; only one within it (polygons touching
+    to ~10^-12 cm, where a slide's bisection stops at ~10^-10) is computed again with
+    `matmul2`. `scale`, when the caller knows one (its bounding circles), bounds M.
     """
     overlap = float(_axis_overlaps(a, b, b_normals, np.matmul).min())
     if scale is None:
