@@ -6,8 +6,8 @@ twists), each a few hundred nanoseconds of C. Alone that costs nothing; in the w
 where database threads are runnable most of the time, each release hands the GIL to one of
 them and the event loop waits for it back (up to a switch interval) forty times a step. In
 one process beside a thread that only runs Python (`sys.setswitchinterval(2e-5)`, as the
-server), a step with its state read took 420–500 µs at the median with cffi and 63–90 µs
-through these calls; alone, 46–61 µs and 77–79 µs (three interleaved runs each, this
+server), a step with its state read took 317–446 µs at the median with cffi and 58–85 µs
+through these calls; alone, 45–62 µs and 49–73 µs (three interleaved runs each, this
 project's 2-core machine).
 
 `ctypes.PyDLL` calls the same exported C functions of pymunk's own extension module and

@@ -101,12 +101,13 @@ class SingulationWorld:
     def __init__(self, config: WorldConfig) -> None:
         self.config = config
         self._space = pymunk.Space()
-        self._objects: list[tuple[pymunk.Body, tuple[tuple[float, float], ...]]] = []
+        #: Each object's body as chipmunk's address (the space holds the body) and its
+        #: polygon; the addresses, read once per reset, are what the hot calls take
+        #: (`chipmunk_calls`), as are the space's and the gripper's.
+        self._objects: list[tuple[int, tuple[tuple[float, float], ...]]] = []
+        self._space_address = self._gripper_address = 0
         self._control_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self._gripper = pymunk.Body(1.0, float("inf"))
-        #: chipmunk's addresses of the space, the objects' bodies and the gripper's, read
-        #: once per reset for the hot calls (`chipmunk_calls`).
-        self._addresses: tuple[int, list[int], int] = (0, [], 0)
         self._rotation = config.home_rotation_rad
         self._extension = config.home_extension_cm
         self._step = 0
@@ -137,7 +138,7 @@ class SingulationWorld:
                 for name in _SELF_HANDLES:
                     vars(part).pop(name, None)
         self._objects = []
-        self._addresses = (0, [], 0)
+        self._space_address = self._gripper_address = 0
         self._ready = False
 
     def reset_to(self, state: SceneState) -> None:
@@ -152,7 +153,7 @@ class SingulationWorld:
         self._objects = []
         for obj in state.objects:
             body = self._add_object(space, obj)
-            self._objects.append((body, obj.vertices))
+            self._objects.append((_chipmunk.address(body._body), obj.vertices))
 
         robot = state.robot
         control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
@@ -171,11 +172,8 @@ class SingulationWorld:
         self._space = space
         self._control_body = control
         self._gripper = gripper
-        self._addresses = (
-            _chipmunk.address(space._space),
-            [_chipmunk.address(body._body) for body, _ in self._objects],
-            _chipmunk.address(gripper._body),
-        )
+        self._space_address = _chipmunk.address(space._space)
+        self._gripper_address = _chipmunk.address(gripper._body)
         self._rotation = robot.rotation
         self._extension = robot.extension
         self._step = state.step
@@ -239,7 +237,7 @@ class SingulationWorld:
         period = dt * cfg.substeps
         control.position = (x0, y0)
         control.velocity = ((x1 - x0) / period, (y1 - y0) / period)
-        self._substeps(space, self._addresses[0], dt, cfg.substeps)
+        self._substeps(space, self._space_address, dt, cfg.substeps)
         control.velocity = (0.0, 0.0)
 
         gx, gy = self._gripper.position
@@ -270,14 +268,13 @@ class SingulationWorld:
         self._require_ready()
         position, velocity = _chipmunk.body_position, _chipmunk.body_velocity
         angle, spin = _chipmunk.body_angle, _chipmunk.body_spin
-        _, bodies, gripper = self._addresses
         objects = []
-        for (_, vertices), handle in zip(self._objects, bodies, strict=True):
+        for handle, vertices in self._objects:
             p, v = position(handle), velocity(handle)
             objects.append(
                 ObjectState(vertices, (p.x, p.y), angle(handle), (v.x, v.y), spin(handle))
             )
-        p, v = position(gripper), velocity(gripper)
+        p, v = position(self._gripper_address), velocity(self._gripper_address)
         robot = RobotState(self._rotation, self._extension, (p.x, p.y), (v.x, v.y))
         return SceneState(step=self._step, robot=robot, objects=tuple(objects))
 
@@ -299,7 +296,7 @@ class SingulationWorld:
     def is_success(self) -> bool:
         """Whether some object is singulated now."""
         position = _chipmunk.body_position
-        centers = [(p.x, p.y) for p in map(position, self._addresses[1])]
+        centers = [(p.x, p.y) for p in (position(handle) for handle, _ in self._objects)]
         return is_singulated_centers(centers, self.config.success_distance_cm)
 
     @property
