@@ -18,8 +18,10 @@ Reported per configuration (medians over repeats): round trip p50/p99 of both an
 ratio of the p99s; the slowest session's rate (frame-to-frame within episodes);
 `start` -> first frame of a new episode (the one after an `end`; a session's first start
 resumes the episode the previous run left, which is not what a participant's next
-demonstration costs) and last frame -> `end` p50/p99, and the next demonstration's page
-(those two requests) p50/p99. The server's RSS is
+demonstration costs) and last frame -> `end` p50/p99, the next demonstration's page
+(those two requests) p50/p99, and all three together: an episode's last frame to the next
+one's first, the wait between two demonstrations (a change may move time from the end to
+the start; this says whether the participant waits less). The server's RSS is
 read from /proc: idle (started, no session yet), after each run, and after every session
 has ended and its abandoned episode was evicted (the server runs with
 LFD_LIVE_EPISODE_TTL_S=5 so the eviction falls inside the benchmark; the default is 600 s).
@@ -73,6 +75,9 @@ class Samples:
     end: list[float] = field(default_factory=list)
     rates: list[float] = field(default_factory=list)
     page: list[float] = field(default_factory=list)
+    #: An episode's last frame to the next one's first: its end, the page and the start,
+    #: what a participant waits between two demonstrations (with no think time here).
+    between: list[float] = field(default_factory=list)
     #: The client process's own event-loop lag (ms a 2-ms sleep overran), sampled throughout:
     #: the share of a round trip's tail that is the load generator's, not the server's.
     lag: list[float] = field(default_factory=list)
@@ -94,6 +99,8 @@ class Row:
     end_p99: float
     page_p50: float
     page_p99: float
+    between_p50: float
+    between_p99: float
     rss_mb_after: float
     steps: int
     echo_lag_p99: float
@@ -231,6 +238,7 @@ async def _teleop_episodes(
         stop = warm_until + seconds
         steps, active = 0, 0.0
         fresh = False  # the first start resumes the episode an earlier run left
+        last_frame = 0.0  # the previous episode's
         while time.perf_counter() < stop:
             if fresh:
                 shown = time.perf_counter()
@@ -251,6 +259,8 @@ async def _teleop_episodes(
             began = tick = time.perf_counter()
             if fresh and asked >= warm_until:
                 out.start.append((began - asked) * 1e3)
+            if fresh and last_frame >= warm_until:
+                out.between.append((began - last_frame) * 1e3)
             period = 1.0 / episode["rate_hz"]
             done = t >= episode["horizon"]
             n = 0
@@ -442,6 +452,8 @@ def _row(hz: int, n: int, echoes: list[Samples], teleops: list[Samples], rss: fl
         end_p99=med(teleops, "end", 99),
         page_p50=med(teleops, "page", 50),
         page_p99=med(teleops, "page", 99),
+        between_p50=med(teleops, "between", 50),
+        between_p99=med(teleops, "between", 99),
         rss_mb_after=rss,
         steps=sum(len(s.rtt) for s in teleops),
         echo_lag_p99=med(echoes, "lag", 99),
@@ -481,6 +493,10 @@ def report(
     for r in rows:
         print(f"{r.hz} Hz x {r.sessions}: the next demonstration's page (GET state + preview) "
               f"p50 {r.page_p50:.1f} / p99 {r.page_p99:.1f} ms")  # fmt: skip
+    for r in rows:
+        print(f"{r.hz} Hz x {r.sessions}: between two demonstrations (the last frame to the "
+              f"next one's first: end, page, start) p50 {r.between_p50:.1f} / p99 "
+              f"{r.between_p99:.1f} ms")  # fmt: skip
     for r in rows:
         print(f"{r.hz} Hz x {r.sessions}: the clients' own event-loop lag p99 (ms a 2-ms sleep "
               f"overran) echo {r.echo_lag_p99:.1f}, teleop {r.teleop_lag_p99:.1f}")  # fmt: skip
