@@ -45,12 +45,15 @@ def open_socket(ws_url: str, token: str | None, origin: str | None = None) -> Cl
         headers["Cookie"] = f"lfd_participant={token}"
     if origin is not None:
         headers["Origin"] = origin
+    # `legacy=True`: the connection itself, for `with` or for a test to close when it means
+    # to (a reload, a take-over); websockets' default is moving to a reconnecting iterator.
     return connect(
         ws_url,
         subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
         additional_headers=headers,
         open_timeout=10,
         max_size=2**20,
+        legacy=True,
     )
 
 

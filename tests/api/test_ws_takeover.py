@@ -26,7 +26,7 @@ from sqlalchemy import select
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection
 
-from api.bots import Episode, command, open_socket, receive_until, start, to_teleop
+from api.bots import KEYBOARD, Episode, command, open_socket, receive_until, start, to_teleop
 from api.live import PILOT, LiveServer, free_port, live_server
 from lfd_study.api.ws.protocol import decode_frame
 from lfd_study.api.ws.step_store import participant_id_for_token
@@ -142,6 +142,14 @@ def test_drops_with_a_command_in_flight_store_exactly_the_replay(server3: LiveSe
             u = _control(k)
             k += 1
             sent.setdefault(ep.t, set()).add(u)
+            if ep.t == ep.horizon - 1:
+                # The episode's last step. Executed in flight, it would end the episode while
+                # no socket listens, and the next start would open the participant's next
+                # task instead: a drop here tests nothing this test counts.
+                command(ws, ep, u)
+                end = receive_until(ws, ep, "end")
+                ws.close()
+                break
             _send_command(ws, ep, u)  # in flight: executed or not, never half
             _drop(ws, abrupt=drops % 2 == 0)
             drops += 1
@@ -150,6 +158,50 @@ def test_drops_with_a_command_in_flight_store_exactly_the_replay(server3: LiveSe
         assert end["t"] == stored, "the episode's end counts exactly the stored steps"
         assert acked < stored
     assert drops >= DROPS, f"only {drops} drops (the trajectories ended early)"
+
+
+def test_a_drop_with_the_last_command_in_flight_ends_the_episode_or_resumes_it(
+    server3: LiveServer,
+) -> None:
+    """The episode's last step in flight when the socket drops: executed, the episode ends
+    with no socket to hear `end`, and the next start opens the participant's next task;
+    not executed, the next start resumes before that step. Either way exactly the steps the
+    server executed are stored, and they replay."""
+    for i, token in enumerate(server3.tokens):
+        to_teleop(server3, token)
+        sent: dict[int, set[tuple[float, float]]] = {}
+        ws = open_socket(server3.ws_url, token)
+        ep = start(ws)
+        k = 0
+        while ep.t < ep.horizon - 1:
+            sent.setdefault(ep.t, set()).add(_control(k))
+            command(ws, ep, _control(k))
+            k += 1
+        last = _control(k)
+        sent.setdefault(ep.t, set()).add(last)
+        _send_command(ws, ep, last)
+        _drop(ws, abrupt=i % 2 == 0)
+        with open_socket(server3.ws_url, token) as ws:
+            ws.send(json.dumps({"op": "start", "v": 1, "input": KEYBOARD}))
+            while True:
+                msg = ws.recv(timeout=10)
+                if isinstance(msg, str) and json.loads(msg)["op"] in ("episode", "error"):
+                    reply = json.loads(msg)
+                    break
+            resumed = reply["op"] == "episode" and reply["trajectory_id"] == ep.trajectory_id
+            if resumed:  # not executed: the last step is still to come
+                assert reply["t"] == ep.horizon - 1
+                again = Episode(reply["episode"], ep.trajectory_id, reply["t"], reply["horizon"])
+                receive_until(ws, again, "frame")
+                command(ws, again, last)
+                assert receive_until(ws, again, "end")["t"] == ep.horizon
+            elif reply["op"] == "error":
+                assert reply["error"] == "wrong_phase", reply  # the phase is done
+        assert _assert_exact(server3, ep.trajectory_id, sent) == ep.horizon
+        with unit_of_work(server3.factory) as s:
+            traj = s.get(Trajectory, ep.trajectory_id)
+            assert traj is not None
+            assert traj.finished_at is not None, "the executed last step did not end it"
 
 
 def _serve(tmp_path: Path, db_url: str, port: int) -> subprocess.Popen[bytes]:
