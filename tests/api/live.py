@@ -8,7 +8,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,10 +40,14 @@ class LiveServer:
     study_id: int
     stop: Callable[[], None]
     restart: Callable[[], None]
+    #: Every client `client` made, closed with the server (their pooled sockets otherwise
+    #: linger until a garbage collection finds them: a ResourceWarning each).
+    clients: list[httpx.Client] = field(default_factory=list)
 
     def client(self, token: str | None = None) -> httpx.Client:
         """An HTTP client that opened participant link `token` (cookie set), or none."""
         c = http_client(self.base_url)
+        self.clients.append(c)
         if token is not None:
             r = c.get(f"/p/{token}", follow_redirects=False)
             assert r.status_code == 303, r.text
@@ -131,17 +135,20 @@ def live_server(
         stop()
         start()
 
+    live = LiveServer(
+        f"http://127.0.0.1:{port}",
+        f"ws://127.0.0.1:{port}/ws/teleop",
+        tokens,
+        factory,
+        study_id,
+        stop,
+        restart,
+    )
     try:
         with stack:
-            yield LiveServer(
-                f"http://127.0.0.1:{port}",
-                f"ws://127.0.0.1:{port}/ws/teleop",
-                tokens,
-                factory,
-                study_id,
-                stop,
-                restart,
-            )
+            yield live
     finally:
+        for c in live.clients:
+            c.close()
         stop()
         eng.dispose()

@@ -77,6 +77,8 @@ def test_no_worker_outlives_the_server(tmp_path: Path, how: signal.Signals) -> N
         if serve.poll() is None:
             serve.kill()
             serve.wait()
+        if serve.stderr is not None:
+            serve.stderr.close()
         for pid in children.values():
             if alive(pid):
                 os.kill(pid, signal.SIGKILL)

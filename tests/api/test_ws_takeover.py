@@ -288,6 +288,8 @@ def test_a_takeover_from_another_server_process_closes_the_old_socket(
     finally:
         b.terminate()
         b.wait(timeout=20)
+        if b.stderr is not None:
+            b.stderr.close()
 
 
 def _frames_until_quiet(ws: ClientConnection) -> None:
