@@ -192,6 +192,8 @@ def test_a_killed_writer_releases_the_lock_and_its_write_is_gone(sqlite_url: str
         if holder.poll() is None:
             holder.kill()
             holder.wait()
+        if holder.stdout is not None:
+            holder.stdout.close()
     with unit_of_work(factory) as s:
         _audit(s, "after the kill")
     assert _count(factory) == 2

@@ -14,6 +14,7 @@ does, with `--backend feature_ridge` added.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -145,6 +146,10 @@ class Participant2:
             self.clients[port] = c
         self.done = False
 
+    def close(self) -> None:
+        for c in self.clients.values():
+            c.close()
+
     def next_port(self) -> int:
         self.turn += 1
         return self.ports[self.turn % len(self.ports)]
@@ -204,7 +209,8 @@ def test_the_compose_topology_runs_a_study_on_postgres_without_a_shared_director
     )
     assert migrated.returncode == 0, migrated.stderr.decode()[-3000:]
 
-    factory = make_session_factory(make_engine(schema_url))
+    engine = make_engine(schema_url)
+    factory = make_session_factory(engine)
     proto, source = load_protocol(PROTOCOL)
     with unit_of_work(factory) as s:
         study = create_study(s, proto, source, name="compose")
@@ -213,6 +219,9 @@ def test_the_compose_topology_runs_a_study_on_postgres_without_a_shared_director
 
     procs: list[subprocess.Popen[bytes]] = []
     ports: list[int] = []
+    # What the test opens (the processes' stderr files, the participants' HTTP clients),
+    # closed once the processes are gone.
+    opened = contextlib.ExitStack()
     try:
         for name in ("web1", "web2"):
             port = free_port()
@@ -223,7 +232,7 @@ def test_the_compose_topology_runs_a_study_on_postgres_without_a_shared_director
                     env={**service_env(name), "LFD_LEARNING_BACKEND": "feature_ridge"},
                     cwd=home(name),
                     stdout=subprocess.DEVNULL,
-                    stderr=log.open("wb"),
+                    stderr=opened.enter_context(log.open("wb")),
                 )
             )
             ports.append(port)
@@ -234,13 +243,16 @@ def test_the_compose_topology_runs_a_study_on_postgres_without_a_shared_director
                     env=service_env(name),
                     cwd=home(name),
                     stdout=subprocess.DEVNULL,
-                    stderr=(tmp_path / f"{name}.log").open("wb"),
+                    stderr=opened.enter_context((tmp_path / f"{name}.log").open("wb")),
                 )
             )
         for proc, port, name in zip(procs, ports, ("web1", "web2"), strict=False):
             _wait_up(proc, port, tmp_path / f"{name}.log")
 
-        people = [Participant2(t, ports[::-1] if i else ports) for i, t in enumerate(tokens)]
+        people = [
+            opened.enter_context(contextlib.closing(Participant2(t, ports[::-1] if i else ports)))
+            for i, t in enumerate(tokens)
+        ]
         deadline = time.monotonic() + 240
         while not all(p.done for p in people):
             assert time.monotonic() < deadline, "the participants did not finish"
@@ -257,6 +269,7 @@ def test_the_compose_topology_runs_a_study_on_postgres_without_a_shared_director
                 proc.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 proc.kill()
+        opened.close()
 
     with unit_of_work(factory) as s:
         for pid in s.scalars(select(Participant.id)):
@@ -278,3 +291,4 @@ def test_the_compose_topology_runs_a_study_on_postgres_without_a_shared_director
     assert all(c <= stored for c in cached.values())
     assert cached["worker1"] | cached["worker2"] == stored
     assert cached["web1"] | cached["web2"], "no web server fetched weights from the database"
+    engine.dispose()
