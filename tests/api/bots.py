@@ -13,6 +13,7 @@ import httpx
 import numpy as np
 from sqlalchemy import select
 from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
 
 from api.live import LiveServer
 from lfd_study.api.ws.protocol import SUBPROTOCOL, Frame, decode_frame
@@ -49,7 +50,7 @@ def open_socket(ws_url: str, token: str | None, origin: str | None = None) -> Cl
     # to (a reload, a take-over); websockets' default is moving to a reconnecting iterator.
     return connect(
         ws_url,
-        subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
+        subprotocols=[Subprotocol(SUBPROTOCOL)],
         additional_headers=headers,
         open_timeout=10,
         max_size=2**20,
