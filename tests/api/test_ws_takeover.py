@@ -163,10 +163,12 @@ def test_drops_with_a_command_in_flight_store_exactly_the_replay(server3: LiveSe
 def test_a_drop_with_the_last_command_in_flight_ends_the_episode_or_resumes_it(
     server3: LiveServer,
 ) -> None:
-    """The episode's last step in flight when the socket drops: executed, the episode ends
-    with no socket to hear `end`, and the next start opens the participant's next task;
-    not executed, the next start resumes before that step. Either way exactly the steps the
-    server executed are stored, and they replay."""
+    """The episode's last step in flight when the socket drops. Three outcomes, by timing:
+    not executed, the next start resumes before that step; executed and its frame not sent
+    (the socket was gone), the step is stored on the close and the next start resumes the
+    episode at its horizon and ends it at once; executed and ended, the next start opens the
+    participant's next task. Each way exactly the steps the server executed are stored, they
+    replay, and the episode ends. (The second was seen in a run slowed by tracemalloc.)"""
     for i, token in enumerate(server3.tokens):
         to_teleop(server3, token)
         sent: dict[int, set[tuple[float, float]]] = {}
@@ -189,11 +191,12 @@ def test_a_drop_with_the_last_command_in_flight_ends_the_episode_or_resumes_it(
                     reply = json.loads(msg)
                     break
             resumed = reply["op"] == "episode" and reply["trajectory_id"] == ep.trajectory_id
-            if resumed:  # not executed: the last step is still to come
-                assert reply["t"] == ep.horizon - 1
+            if resumed:
                 again = Episode(reply["episode"], ep.trajectory_id, reply["t"], reply["horizon"])
+                assert again.t in (ep.horizon - 1, ep.horizon), reply
                 receive_until(ws, again, "frame")
-                command(ws, again, last)
+                if again.t == ep.horizon - 1:  # not executed: the last step is still to come
+                    command(ws, again, last)
                 assert receive_until(ws, again, "end")["t"] == ep.horizon
             elif reply["op"] == "error":
                 assert reply["error"] == "wrong_phase", reply  # the phase is done
