@@ -295,8 +295,8 @@ class SingulationWorld:
 
     def is_success(self) -> bool:
         """Whether some object is singulated now."""
-        position = _chipmunk.body_position
-        centers = [(p.x, p.y) for p in (position(handle) for handle, _ in self._objects)]
+        positions = [_chipmunk.body_position(handle) for handle, _ in self._objects]
+        centers = [(p.x, p.y) for p in positions]
         return is_singulated_centers(centers, self.config.success_distance_cm)
 
     @property
