@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, TypeVar
 
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import event, func, select
+from sqlalchemy.orm import ORMExecuteState, Session
 
 from lfd_study.db.models import (
     Driver,
@@ -29,6 +31,69 @@ from lfd_study.db.models import (
 from lfd_study.db.remote_models import CheckResult, InteractionEvent
 
 DEMO_KINDS = (TrajectoryKind.HC_DEMO, TrajectoryKind.RC_ROLLOUT, TrajectoryKind.HG_ROLLOUT)
+
+T = TypeVar("T")
+
+#: `Session.info` key of the reads a unit of work remembers inside `remembering`.
+_REMEMBERED = "lfd_study.remembered_reads"
+
+
+@contextlib.contextmanager
+def remembering(session: Session) -> Iterator[None]:
+    """Inside this block `current_order` and `phase_trajectories` answer a repeated call
+    from the rows they last read, until anything is written.
+
+    An episode's start asks for both twice (the participant's task, then the start
+    itself), on the one database thread that every live socket shares, and the phase's
+    rows grow with its trajectories: a start cost 4.8 ms of CPU over a phase's first 40
+    trajectories and 12.9 ms over its 160th to 200th (issue 14). A second query would read
+    the same rows: the caller holds the participant (SQLite's write lock, or on PostgreSQL
+    the socket's session row), the memory is forgotten at every flush, every ORM write
+    statement and the transaction's end, and a read with changes pending runs its query
+    (which flushes them first). Writes sent past the ORM (`Session.connection()`) would not
+    be seen: none goes to these two tables. Outside such a block every read queries; a
+    block inside another is the outer one's.
+    """
+    if _REMEMBERED in session.info:
+        yield
+        return
+    session.info[_REMEMBERED] = {}
+    try:
+        yield
+    finally:
+        session.info.pop(_REMEMBERED, None)
+
+
+def _remembered(session: Session, key: tuple[Any, ...], read: Callable[[], T]) -> T:
+    memory: dict[tuple[Any, ...], Any] | None = session.info.get(_REMEMBERED)
+    if memory is None or session.new or session.dirty or session.deleted:
+        return read()
+    if key not in memory:
+        memory[key] = read()
+    result: T = memory[key]
+    return result
+
+
+def _forget(session: Session) -> None:
+    memory = session.info.get(_REMEMBERED)
+    if memory:
+        memory.clear()
+
+
+@event.listens_for(Session, "after_flush")
+def _forget_after_flush(session: Session, flush_context: Any) -> None:
+    _forget(session)
+
+
+@event.listens_for(Session, "after_transaction_end")
+def _forget_after_transaction(session: Session, transaction: Any) -> None:
+    _forget(session)
+
+
+@event.listens_for(Session, "do_orm_execute")
+def _forget_before_a_write(state: ORMExecuteState) -> None:
+    if not state.is_select:
+        _forget(state.session)
 
 
 def get_study(session: Session, study_id: int) -> Study | None:
@@ -63,12 +128,16 @@ def next_enrol_seq(session: Session, study_id: int) -> int:
 
 
 def current_order(session: Session, participant_id: int) -> OrderAssignment | None:
-    return session.scalars(
-        select(OrderAssignment)
-        .where(OrderAssignment.participant_id == participant_id)
-        .order_by(OrderAssignment.seq.desc())
-        .limit(1)
-    ).one_or_none()
+    return _remembered(
+        session,
+        ("current_order", participant_id),
+        lambda: session.scalars(
+            select(OrderAssignment)
+            .where(OrderAssignment.participant_id == participant_id)
+            .order_by(OrderAssignment.seq.desc())
+            .limit(1)
+        ).one_or_none(),
+    )
 
 
 def phase_progress(session: Session, participant_id: int, phase_index: int) -> PhaseProgress | None:
@@ -93,11 +162,18 @@ def get_trajectory(session: Session, trajectory_id: int) -> Trajectory | None:
 def phase_trajectories(
     session: Session, participant_id: int, phase_index: int
 ) -> Sequence[Trajectory]:
-    return session.scalars(
-        select(Trajectory)
-        .where(Trajectory.participant_id == participant_id, Trajectory.phase_index == phase_index)
-        .order_by(Trajectory.slot, Trajectory.attempt)
-    ).all()
+    return _remembered(
+        session,
+        ("phase_trajectories", participant_id, phase_index),
+        lambda: session.scalars(
+            select(Trajectory)
+            .where(
+                Trajectory.participant_id == participant_id,
+                Trajectory.phase_index == phase_index,
+            )
+            .order_by(Trajectory.slot, Trajectory.attempt)
+        ).all(),
+    )
 
 
 def recording_trajectories(session: Session) -> Sequence[Trajectory]:
@@ -116,6 +192,18 @@ def kept_demos(session: Session, participant_id: int) -> Sequence[Trajectory]:
             Trajectory.kept.is_(True),
         )
         .order_by(Trajectory.phase_index, Trajectory.slot)
+    ).all()
+
+
+def kept_demo_conditions(session: Session, participant_id: int) -> Sequence[list[str]]:
+    """The conditions of each kept demonstration (what `kept_demos` would give, read as one
+    column: an episode's finish counts them, and the rows grow with the study)."""
+    return session.scalars(
+        select(Trajectory.conditions).where(
+            Trajectory.participant_id == participant_id,
+            Trajectory.kind.in_(DEMO_KINDS),
+            Trajectory.kept.is_(True),
+        )
     ).all()
 
 

@@ -139,7 +139,8 @@ def finish_trajectory(session: Session, trajectory_id: int, *, success: bool) ->
     traj.success = success
     traj.finished_at = utcnow()
     settings = ctx.protocol.settings
-    trajectories = repo.phase_trajectories(session, participant.id, traj.phase_index)
+    with session.no_autoflush:  # `traj` (loaded, so read as changed) goes out in one UPDATE
+        trajectories = repo.phase_trajectories(session, participant.id, traj.phase_index)
     finished_attempts = sum(
         1 for t in trajectories if t.slot == traj.slot and t.status == TrajectoryStatus.COMPLETE
     )

@@ -78,7 +78,7 @@ class StudyTeleopStore:
             return claim_live_session(s, participant_id, {"via": "teleop_socket"}).session_id
 
     def begin(self, participant_id: int, session_id: int, input_info: InputInfo) -> EpisodeStart:
-        with unit_of_work(self.session_factory) as s:
+        with unit_of_work(self.session_factory) as s, repo.remembering(s):
             require_live_session(s, session_id)
             held = _hold_participant_and_study(s, participant_id)
             task = get_current_task(s, participant_id)

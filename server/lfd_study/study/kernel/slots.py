@@ -76,7 +76,7 @@ def relabel_sources(
 
 def demo_counts(session: Session, participant_id: int) -> dict[str, int]:
     counts: dict[str, int] = dict.fromkeys(CONDITIONS, 0)
-    for t in repo.kept_demos(session, participant_id):
-        for c in t.conditions:
+    for conditions in repo.kept_demo_conditions(session, participant_id):
+        for c in conditions:
             counts[c] += 1
     return counts
