@@ -45,6 +45,8 @@ SHOTS = (
     if os.environ.get("LFD_UPDATE_SCREENSHOTS") == "1"
     else Path(tempfile.gettempdir()) / "lfd-study-screenshots"
 )
+#: The pilot protocol's control rate (study_protocols/pilot.yaml): steps a second.
+PILOT_HZ = 10
 
 
 def page_kind(page: Page) -> str:
@@ -247,8 +249,10 @@ def test_participant_completes_pilot_in_chromium(
     page.screenshot(path=str(SHOTS / "teleop.png"))
     trajectory_id = data_int(page, "episode")
     set_pad(page, axes=[0, 0, 0, 0])
+    read_at = time.monotonic()
     before = page.evaluate("Number(document.querySelector('#app').dataset.step)")
     page.reload()
+    unloaded_by = time.monotonic()  # the old page is gone once the new one has loaded
     _seen["render"] = 0
     wait_page(page, ("teleop",))
     wait_for_js(page, "document.querySelector('#app').dataset.episode !== undefined")
@@ -260,10 +264,12 @@ def test_participant_completes_pilot_in_chromium(
             select(Step.t).where(Step.trajectory_id == trajectory_id, Step.t < resumed)
         ).all()
     # Every step executed before the reload is stored once, and the episode continues right
-    # after the last of them: at the step the page showed, or one or two later when
-    # commands were still in flight while the page unloaded.
+    # after the last of them: at the step the page showed, or later by the steps the page
+    # went on sending at its control rate (10 Hz) until it unloaded, and one or two that
+    # were still in flight (a loaded machine takes a few periods to reload).
     assert list(stored) == list(range(resumed))
-    assert before <= resumed <= before + 2, (before, resumed)
+    went_on = int((unloaded_by - read_at) * PILOT_HZ) + 1
+    assert before <= resumed <= before + went_on + 2, (before, resumed, went_on)
     # The resumed demonstration waits for Continue or a gamepad button: the stick held
     # meanwhile drives nothing, and the stand-still is stored once it goes on.
     expect(page.locator("#continue")).to_be_visible()
