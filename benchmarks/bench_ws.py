@@ -26,7 +26,7 @@ pass per robot-driven step; `ws_intervention.py`).
 
     python benchmarks/bench_ws.py [--seconds S] [--json]
     python benchmarks/bench_ws.py --scaling [--quick] [--servers N] [--repeats R] [--seconds S]
-                                  [--json]
+                                  [--arrivals together|spread] [--json]
     python benchmarks/bench_ws.py --intervention [--repeats R] [--seconds S] [--json]
 """
 
@@ -407,6 +407,13 @@ def main() -> None:
     )
     parser.add_argument(
         "--repeats", type=int, default=None, help="with --scaling or --intervention"
+    )
+    parser.add_argument(
+        "--arrivals",
+        choices=("together", "spread"),
+        default="together",
+        help="with --scaling: the sessions' episodes in step (today's figures) or spread over "
+        "one episode's length",
     )
     parser.add_argument(
         "--intervention", action="store_true", help="intervention rollouts (ws_intervention.py)"

@@ -30,6 +30,15 @@ overruns in this process): a round trip's tail that this lag does not explain is
 server's. A page request sent on a keep-alive connection the server was closing (it
 idles about an episode's length) is sent again once, as a browser does, and counted.
 
+`--arrivals spread` shifts session i's first episode by i/n of an episode's length (its
+first command waits that long), so that the sessions' episodes end, and their next ones
+start, spread over time, as a study's participants who did not all begin in the same
+second; every session's measurement then begins one episode's length later, so that all
+of them are measured over the same window. The default, `together`, starts every session's
+episodes in the same tick, and no think time between them keeps them in step: forty
+episode ends, eighty page requests and forty starts queue on the one writer at once, every
+3.3 s at 30 Hz. Both are reported; the targets were set on `together`.
+
 `--servers N` runs N `lfd-study serve` processes on one SQLite file (and N echo processes),
 the topology of `docker/compose.yaml` on one host: session i keeps to server i mod N, as
 the proxy's sticky routing keeps a participant to one server (`docker/nginx.conf`). A
@@ -224,18 +233,28 @@ async def next_page(client: httpx.AsyncClient) -> None:
     await _get(client, "/api/participant/teleop/preview")
 
 
-async def teleop_session(base: str, token: str, seconds: float, out: Samples) -> None:
+async def teleop_session(
+    base: str, token: str, seconds: float, out: Samples, phase: float | None = None
+) -> None:
+    """One participant; `phase` (in [0, 1), `--arrivals spread`): how far into an episode's
+    length this session's first episode is shifted (None: in step with the others)."""
     async with httpx.AsyncClient(base_url=base, timeout=30) as client:
         await to_teleop(client, token)
-        await _teleop_episodes(client, base, token, seconds, out)
+        await _teleop_episodes(client, base, token, seconds, out, phase)
 
 
 async def _teleop_episodes(
-    client: httpx.AsyncClient, base: str, token: str, seconds: float, out: Samples
+    client: httpx.AsyncClient,
+    base: str,
+    token: str,
+    seconds: float,
+    out: Samples,
+    phase: float | None,
 ) -> None:
     async with teleop_socket(base, token) as ws:
         warm_until = time.perf_counter() + 1.0
         stop = warm_until + seconds
+        shift = phase is not None
         steps, active = 0, 0.0
         fresh = False  # the first start resumes the episode an earlier run left
         last_frame = 0.0  # the previous episode's
@@ -262,6 +281,13 @@ async def _teleop_episodes(
             if fresh and last_frame >= warm_until:
                 out.between.append((began - last_frame) * 1e3)
             period = 1.0 / episode["rate_hz"]
+            if shift and phase is not None:  # once: this session's place in the spread
+                length = episode["horizon"] * period
+                await asyncio.sleep(phase * length)
+                warm_until += length  # every session measured over the same window
+                stop += length
+                began = tick = time.perf_counter()
+                shift = False
             done = t >= episode["horizon"]
             n = 0
             prev = began
@@ -363,7 +389,8 @@ def run(args: Any) -> None:
                         print(f"{hz} Hz, {n} sessions, repeat {r + 1}: teleop...", file=sys.stderr)
                         s = Samples()
                         asyncio.run(_gather(s, (  # session i stays on server i mod N, as the
-                            teleop_session(bases[i % args.servers], token, seconds, s)
+                            teleop_session(bases[i % args.servers], token, seconds, s,
+                                           i / n if args.arrivals == "spread" else None)
                             for i, token in enumerate(tokens[hz][:n])  # proxy's sticky routing
                         )))  # fmt: skip
                         teleops.append(s)
@@ -372,6 +399,10 @@ def run(args: Any) -> None:
             time.sleep(EVICTION_TTL_S + 3.0)
             after = rss_mb(server.pid)
             helper_after = children_rss_mb(server.pid)
+        except BaseException:  # say what the servers said before their logs are deleted
+            for log in sorted(tmp.glob("server*.log")):
+                sys.stderr.write(f"--- the end of {log.name}:\n{log.read_text()[-4000:]}\n")
+            raise
         finally:
             for proc in procs:
                 proc.terminate()
@@ -379,7 +410,7 @@ def run(args: Any) -> None:
     load_after = os.getloadavg()[0]
     report(
         rows, (idle, after), (helper_idle, helper_after), (load_before, load_after), repeats,
-        seconds, args.servers, args.json,
+        seconds, args.servers, args.arrivals, args.json,
     )  # fmt: skip
     if not args.json:
         print("server side, whole run (/metrics):", server_side)
@@ -463,7 +494,8 @@ def _row(hz: int, n: int, echoes: list[Samples], teleops: list[Samples], rss: fl
 
 def report(
     rows: list[Row], rss: tuple[float, float], helper_rss: tuple[float, float],
-    load: tuple[float, float], repeats: int, seconds: float, servers: int, as_json: bool,
+    load: tuple[float, float], repeats: int, seconds: float, servers: int, arrivals: str,
+    as_json: bool,
 ) -> None:  # fmt: skip
     (idle, after), (load_before, load_after) = rss, load
     if as_json:
@@ -471,12 +503,14 @@ def report(
             "rows": [asdict(r) for r in rows], "rss_idle_mb": idle, "rss_after_mb": after,
             "helper_rss_idle_mb": helper_rss[0], "helper_rss_after_mb": helper_rss[1],
             "load_before": load_before, "load_after": load_after, "cpus": os.cpu_count(),
-            "repeats": repeats, "seconds": seconds, "servers": servers,
+            "repeats": repeats, "seconds": seconds, "servers": servers, "arrivals": arrivals,
         }, indent=1))  # fmt: skip
         return
     print(
         f"teleop scaling vs a same-stack echo; {repeats} interleaved repeat(s) of {seconds:.0f} s "
-        f"per configuration, medians; milliseconds; {servers} web server(s) on one SQLite file"
+        f"per configuration, medians; milliseconds; {servers} web server(s) on one SQLite file; "
+        f"episodes {'in step' if arrivals == 'together' else 'spread over an episode'} "
+        f"(--arrivals {arrivals})"
     )
     print(f"load average (1 min): {load_before:.2f} before, {load_after:.2f} after; "
           f"{os.cpu_count()} CPUs")  # fmt: skip
