@@ -254,7 +254,6 @@ async def _teleop_episodes(
     async with teleop_socket(base, token) as ws:
         warm_until = time.perf_counter() + 1.0
         stop = warm_until + seconds
-        shift = phase is not None
         steps, active = 0, 0.0
         fresh = False  # the first start resumes the episode an earlier run left
         last_frame = 0.0  # the previous episode's
@@ -281,13 +280,13 @@ async def _teleop_episodes(
             if fresh and last_frame >= warm_until:
                 out.between.append((began - last_frame) * 1e3)
             period = 1.0 / episode["rate_hz"]
-            if shift and phase is not None:  # once: this session's place in the spread
+            if phase is not None:  # once: this session's place in the spread
                 length = episode["horizon"] * period
                 await asyncio.sleep(phase * length)
                 warm_until += length  # every session measured over the same window
                 stop += length
                 began = tick = time.perf_counter()
-                shift = False
+                phase = None
             done = t >= episode["horizon"]
             n = 0
             prev = began

@@ -27,7 +27,7 @@ def queries(factory: sessionmaker[Session]) -> Iterator[list[str]]:
         if head.startswith("SELECT") and (
             "FROM TRAJECTORIES" in head or "FROM ORDER_ASSIGNMENTS" in head
         ):
-            sent.append(head.split(" WHERE")[0][-40:])
+            sent.append(statement)
 
     event.listen(engine, "before_cursor_execute", count)
     yield sent

@@ -6,7 +6,7 @@ import contextlib
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
-from sqlalchemy import event, func, select
+from sqlalchemy import ColumnElement, event, func, select
 from sqlalchemy.orm import ORMExecuteState, Session
 
 from lfd_study.db.models import (
@@ -182,15 +182,21 @@ def recording_trajectories(session: Session) -> Sequence[Trajectory]:
     ).all()
 
 
+def _kept_demo(participant_id: int) -> tuple[ColumnElement[bool], ...]:
+    """The filter of the participant's kept demonstrations (HC demos, labelled RC and HG
+    rollouts)."""
+    return (
+        Trajectory.participant_id == participant_id,
+        Trajectory.kind.in_(DEMO_KINDS),
+        Trajectory.kept.is_(True),
+    )
+
+
 def kept_demos(session: Session, participant_id: int) -> Sequence[Trajectory]:
     """Kept demonstrations (HC demos and labelled RC rollouts) in collection order."""
     return session.scalars(
         select(Trajectory)
-        .where(
-            Trajectory.participant_id == participant_id,
-            Trajectory.kind.in_(DEMO_KINDS),
-            Trajectory.kept.is_(True),
-        )
+        .where(*_kept_demo(participant_id))
         .order_by(Trajectory.phase_index, Trajectory.slot)
     ).all()
 
@@ -198,13 +204,7 @@ def kept_demos(session: Session, participant_id: int) -> Sequence[Trajectory]:
 def kept_demo_conditions(session: Session, participant_id: int) -> Sequence[list[str]]:
     """The conditions of each kept demonstration (what `kept_demos` would give, read as one
     column: an episode's finish counts them, and the rows grow with the study)."""
-    return session.scalars(
-        select(Trajectory.conditions).where(
-            Trajectory.participant_id == participant_id,
-            Trajectory.kind.in_(DEMO_KINDS),
-            Trajectory.kept.is_(True),
-        )
-    ).all()
+    return session.scalars(select(Trajectory.conditions).where(*_kept_demo(participant_id))).all()
 
 
 def participant_trajectories(session: Session, participant_id: int) -> Sequence[Trajectory]:
